@@ -27,6 +27,12 @@ import numpy as np
 
 from allocators import get as get_allocator
 from allocators.checks import problem_metrics
+from experiments.alloc_guard import (
+    DEFAULT_DEADLINE_S,
+    AllocatorGuard,
+    AllocatorTooSlow,
+    watch_user_interrupt,
+)
 from experiments.maneuvers import Maneuver, load_maneuver
 from plant import engine as eng
 from plant import motor as mot
@@ -101,6 +107,7 @@ class RunSpec:
     variation: Variation | None = None
     mil: bool = False  # model in the loop: every plant<->controller signal crosses the CAN bus
     realtime: bool = False  # pace each 1 ms step to the wall clock
+    alloc_deadline_s: float = DEFAULT_DEADLINE_S  # per allocation call (experiments/alloc_guard.py)
 
     def label(self) -> str:
         s = f"{self.maneuver}/{self.controller}"
@@ -169,8 +176,53 @@ EXTRA_COLUMNS = (
 _E = {n: i for i, n in enumerate(EXTRA_COLUMNS)}
 
 
+def _guard_allocator(ctrl: Any, spec: RunSpec) -> AllocatorGuard | None:
+    """Put the controller's allocator behind the guard that checks every call (shape,
+    finiteness, bounds, status, deadline; experiments/alloc_guard.py)."""
+    inner = getattr(ctrl, "allocator", None)
+    if inner is None:
+        return None
+    guard = AllocatorGuard(inner, deadline_s=spec.alloc_deadline_s)
+    ctrl.allocator = guard
+    return guard
+
+
+def _log_allocation(row: np.ndarray, out: Any, spec: RunSpec, guard: AllocatorGuard | None,
+                    status: np.ndarray, k: int) -> bool:
+    """Log this step's allocation call into ``row``; returns whether its flops were exact.
+    ``alloc_viol`` is the violation of the result as the allocator returned it (before the
+    guard clipped it), so a repaired result still shows."""
+    if out.problem is None:
+        status[k] = ""
+        return True
+    p, u = out.problem, out.alloc_u
+    row[_E["alloc_ns"]] = out.alloc_ns
+    row[_E["alloc_iter"]] = out.alloc_iter
+    row[_E["alloc_flops"]] = out.alloc_flops
+    viol, err, gap = problem_metrics(p.data, u, spec.exact_gap)
+    if guard is not None and guard.last_raw_viol > viol:
+        viol = guard.last_raw_viol
+    row[_E["alloc_viol"]] = viol
+    row[_E["alloc_err"]] = err
+    row[_E["alloc_gap"]] = gap
+    row[_E["alloc_fallback"]] = float(out.alloc_fallback)
+    status[k] = out.alloc_status
+    return bool(out.alloc_flops_exact)
+
+
 def simulate(spec: RunSpec) -> RunResult:
-    """Run one maneuver closed loop. Raises SimulationError when the run cannot finish."""
+    """Run one maneuver closed loop. Raises SimulationError when the run cannot finish.
+
+    A real Ctrl-C interrupts; a KeyboardInterrupt raised by an allocator is its failure
+    (experiments/alloc_guard.py)."""
+    with watch_user_interrupt():
+        try:
+            return _simulate(spec)
+        except AllocatorTooSlow as exc:
+            raise SimulationError(f"{spec.label()}: {exc}") from None
+
+
+def _simulate(spec: RunSpec) -> RunResult:
     t0 = time.perf_counter()
     if spec.controller not in CONTROLLERS:
         raise ValueError(f"unknown controller {spec.controller!r}; known: {', '.join(CONTROLLERS)}")
@@ -193,6 +245,7 @@ def simulate(spec: RunSpec) -> RunResult:
     meas0 = veh.reset(speed=speed)
     y = np.array([meas0[name] for name in MEASUREMENT_NAMES])
     ctrl = _controller(spec, m, veh, base)
+    guard = _guard_allocator(ctrl, spec)
     noise_idx = np.array([vc.IX[nm] for nm, _, _ in var.noise], dtype=np.int64)
     noise_std = np.array([sd for _, sd, _ in var.noise])
     noise_bias = np.array([b for _, _, b in var.noise])
@@ -216,7 +269,9 @@ def simulate(spec: RunSpec) -> RunResult:
     pdrv = None
     if m.driver == "path":
         px, py = m.path()
-        pdrv = PathDriver(px, py, pp, ratio=m.steering_ratio, dt=spec.dt)
+        sp_ = m.params()
+        pdrv = PathDriver(px, py, pp, dt=spec.dt, steering_ratio=m.steering_ratio,
+                          look_ahead=sp_.get("look_ahead_m"), delay=sp_.get("delay_s"))
     pk_mf = pack(veh.components["motor_f"]) if "motor_f" in veh.components else None
     pk_mr = pack(veh.components["motor_r"]) if "motor_r" in veh.components else None
     pk_eng = pack(veh.components["engine"]) if "engine" in veh.components else None
@@ -285,6 +340,8 @@ def simulate(spec: RunSpec) -> RunResult:
         if first:
             ctrl.reset(inp)
             first = False
+        if guard is not None:
+            guard.step = k
         tc0 = time.perf_counter_ns()
         out = ctrl.step(inp)
         ctrl_ns[k] = time.perf_counter_ns() - tc0
@@ -334,20 +391,7 @@ def simulate(spec: RunSpec) -> RunResult:
         row[_E["Mz_des"]] = out.Mz_des
         row[_E["s_des_fl"]:_E["s_des_fl"] + 4] = out.s_des
         row[_E["slip_bound_fl"]:_E["slip_bound_fl"] + 4] = out.slip_bound
-        if out.problem is not None:
-            p, u = out.problem, out.alloc_u
-            row[_E["alloc_ns"]] = out.alloc_ns
-            row[_E["alloc_iter"]] = out.alloc_iter
-            row[_E["alloc_flops"]] = out.alloc_flops
-            viol, err, gap = problem_metrics(p.data, u, spec.exact_gap)
-            row[_E["alloc_viol"]] = viol
-            row[_E["alloc_err"]] = err
-            row[_E["alloc_gap"]] = gap
-            row[_E["alloc_fallback"]] = float(out.alloc_fallback)
-            flops_exact = flops_exact and out.alloc_flops_exact
-            status[k] = out.alloc_status
-        else:
-            status[k] = ""
+        flops_exact = _log_allocation(row, out, spec, guard, status, k) and flops_exact
     series: dict[str, np.ndarray] = {name: ts[:, i] for i, name in enumerate(MEASUREMENT_NAMES)}
     for name, i in _E.items():
         col = ex[:, i]
@@ -381,5 +425,8 @@ def simulate(spec: RunSpec) -> RunResult:
     if alloc is not None:
         meta["allocator"] = alloc.name
         meta["allocator_exact"] = bool(alloc.exact)
+    if guard is not None:
+        meta["alloc_guard"] = guard.stats()
+        meta["alloc_warning"] = guard.warning()
     return RunResult(spec, series, meta, time.perf_counter() - t0)
 
