@@ -25,6 +25,10 @@ CONTROLLERS = {
 }
 
 
+_DEADLINE_HELP = ("per-call allocator deadline in ms (default 50: 50 control periods); misses "
+                  "are counted, a hopelessly slow allocator stops the run")
+
+
 class UsageError(Exception):
     """A user's mistake on the command line: exit 2 with one line."""
 
@@ -47,9 +51,12 @@ def _load_plugins(specs: Sequence[str] | None) -> None:
 def _solver_list(text: str | None) -> list[str]:
     from allocators import RegistryError, available, get
 
-    if not text:
+    if text is None:
         return []
-    names = [s.strip() for s in text.split(",") if s.strip()]
+    names = [s.strip() for s in text.split(",")]
+    if not text.strip() or not all(names):
+        raise UsageError(f"--solver {text!r}: empty allocator name; give names separated by "
+                         "commas, e.g. fixed_point,osqp (or 'all')")
     if names == ["all"]:
         return available()
     for n in names:
@@ -143,6 +150,7 @@ def build_parser(command: str | None) -> argparse.ArgumentParser:
         p.add_argument("--json", action="store_true")
         p.add_argument("--mu-source", choices=["true", "estimated"], default="true",
                        help="friction seen by the proposed VSC: the road's, or estimated (Fig 40)")
+        p.add_argument("--alloc-deadline-ms", type=float, default=None, help=_DEADLINE_HELP)
         return p
     p = _Parser(prog=f"alloc-bench {command}")
     p.add_argument("--plugin", action="append", help="plugin file.py or module (repeatable)")
@@ -159,6 +167,7 @@ def build_parser(command: str | None) -> argparse.ArgumentParser:
         p.add_argument("--powertrain", choices=["hybrid", "conventional"], default="hybrid")
         p.add_argument("--out", default=None)
         p.add_argument("--mu-source", choices=["true", "estimated"], default="true")
+        p.add_argument("--alloc-deadline-ms", type=float, default=None, help=_DEADLINE_HELP)
     elif command == "figures":
         p.add_argument("--from", dest="from_dir", default=None)
         p.add_argument("--out", default="paper_figs", help="where the figures go (default paper_figs/)")
@@ -212,6 +221,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except UsageError as exc:
         print(str(exc), file=sys.stderr)
         return 2
+    except OSError as exc:  # a write that failed after the checks (disk full, removed dir)
+        where = f": {exc.filename}" if getattr(exc, "filename", None) else ""
+        print(f"alloc-bench: {exc.strerror or type(exc).__name__}{where}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("alloc-bench: interrupted", file=sys.stderr)
         return 130

@@ -64,31 +64,108 @@ def default_specs(maneuvers: list[str], solvers: list[str], controllers: list[st
 
 
 def spec_dir(out: Path, sp: RunSpec, maneuver_name: str) -> Path:
+    """The run's directory; a name that would leave ``out`` is refused (OutputError)."""
     pt = sp.powertrain if sp.powertrain != "hybrid" else None
-    return outputs.run_dir(out, maneuver_name, sp.controller, sp.solver, pt)
+    d = outputs.run_dir(out, maneuver_name, sp.controller, sp.solver, pt)
+    if not d.resolve().is_relative_to(out.resolve()):
+        raise outputs.OutputError(f"run directory {d} would be outside --out {out}")
+    return d
 
 
 def _maneuver_name(sp: RunSpec) -> str:
+    return _maneuver_info(sp.maneuver)[0]
+
+
+def _maneuver_info(maneuver: str) -> tuple[str, str]:
+    """(name, resolved source file) of a maneuver."""
     from experiments.maneuvers import load_maneuver
 
-    return load_maneuver(sp.maneuver).name
+    m = load_maneuver(maneuver)
+    return m.name, str(Path(m.source).resolve())
+
+
+def _param_files() -> list[Path]:
+    """The parameter files every run reads (plant/data/*.toml, vsc/data/*.toml)."""
+    from importlib import resources
+
+    files: list[Path] = []
+    for pkg in ("plant", "vsc"):
+        d = Path(str(resources.files(pkg) / "data"))
+        files += sorted(d.glob("*.toml"))
+    return files
+
+
+def _plugin_digest(spec: str) -> str:
+    p = Path(spec)
+    if p.is_file():
+        return outputs.file_digest(p)
+    import importlib.util
+
+    try:
+        found = importlib.util.find_spec(spec)
+    except (ImportError, ValueError):
+        found = None
+    if found is not None and found.origin and Path(found.origin).is_file():
+        return outputs.file_digest(found.origin)
+    return spec
+
+
+def run_inputs(sp: RunSpec, plugins: tuple[str, ...] = ()) -> dict[str, Any]:
+    """Everything that defines a run, each item as a value or a file digest (SPEC "Outputs"):
+    maneuver file content, controller, powertrain, allocator and options, friction source,
+    parameter files, plugin files, package version (and the loop's own settings)."""
+    _, src = _maneuver_info(sp.maneuver)
+    params = {f"{f.parent.parent.name}/{f.name}": outputs.file_digest(f) for f in _param_files()}
+    return {
+        "maneuver_file": outputs.file_digest(src), "controller": sp.controller,
+        "powertrain": sp.powertrain, "allocator": sp.solver or "", "mu_source": sp.mu_source,
+        "exact_gap": sp.exact_gap, "dt": sp.dt, "alloc_deadline_s": sp.alloc_deadline_s,
+        "variation": repr(sp.variation), "parameter_files": params,
+        "plugins": {pl: _plugin_digest(pl) for pl in plugins},
+        "version": outputs.package_version(),
+    }
+
+
+def run_hash(inputs: dict[str, Any]) -> str:
+    import hashlib
+    import json
+
+    return hashlib.sha256(json.dumps(inputs, sort_keys=True).encode()).hexdigest()[:16]
 
 
 def run_one(sp: RunSpec, out: str, plugins: tuple[str, ...] = ()) -> dict[str, Any]:
     """Worker: simulate, compute KPIs, write the run atomically; return the summary row."""
     from allocators import load_plugin
+    from experiments.alloc_guard import FAILED_SHARE_FLAG
+    from experiments.columns import field_metadata
     from experiments.kpis import compute_kpis
 
     for pl in plugins:
         load_plugin(pl)
+    inputs = run_inputs(sp, plugins)
+    h = run_hash(inputs)
     res = simulate(sp)
     kpis = compute_kpis(res.timeseries, res.meta)
     kpis["wall_s"] = res.wall_s
+    g = res.meta.get("alloc_guard") or {}
+    calls = int(g.get("calls", 0))
+    kpis["alloc_failed"] = int(g.get("failed", 0))
+    kpis["alloc_clipped"] = int(g.get("clipped", 0))
+    kpis["alloc_deadline_misses"] = int(g.get("deadline_misses", 0))
+    kpis["alloc_suspect"] = bool(calls and kpis["alloc_failed"] > FAILED_SHARE_FLAG * calls)
     row = {"maneuver": res.meta["maneuver"], "controller": sp.controller,
            "controller_used": res.meta["controller_used"], "powertrain": sp.powertrain,
-           "solver": sp.solver or "", "mu_source": sp.mu_source, **kpis}
+           "solver": sp.solver or "", "mu_source": sp.mu_source, **kpis, "run_hash": h}
     d = spec_dir(Path(out), sp, res.meta["maneuver"])
-    outputs.write_run(d, res.timeseries, kpis | {"run": row_meta(sp, res.meta)})
+    prov = outputs.provenance(h)
+    import json
+
+    outputs.write_run(d, res.timeseries,
+                      kpis | {"run": row_meta(sp, res.meta), "row": row, "run_hash": h,
+                              "run_inputs": inputs, "provenance": prov,
+                              "alloc_guard": g, "alloc_warning": res.meta.get("alloc_warning")},
+                      {"run_hash": h, "provenance": json.dumps(prov, sort_keys=True)},
+                      field_meta=field_metadata)
     return row
 
 
@@ -97,11 +174,35 @@ def row_meta(sp: RunSpec, meta: dict[str, Any]) -> dict[str, Any]:
 
 
 def _row_from_disk(d: Path, sp: RunSpec, name: str) -> dict[str, Any]:
+    """The summary row stored in the run's kpis.json (every column, skipped runs too)."""
     k = outputs.read_json(d / "kpis.json")
-    k.pop("run", None)
+    if isinstance(k.get("row"), dict):
+        return k["row"]
+    for key in ("run", "run_hash", "run_inputs", "provenance", "alloc_guard", "alloc_warning"):
+        k.pop(key, None)
     return {"maneuver": name, "controller": sp.controller,
             "controller_used": k.get("controller_used", sp.controller),
-            "powertrain": sp.powertrain, "solver": sp.solver or "", **k}
+            "powertrain": sp.powertrain, "solver": sp.solver or "", "mu_source": sp.mu_source, **k}
+
+
+def stored_state(d: Path, inputs: dict[str, Any]) -> tuple[bool, str]:
+    """(complete from the same inputs, why not): compares the stored run hash and names
+    which inputs changed."""
+    if not d.exists():
+        return False, ""
+    if not outputs.is_complete(d):
+        return False, "incomplete on disk"
+    try:
+        k = outputs.read_json(d / "kpis.json")
+    except (OSError, ValueError):
+        return False, "kpis.json unreadable"
+    if k.get("run_hash") == run_hash(inputs):
+        return True, ""
+    old = k.get("run_inputs")
+    if not isinstance(old, dict):
+        return False, "stored without a run hash (older version)"
+    changed = sorted(key for key in set(old) | set(inputs) if old.get(key) != inputs.get(key))
+    return False, "inputs changed: " + (", ".join(changed) or "run hash")
 
 
 class _Progress:
@@ -140,36 +241,103 @@ class _Progress:
             self._bar.stop()
 
 
+MAX_JOBS_PER_CORE = 4  # chosen: more workers than 4 per core only thrash (each holds a plant)
+
+
+def max_jobs() -> int:
+    return max(8, MAX_JOBS_PER_CORE * (os.cpu_count() or 1))
+
+
+def check_jobs(jobs: int | None, what: str = "--jobs") -> int | None:
+    """Refuse ``--jobs`` below 1 or above :func:`max_jobs` (one line)."""
+    if jobs is None:
+        return None
+    if jobs < 1:
+        raise _usage(f"{what}: must be >= 1, got {jobs}")
+    if jobs > max_jobs():
+        raise _usage(f"{what}: {jobs} workers is more than {max_jobs()} "
+                     f"({MAX_JOBS_PER_CORE} per core on this machine)")
+    return jobs
+
+
+def plan_runs(specs: list[RunSpec], out: Path, plugins: tuple[str, ...] = ()
+              ) -> tuple[dict[RunSpec, Path], dict[RunSpec, dict[str, Any]]]:
+    """Directory and inputs of every spec, before anything runs: refuses (UsageError) two
+    maneuver files with the same name and any directory that would leave ``out``."""
+    by_name: dict[str, str] = {}
+    dirs: dict[RunSpec, Path] = {}
+    inputs: dict[RunSpec, dict[str, Any]] = {}
+    for sp in specs:
+        name, src = _maneuver_info(sp.maneuver)
+        if by_name.setdefault(name, src) != src:
+            raise _usage(f"--maneuver: {by_name[name]} and {src} both have name {name!r} "
+                         "(their results would overwrite each other); rename one")
+        try:
+            dirs[sp] = spec_dir(out, sp, name)
+        except outputs.OutputError as exc:
+            raise _usage(str(exc)) from None
+        inputs[sp] = run_inputs(sp, plugins)
+    return dirs, inputs
+
+
+def _warn_run(d: Path, label: str) -> None:
+    """The one warning line of a run whose allocator failed, was clipped or was late."""
+    try:
+        w = outputs.read_json(d / "kpis.json").get("alloc_warning")
+    except (OSError, ValueError):
+        return
+    if w:
+        print(f"alloc-bench: warning: {label}: {w}", file=sys.stderr, flush=True)
+
+
 def run_campaign(specs: list[RunSpec], out: Path, jobs: int, plugins: tuple[str, ...] = (),
                  quiet: bool = False) -> tuple[list[dict[str, Any]], list[tuple[RunSpec, str]],
                                                list[RunSpec]]:
-    """Run every spec not complete on disk. Returns (rows, failures, not_done)."""
+    """Run every spec not complete on disk from the same inputs (the run hash in kpis.json);
+    returns (rows, failures, not_done). The rows are read back from every run's kpis.json,
+    so a summary has the same columns whether its runs were skipped or just run."""
+    dirs, inputs = plan_runs(specs, out, plugins)
     out.mkdir(parents=True, exist_ok=True)
-    rows: list[dict[str, Any]] = []
     failures: list[tuple[RunSpec, str]] = []
     todo: list[RunSpec] = []
-    names = {sp.maneuver: _maneuver_name(sp) for sp in specs}
-    for sp in specs:
-        d = spec_dir(out, sp, names[sp.maneuver])
-        if outputs.is_complete(d):
-            rows.append(_row_from_disk(d, sp, names[sp.maneuver]))
+    skipped = 0
+    for sp in dict.fromkeys(specs):
+        ok, why = stored_state(dirs[sp], inputs[sp])
+        if ok:
+            skipped += 1
         else:
             todo.append(sp)
+            if why:
+                print(f"alloc-bench: re-running {sp.label()}: {why}", file=sys.stderr)
+    if skipped:
+        print(f"alloc-bench: skipped {skipped} run(s) already complete in {out} from the same "
+              "inputs (same run hash); use another --out to redo them", file=sys.stderr)
     prog = _Progress(len(todo), quiet)
+    finished: list[RunSpec] = []
     not_done: list[RunSpec] = []
+    jobs = max(1, min(jobs, len(todo)))
+
+    def done_ok(sp: RunSpec, wall: float | None) -> None:
+        finished.append(sp)
+        prog.update(sp.label(), True, 0, wall)
+        _warn_run(dirs[sp], sp.label())
+
     try:
-        if jobs <= 1 or len(todo) <= 1:
+        if jobs <= 1:
             for sp in todo:
                 try:
-                    rows.append(run_one(sp, str(out), plugins))
-                    prog.update(sp.label(), True, 0, rows[-1].get("wall_s"))
+                    r = run_one(sp, str(out), plugins)
+                    done_ok(sp, r.get("wall_s"))
                 except KeyboardInterrupt:
                     raise
                 except Exception as exc:  # a failed run is reported; the others go on
                     failures.append((sp, _one_line(exc)))
                     prog.update(sp.label(), False, 0)
         else:
-            with ProcessPoolExecutor(max_workers=jobs) as pool:
+            from experiments.campaign import _worker_init
+
+            with ProcessPoolExecutor(max_workers=jobs, initializer=_worker_init,
+                                     initargs=(os.getpid(),)) as pool:
                 pending: dict[Future, RunSpec] = {pool.submit(run_one, sp, str(out), plugins): sp
                                                   for sp in todo}
                 try:
@@ -178,9 +346,8 @@ def run_campaign(specs: list[RunSpec], out: Path, jobs: int, plugins: tuple[str,
                         for f in done:
                             sp = pending.pop(f)
                             try:
-                                rows.append(f.result())
-                                prog.update(sp.label(), True, min(len(pending), jobs),
-                                            rows[-1].get("wall_s"))
+                                r = f.result()
+                                done_ok(sp, r.get("wall_s"))
                             except Exception as exc:
                                 failures.append((sp, _one_line(exc)))
                                 prog.update(sp.label(), False, min(len(pending), jobs))
@@ -192,13 +359,21 @@ def run_campaign(specs: list[RunSpec], out: Path, jobs: int, plugins: tuple[str,
                     raise
     except KeyboardInterrupt:
         prog.close()
-        done_specs = {(r["maneuver"], r["controller"], r["solver"], r["powertrain"]) for r in rows}
-        not_done = not_done or [sp for sp in todo if (names[sp.maneuver], sp.controller,
-                                                      sp.solver or "", sp.powertrain)
-                                not in done_specs]
-        raise CampaignInterrupted(rows, failures, not_done) from None
+        failed = {sp for sp, _ in failures}
+        not_done = not_done or [sp for sp in todo if sp not in finished and sp not in failed]
+        raise CampaignInterrupted(_rows_on_disk(specs, dirs, inputs), failures,
+                                  not_done) from None
     prog.close()
-    return rows, failures, not_done
+    return _rows_on_disk(specs, dirs, inputs), failures, not_done
+
+
+def _rows_on_disk(specs: list[RunSpec], dirs: dict[RunSpec, Path],
+                  inputs: dict[RunSpec, dict[str, Any]]) -> list[dict[str, Any]]:
+    rows = []
+    for sp in dict.fromkeys(specs):
+        if stored_state(dirs[sp], inputs[sp])[0]:
+            rows.append(_row_from_disk(dirs[sp], sp, _maneuver_name(sp)))
+    return rows
 
 
 class CampaignInterrupted(Exception):
@@ -228,19 +403,30 @@ def _resolve_maneuvers(names: list[str] | None) -> list[str]:
     return names
 
 
-def _finish(rows: list[dict[str, Any]], out: Path, as_json: bool, failures, not_done) -> None:
+def _finish(rows: list[dict[str, Any]], out: Path, as_json: bool, failures, not_done) -> int:
+    """Write summary.csv and report.md from the stored rows, print; returns the number of
+    runs flagged because their allocator failed on more than a small share of calls."""
     from experiments import report
+    from experiments.alloc_guard import FAILED_SHARE_FLAG
 
     rows = sorted(rows, key=lambda r: (r["maneuver"], r["controller"], r["solver"], r["powertrain"]))
     if rows:
         report.write_summary(out, rows)
-        report.write_report(out, rows)
+        hashes = sorted(str(r.get("run_hash", "")) for r in rows)
+        import hashlib
+
+        h = hashlib.sha256(",".join(hashes).encode()).hexdigest()[:16]
+        prov = outputs.provenance(h)
+        line = outputs.provenance_line(prov).replace("run hash", "hash of the run hashes")
+        report.write_report(out, rows, provenance=line)
+    flagged = [r for r in rows if r.get("alloc_suspect")]
     if as_json:
         import json
 
         print(json.dumps({"out": str(out), "runs": rows,
                           "failed": [{"run": sp.label(), "error": e} for sp, e in failures],
-                          "not_done": [sp.label() for sp in not_done]},
+                          "not_done": [sp.label() for sp in not_done],
+                          "flagged": [_row_label(r) for r in flagged]},
                          default=outputs.to_jsonable, indent=1))
     else:
         if rows:
@@ -248,21 +434,52 @@ def _finish(rows: list[dict[str, Any]], out: Path, as_json: bool, failures, not_
         print(f"\nresults: {out}  (summary.csv, report.md)")
     for sp, err in failures:
         print(f"alloc-bench: run failed: {sp.label()}: {err}", file=sys.stderr)
+    if flagged:
+        print(f"alloc-bench: {len(flagged)} run(s) flagged (alloc_suspect in summary.csv): the "
+              f"allocator failed on more than {FAILED_SHARE_FLAG:.0%} of its calls: "
+              + ", ".join(_row_label(r) for r in flagged), file=sys.stderr)
     if not_done:
         print("alloc-bench: not done: " + ", ".join(sp.label() for sp in not_done), file=sys.stderr)
+    return len(flagged)
+
+
+def _row_label(r: dict[str, Any]) -> str:
+    s = f"{r['maneuver']}/{r['controller']}"
+    return s + (f"-{r['solver']}" if r.get("solver") else "") + f"@{r['powertrain']}"
+
+
+def _out_dir(arg: str | None) -> Path:
+    out = Path(arg) if arg else outputs.default_out_dir()
+    try:
+        return outputs.check_out_dir(out)
+    except outputs.OutputError as exc:
+        raise _usage(str(exc)) from None
+
+
+def _deadline(args: argparse.Namespace) -> float:
+    from experiments.alloc_guard import DEFAULT_DEADLINE_S
+
+    ms = getattr(args, "alloc_deadline_ms", None)
+    if ms is None:
+        return DEFAULT_DEADLINE_S
+    if not (ms > 0 and ms < 1e7):
+        raise _usage(f"--alloc-deadline-ms: must be > 0 (and finite), got {ms!r}")
+    return ms / 1e3
 
 
 def cmd_campaign(args: argparse.Namespace) -> int:
+    import dataclasses
+
     solvers: list[str] = args.solvers or ["fixed_point", "osqp"]
     maneuvers = _resolve_maneuvers(args.maneuver)
     specs = default_specs(maneuvers, solvers, args.controller, args.powertrain,
                           getattr(args, "mu_source", "true"))
     if not specs:
         raise _usage("nothing to run: the --controller/--powertrain filters exclude every run")
-    out = Path(args.out) if args.out else outputs.default_out_dir()
-    jobs = args.jobs if args.jobs else (os.cpu_count() or 1)
-    if jobs < 1:
-        raise _usage("--jobs must be >= 1")
+    dl = _deadline(args)
+    specs = [dataclasses.replace(sp, alloc_deadline_s=dl) for sp in specs]
+    out = _out_dir(args.out)
+    jobs = check_jobs(args.jobs) or (os.cpu_count() or 1)
     plugins = tuple(args.plugin or ())
     t0 = time.perf_counter()
     try:
@@ -270,10 +487,10 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     except CampaignInterrupted as ci:
         _finish(ci.rows, out, args.json, ci.failures, ci.not_done)
         return 130
-    _finish(rows, out, args.json, failures, not_done)
+    flagged = _finish(rows, out, args.json, failures, not_done)
     if not args.json:
         print(f"{len(rows)} runs in {time.perf_counter() - t0:.1f} s wall", file=sys.stderr)
-    return 1 if failures else 0
+    return 1 if failures or flagged else 0
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -287,14 +504,14 @@ def cmd_run(args: argparse.Namespace) -> int:
             raise _usage(str(exc)) from None
     sp = RunSpec(maneuvers[0], args.controller,
                  args.solver if args.controller == "proposed" else None, args.powertrain,
-                 mu_source=args.mu_source)
-    out = Path(args.out) if args.out else outputs.default_out_dir()
+                 mu_source=args.mu_source, alloc_deadline_s=_deadline(args))
+    out = _out_dir(args.out)
     try:
         rows, failures, _ = run_campaign([sp], out, 1, tuple(args.plugin or ()), quiet=True)
     except CampaignInterrupted:
         return 130
-    _finish(rows, out, args.json, failures, [])
-    return 1 if failures else 0
+    flagged = _finish(rows, out, args.json, failures, [])
+    return 1 if failures or flagged else 0
 
 
 def cmd_figures(args: argparse.Namespace) -> int:
@@ -303,6 +520,13 @@ def cmd_figures(args: argparse.Namespace) -> int:
     src = Path(args.from_dir) if args.from_dir else _latest_results()
     if src is None:
         src = outputs.default_out_dir()
+    if args.from_dir and src.exists() and not src.is_dir():
+        raise _usage(f"figures --from {src}: is a file, not a results directory")
+    dest = Path(getattr(args, "out", None) or "paper_figs")
+    try:
+        outputs.check_out_dir(dest, "figures --out")
+    except outputs.OutputError as exc:
+        raise _usage(str(exc)) from None
     missing = missing_runs(src) if src.exists() else None
     if missing is None or missing:
         # run what the figures need (the default campaign narrowed to the missing runs)
@@ -314,10 +538,20 @@ def cmd_figures(args: argparse.Namespace) -> int:
         else:
             for man, ctrl, solver, pt in missing:
                 specs.append(RunSpec(man, ctrl, solver or None, pt or "hybrid"))
-        rows, failures, _ = run_campaign(specs, src, os.cpu_count() or 1, tuple(args.plugin or ()))
+        try:
+            outputs.check_out_dir(src, "figures --from")
+        except outputs.OutputError as exc:
+            raise _usage(f"{exc} (the figures need {len(specs)} run(s) it does not hold)") from None
+        print(f"alloc-bench figures: {src} lacks {len(specs)} run(s) the figures need; running "
+              f"them into {src}: " + ", ".join(sp.label() for sp in specs[:8])
+              + (" ..." if len(specs) > 8 else ""), file=sys.stderr)
+        try:
+            rows, failures, _ = run_campaign(specs, src, os.cpu_count() or 1,
+                                             tuple(args.plugin or ()))
+        except CampaignInterrupted:
+            return 130
         for sp, err in failures:
             print(f"alloc-bench: run failed: {sp.label()}: {err}", file=sys.stderr)
-    dest = Path(getattr(args, "out", None) or "paper_figs")
     files = make_figures(src, dest)
     print(f"{len(files)} figure files in {dest}/ from {src}")
     return 0

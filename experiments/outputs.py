@@ -25,7 +25,7 @@ import json
 import math
 import os
 import tempfile
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from datetime import datetime
 from pathlib import Path
 from typing import Any
@@ -170,7 +170,8 @@ def read_json(path: str | Path) -> Any:
 # Parquet
 
 
-def _arrow_table(columns: Mapping[str, Any], metadata: Mapping[str, str] | None):
+def _arrow_table(columns: Mapping[str, Any], metadata: Mapping[str, str] | None,
+                 field_meta: Callable[[str], Mapping[bytes, bytes]] | None = None):
     import pyarrow as pa
 
     if not columns:
@@ -194,20 +195,24 @@ def _arrow_table(columns: Mapping[str, Any], metadata: Mapping[str, str] | None)
         else:
             arrays[name] = pa.array(a)
     table = pa.table(arrays)
+    if field_meta is not None:
+        table = table.cast(pa.schema([f.with_metadata(field_meta(f.name)) for f in table.schema]))
     if metadata:
         table = table.replace_schema_metadata({str(k): str(v) for k, v in metadata.items()})
     return table
 
 
 def write_parquet(path: str | Path, columns: Mapping[str, Any],
-                  metadata: Mapping[str, str] | None = None) -> Path:
+                  metadata: Mapping[str, str] | None = None,
+                  field_meta: Callable[[str], Mapping[bytes, bytes]] | None = None) -> Path:
     """Write equal-length 1-D columns (numbers, bools, strings) to Parquet atomically.
 
-    Column order is kept; ``metadata`` goes into the schema's key-value metadata.
+    Column order is kept; ``metadata`` goes into the schema's key-value metadata;
+    ``field_meta(name)`` (e.g. :func:`experiments.columns.field_metadata`) into each field's.
     """
     import pyarrow.parquet as pq
 
-    table = _arrow_table(columns, metadata)
+    table = _arrow_table(columns, metadata, field_meta)
     with atomic_path(path) as tmp:
         pq.write_table(table, tmp, compression="zstd")
     return Path(path)
@@ -335,14 +340,15 @@ def is_complete(run_dir: str | Path) -> bool:
 
 
 def write_run(run_dir: str | Path, timeseries: Mapping[str, Any], kpis: Mapping[str, Any],
-              metadata: Mapping[str, str] | None = None) -> Path:
+              metadata: Mapping[str, str] | None = None,
+              field_meta: Callable[[str], Mapping[bytes, bytes]] | None = None) -> Path:
     """Write one run: remove a stale ``kpis.json``, write ``timeseries.parquet``, then
     ``kpis.json`` LAST, each atomically. Returns the run directory."""
     d = Path(run_dir)
     d.mkdir(parents=True, exist_ok=True)
     with contextlib.suppress(FileNotFoundError):
         (d / KPIS_NAME).unlink()
-    write_parquet(d / TIMESERIES_NAME, timeseries, metadata)
+    write_parquet(d / TIMESERIES_NAME, timeseries, metadata, field_meta)
     write_json(d / KPIS_NAME, kpis)
     return d
 
@@ -351,3 +357,130 @@ def default_out_dir(base: str | Path = "results", now: datetime | None = None) -
     """``<base>/<YYYYmmdd-HHMMSS>/`` for the local time ``now`` (default: now); not created."""
     stamp = (now or datetime.now()).strftime(TIMESTAMP_FORMAT)
     return Path(base) / stamp
+
+
+# ---------------------------------------------------------------------------------------
+# where results go: refused before anything runs
+
+
+def check_out_dir(out: str | Path, what: str = "--out") -> Path:
+    """Refuse, in one line (:class:`OutputError`), a results directory that cannot be used:
+    a file, a path under a file, a directory where no file can be created (read-only,
+    ``/proc``, no permission). Nothing is created: the probe file goes in the nearest
+    existing directory and is removed at once."""
+    p = Path(out)
+    if str(out) == "" or "\0" in str(out):
+        raise OutputError(f"{what} {str(out)!r}: not a directory name")
+    if p.exists() and not p.is_dir():
+        raise OutputError(f"{what} {p}: is a file, not a directory")
+    probe_dir = p
+    while not probe_dir.exists():
+        if probe_dir.is_symlink():
+            raise OutputError(f"{what} {p}: {probe_dir} is a dangling symbolic link")
+        parent = probe_dir.parent
+        if parent == probe_dir:
+            break
+        probe_dir = parent
+    if not probe_dir.is_dir():
+        raise OutputError(f"{what} {p}: {probe_dir} is a file, not a directory")
+    try:
+        fd, name = tempfile.mkstemp(prefix=".alloc-bench-probe.", dir=probe_dir)
+    except OSError as exc:
+        raise OutputError(f"{what} {p}: cannot write in {probe_dir} "
+                          f"({exc.strerror or type(exc).__name__})") from None
+    os.close(fd)
+    with contextlib.suppress(OSError):
+        os.unlink(name)
+    return p
+
+
+# ---------------------------------------------------------------------------------------
+# provenance
+
+
+def _git_commit() -> str:
+    import subprocess
+
+    here = Path(__file__).resolve().parent.parent
+    try:
+        r = subprocess.run(["git", "-C", str(here), "rev-parse", "HEAD"], capture_output=True,
+                           text=True, timeout=5, check=False)
+    except (OSError, subprocess.SubprocessError):
+        return ""
+    commit = r.stdout.strip() if r.returncode == 0 else ""
+    if commit:
+        d = subprocess.run(["git", "-C", str(here), "status", "--porcelain", "--untracked-files=no"],
+                           capture_output=True, text=True, timeout=5, check=False)
+        if d.returncode == 0 and d.stdout.strip():
+            commit += "+dirty"
+    return commit
+
+
+def _cpu_model() -> str:
+    import platform
+
+    with contextlib.suppress(OSError):
+        for line in Path("/proc/cpuinfo").read_text(errors="replace").splitlines():
+            if line.lower().startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    return platform.processor() or platform.machine()
+
+
+_PROVENANCE_LIBS = ("numpy", "numba", "pyarrow", "osqp", "clarabel", "proxsuite", "daqp",
+                    "quadprog", "piqp", "qpsolvers", "cvxpy")
+_static_provenance: dict[str, Any] | None = None
+
+
+def package_version() -> str:
+    from importlib import metadata
+
+    try:
+        return metadata.version("alloc-bench")
+    except metadata.PackageNotFoundError:
+        return "unknown"
+
+
+def provenance(run_hash: str | None = None) -> dict[str, Any]:
+    """Where a result comes from: package version and git commit, Python and library
+    versions (solvers, numba, numpy, pyarrow), CPU model and cores, date (UTC), run hash."""
+    global _static_provenance
+    import platform
+    from importlib import metadata
+
+    if _static_provenance is None:
+        libs = {}
+        for lib in _PROVENANCE_LIBS:
+            try:
+                libs[lib] = metadata.version(lib)
+            except metadata.PackageNotFoundError:
+                libs[lib] = ""
+        _static_provenance = {
+            "package": "alloc-bench", "version": package_version(), "commit": _git_commit(),
+            "python": platform.python_version(), "libraries": libs,
+            "cpu": _cpu_model(), "cores": os.cpu_count() or 0,
+            "platform": platform.platform(),
+        }
+    out = dict(_static_provenance)
+    out["libraries"] = dict(out["libraries"])
+    out["date"] = datetime.now().astimezone().isoformat(timespec="seconds")
+    if run_hash is not None:
+        out["run_hash"] = run_hash
+    return out
+
+
+def provenance_line(prov: Mapping[str, Any]) -> str:
+    """One line of Markdown for the head of a report."""
+    libs = prov.get("libraries", {})
+    solv = ", ".join(f"{k} {v}" for k, v in libs.items() if v)
+    commit = prov.get("commit") or "unknown"
+    h = f", run hash {prov['run_hash']}" if prov.get("run_hash") else ""
+    return (f"Provenance: alloc-bench {prov.get('version')} (commit {commit}), Python "
+            f"{prov.get('python')}, {solv}; CPU {prov.get('cpu')} ({prov.get('cores')} cores); "
+            f"{prov.get('date')}{h}.")
+
+
+def file_digest(path: str | Path) -> str:
+    """sha256 of a file's bytes (hex)."""
+    import hashlib
+
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()

@@ -556,10 +556,12 @@ def findings(rows: Sequence[Mapping[str, Any]]) -> list[str]:
 
 # --------------------------------------------------------------------------- outputs
 
-def write_report(out_dir: str | Path, rows: Sequence[Mapping[str, Any]]) -> Path:
-    """Write ``<out_dir>/report.md`` atomically; returns its path."""
+def write_report(out_dir: str | Path, rows: Sequence[Mapping[str, Any]],
+                 provenance: str | None = None) -> Path:
+    """Write ``<out_dir>/report.md`` atomically; returns its path. ``provenance`` (one line,
+    ``experiments.outputs.provenance_line``) goes under the title."""
     rs = _rows(rows)
-    lines = ["# alloc-bench report", "",
+    lines = ["# alloc-bench report", ""] + ([provenance, ""] if provenance else []) + [
              f"{len(rs)} run(s). Errors are desired - actual over the KPI window (max of the "
              "magnitude, rms over the window); energy over the window (Eq 8/9, 61/62), "
              "tractive = battery (hybrid) or fuel (conventional). Seed rows are the "

@@ -75,7 +75,12 @@ def test_campaign_parallel_json(tmp_path, short, capsys):
     assert len(csv) == 4
 
 
-def test_failed_run_exit_1_others_finish(tmp_path, short, capsys):
+def test_failing_allocator_is_counted_flagged_and_exit_1(tmp_path, short, capsys):
+    """A plugin that raises on every call: the loop falls back on every call, the run is
+    stored with the count and the first reasons, one warning line names the allocator and the
+    exception, the summary flags the run, and the exit code is 1 (was: exit 0, reason lost)."""
+    import csv
+
     plug = tmp_path / "raising.py"
     plug.write_text(RAISING_PLUGIN)
     out = tmp_path / "fail"
@@ -83,9 +88,19 @@ def test_failed_run_exit_1_others_finish(tmp_path, short, capsys):
                "proposed", "--jobs", "1", "--out", str(out), "--plugin", str(plug)])
     assert rc == 1
     err = capsys.readouterr().err
-    assert "run failed" in err and "raises_always" in err
-    assert outputs.is_complete(out / "short_step" / "proposed-active_set")
-    assert not (out / "short_step" / "proposed-raises_always" / "kpis.json").exists()
+    warn = [ln for ln in err.splitlines() if "warning" in ln]
+    assert len(warn) == 1 and "'raises_always'" in warn[0]
+    assert "AllocationError: raises_always: rejected" in warn[0]
+    assert "flagged" in err
+    k = json.loads((out / "short_step" / "proposed-raises_always" / "kpis.json").read_text())
+    g = k["alloc_guard"]
+    assert g["calls"] > 1000 and g["failed"] == g["calls"]
+    assert k["alloc_fallbacks"] >= g["calls"] - 1 and k["alloc_suspect"] is True
+    assert g["reasons"][0]["step"] == -1 and len(g["reasons"]) == 5
+    rows = {r["solver"]: r for r in csv.DictReader((out / "summary.csv").open())}
+    assert rows["raises_always"]["alloc_suspect"] == "true"
+    assert rows["active_set"]["alloc_suspect"] == "false"
+    assert rows["active_set"]["alloc_failed"] == "0"
 
 
 def test_example_plugin_through_cli(tmp_path, short):
