@@ -202,8 +202,34 @@ def test_realtime_paces_to_the_wall_clock(tmp_path):
     row = run_pair(str(f), "proposed", "active_set", realtime=True)
     wall = time.perf_counter() - t0
     assert wall >= 0.4  # the MIL run alone takes at least its simulated time
-    assert "mil_late_steps" in row and 0 <= row["mil_late_steps"] <= 400
-    assert row["mil_overruns"] >= 0 and row["mil_ctrl_us_median"] > 0
+    assert row["mil_ctrl_us_median"] > 0
+
+
+def test_realtime_counts_late_steps_and_overruns(tmp_path):
+    """A controller slower than its 1 ms slot: every paced step is late and an overrun (the
+    old test only asserted counts >= 0)."""
+    import time
+
+    import numpy as np
+
+    from allocators import AllocationResult, Allocator, Status, available, register
+    from experiments.mil import run_pair
+
+    if "sleepy_test" not in available():
+        @register("sleepy_test")
+        class Sleepy(Allocator):
+            description = "test: 2 ms per call"
+
+            def _solve(self, p):
+                time.sleep(2e-3)
+                return AllocationResult(u=np.zeros(p.n), status=Status.OPTIMAL)
+
+    f = tmp_path / "tiny.toml"
+    f.write_text(SHORT.replace("duration_s = 2.0", "duration_s = 0.05").replace("short_step", "tiny"))
+    row = run_pair(str(f), "proposed", "sleepy_test", realtime=True)
+    assert row["mil_late_steps"] == 50 and row["mil_overruns"] == 50
+    fast = run_pair(str(f), "none", "active_set", realtime=True)
+    assert fast["mil_overruns"] < 50
 
 
 def test_figures_command_from_stored_results(tmp_path, short, capsys, monkeypatch):

@@ -93,8 +93,25 @@ def test_bad_specs():
         simulate(RunSpec("lane_change_dry", "none", powertrain="steam"))
     with pytest.raises(ValueError, match="noise"):
         simulate(RunSpec("lane_change_dry", "none", variation=Variation(noise=(("nope", 1, 0),))))
-    assert issubclass(SimulationError, RuntimeError)
-    assert math.isfinite(1.0)
+    with pytest.raises(ValueError, match="std of 'r' must be >= 0"):
+        simulate(RunSpec("lane_change_dry", "none", variation=Variation(noise=(("r", -1, 0),))))
+
+
+def test_non_finite_state_raises_simulation_error(monkeypatch):
+    """A plant state that turns NaN stops the run with SimulationError naming the time and
+    the states (replaces an assertion that SimulationError subclasses RuntimeError)."""
+    from plant.vehicle import MI, Vehicle
+
+    real = Vehicle.step_array
+
+    def poisoned(self, cmd):
+        y = real(self, cmd)
+        y[MI["vx"]] = math.nan
+        return y
+
+    monkeypatch.setattr(Vehicle, "step_array", poisoned)
+    with pytest.raises(SimulationError, match=r"non-finite state at t = 0.001 s \(vx\)"):
+        simulate(RunSpec("lane_change_dry", "none"))
 
 
 def test_tire_scatter_reaches_the_plant_only():
@@ -117,3 +134,126 @@ def test_estimated_friction_runs_and_kpis_keep_the_true_limit():
     assert np.max(e["beta_max_ctrl"]) > np.max(e["beta_max"])  # it believed the road was grippier
     with pytest.raises(ValueError, match="mu_source"):
         simulate(RunSpec("lane_change_snow", "proposed", "active_set", mu_source="guess"))
+
+
+# --- the loop never trusts an allocator (experiments/alloc_guard.py) -----------------------
+
+TINY = """
+name = "tiny_step"
+surface = "wet"
+speed_kph = 60.0
+duration_s = 0.6
+[steering]
+kind = "step"
+amplitude_deg = 60.0
+t_start = 0.1
+rise_s = 0.1
+"""
+
+
+def _hostile(name, solve):
+    from allocators import Allocator, available, register
+
+    if name not in available():
+        cls = type(name, (Allocator,), {"description": "test", "_solve": solve,
+                                         "finite_by_construction": True})
+        register(name)(cls)
+    return name
+
+
+def _oob(self, p):
+    from allocators import AllocationResult, Status
+
+    return AllocationResult(u=p.ub + 1.02, status=Status.OPTIMAL)  # "optimal", out of bounds
+
+
+def _nan(self, p):
+    from allocators import AllocationResult, Status
+
+    return AllocationResult(u=np.full(p.n, np.nan), status=Status.MAX_ITER)
+
+
+def _exit(self, p):
+    import sys
+
+    sys.exit(3)
+
+
+def _shape(self, p):
+    from allocators import AllocationResult, Status
+
+    return AllocationResult(u=np.zeros(p.n + 1), status=Status.OPTIMAL)
+
+
+@pytest.fixture
+def tiny(tmp_path):
+    f = tmp_path / "tiny_step.toml"
+    f.write_text(TINY)
+    return str(f)
+
+
+def test_out_of_bounds_optimal_is_clipped_counted_and_logged(tiny):
+    res = simulate(RunSpec(tiny, "proposed", _hostile("t_oob", _oob), exact_gap=False))
+    ts, g = res.timeseries, res.meta["alloc_guard"]
+    assert g["clipped"] == g["calls"] and g["failed"] == 0
+    bound = np.stack([ts[f"slip_bound_{w}"] for w in ("fl", "fr", "rl", "rr")])
+    used = np.stack([ts[f"s_des_{w}"] for w in ("fl", "fr", "rl", "rr")])
+    assert np.all(np.abs(used) <= bound + 1e-12)  # the slip controller never saw 1.02 over
+    assert np.nanmin(ts["alloc_viol"]) == pytest.approx(1.02)  # what the allocator returned
+    assert "clipped" in res.meta["alloc_warning"]
+
+
+@pytest.mark.parametrize("solve, words", [
+    (_nan, "non-finite u (status 'max_iter')"),
+    (_exit, "SystemExit(3) raised by the allocator"),
+    (_shape, "u has shape (5,), expected (4,)"),
+])
+def test_failing_allocator_falls_back_every_call(tiny, solve, words):
+    name = _hostile(f"t_{solve.__name__.strip('_')}", solve)
+    res = simulate(RunSpec(tiny, "proposed", name, exact_gap=False))
+    ts, g = res.timeseries, res.meta["alloc_guard"]
+    assert g["failed"] == g["calls"] == 601 and words in g["reasons"][0]["reason"]
+    assert ts["alloc_fallback"][1:].all() and set(ts["alloc_status"]) == {"failed"}
+    assert np.isfinite(ts["s_des_fl"]).all()
+    assert words in res.meta["alloc_warning"] and f"'{name}'" in res.meta["alloc_warning"]
+
+
+def test_hopelessly_slow_allocator_stops_the_run(tiny):
+    import time
+
+    def slow(self, p):
+        from allocators import AllocationResult, Status
+
+        time.sleep(3e-3)
+        return AllocationResult(u=np.zeros(p.n), status=Status.OPTIMAL)
+
+    name = _hostile("t_slow", slow)
+    with pytest.raises(SimulationError, match=r"'t_slow' is too slow: 20 of 20 calls over the "
+                                              r"1 ms deadline"):
+        simulate(RunSpec(tiny, "proposed", name, exact_gap=False, alloc_deadline_s=1e-3))
+
+
+def test_path_maneuver_runs(tmp_path):
+    """kind = "path" used to crash (ratio= passed to PathDriver); look_ahead_m and delay_s
+    now reach the driver."""
+    f = tmp_path / "path.toml"
+    xs = [0.0, 20.0, 40.0, 60.0, 80.0]
+    f.write_text(f"""
+name = "path_test"
+surface = "dry"
+speed_kph = 50.0
+duration_s = 1.5
+[steering]
+kind = "path"
+x = {xs}
+y = [0.0, 0.0, 1.0, 2.0, 2.0]
+look_ahead_m = 8.0
+delay_s = 0.05
+""")
+    res = simulate(RunSpec(str(f), "none"))
+    ts = res.timeseries
+    assert np.isfinite(ts["delta_sw"]).all() and ts["delta_sw"].max() > 0  # steers left
+    g = tmp_path / "path2.toml"
+    g.write_text(f.read_text().replace("look_ahead_m = 8.0", "look_ahead_m = 20.0"))
+    assert not np.array_equal(simulate(RunSpec(str(g), "none")).timeseries["delta_sw"],
+                              ts["delta_sw"])
