@@ -148,6 +148,8 @@ class AllocatorGuard:
 
     @property
     def label(self) -> str:
+        if "label_" in self.__dict__:
+            return self.__dict__["label_"]
         return str(getattr(self.inner, "name", "") or type(self.inner).__name__)
 
     # -- bookkeeping ---------------------------------------------------------------------
@@ -253,3 +255,23 @@ class AllocatorGuard:
                          "clipped")
             res.u = np.clip(u, p.lb, p.ub)
         return res
+
+
+def stats_from_log(name: str, status: np.ndarray, alloc_ns: np.ndarray, deadline_s: float,
+                   warmup_calls: int = 1) -> tuple[dict[str, Any], str | None]:
+    """The guard's counts for a run of the compiled loop (``experiments/fastloop.py``), whose
+    in-house kernels return finite, clipped results by construction: failures are the
+    ``failed``/``infeasible`` statuses of the log (their reasons are not recorded there), misses
+    the logged solve times over the deadline. Returns ``(stats, warning)``."""
+    g = AllocatorGuard(None, deadline_s=deadline_s)
+    g.__dict__["label_"] = name
+    st = np.asarray(status).astype(str)
+    called = st != ""
+    g.calls = int(np.count_nonzero(called)) + warmup_calls
+    for k in np.flatnonzero((st == "failed") | (st == "infeasible")):
+        g.step = int(k)
+        g.failed += 1
+        g._reason(f"status {st[k]!r} (compiled loop: the allocator's reason is not recorded)")
+    ns = np.asarray(alloc_ns, dtype=np.float64)[called]
+    g.deadline_misses = int(np.count_nonzero(ns > deadline_s * 1e9))
+    return g.stats(), g.warning()

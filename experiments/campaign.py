@@ -66,7 +66,15 @@ __all__ = [
 ]
 
 NOISE_STREAM = 0x6E6F6973  # "nois": the noise-seed stream of SeedSequence([seed, NOISE_STREAM, i])
-FAULT_ENV = "ALLOC_BENCH_CAMPAIGN_FAULTS"  # test hook, read in the parent (see _faults_from_env)
+# chosen: a million runs is days of machine time here; larger plans are a typo (1e12 grew the
+# parent by 150 MB/s while planning)
+MAX_RUNS = 1_000_000
+# Sensor-noise sanity (TOML units, per signal prefix): a standard deviation or |bias| beyond
+# these is larger than the signal itself in any maneuver of the seed (yaw rate within about
+# 60 deg/s, accelerations within 1.5 g, speeds within 250 kph, handwheel within 720 deg),
+# so the "sensor" would measure noise only. chosen, per signal:
+NOISE_MAX = {"r": 50.0, "p": 50.0, "ax": 15.0, "ay": 15.0, "vx": 50.0, "vy": 50.0,
+             "beta": 20.0, "delta_sw": 180.0, "omega": 500.0}
 KPI_DIR = "kpis"
 RUNS_DIR = "runs"
 
@@ -313,6 +321,10 @@ class Campaign:
 
         if runs < 1:
             raise CampaignError(f"--runs: must be >= 1, got {runs}")
+        per = len(self.maneuvers) * len(self.configs)
+        if runs * per > MAX_RUNS:
+            raise CampaignError(f"--runs: {runs} samples x {per} maneuver-configs is more than "
+                                f"{MAX_RUNS} runs")
         return dataclasses.replace(self, samples=runs)
 
 
@@ -345,8 +357,10 @@ def parse_campaign(data: Mapping[str, Any], base_dir: str | Path = ".",
     if extra:
         raise CampaignError(f"{extra[0]}: unknown field (fields: {', '.join(sorted(_TOP))})")
     name = data.get("name", Path(source).stem)
-    if not isinstance(name, str) or not name or any(c in name for c in "/\\\0"):
-        raise CampaignError(f"name: must be a plain non-empty string, got {name!r}")
+    if (not isinstance(name, str) or not name or any(c in name for c in "/\\\0")
+            or set(name) == {"."} or name != name.strip() or not name.isprintable()):
+        raise CampaignError(f"name: must be a plain directory name (no /, no leading or "
+                            f"trailing space, not . or ..), got {name!r}")
     if "seed" not in data:
         raise CampaignError("seed: missing (campaigns need an explicit seed)")
     seed = _int(data["seed"], "seed")
@@ -402,6 +416,9 @@ def parse_campaign(data: Mapping[str, Any], base_dir: str | Path = ".",
             raise CampaignError(f"total_runs: {total} is fewer than one sample of every maneuver "
                                 f"and config ({per_run})")
         samples = total // per_run
+    if samples * per_run > MAX_RUNS:
+        raise CampaignError(f"runs: {samples} samples x {per_run} maneuver-configs = "
+                            f"{samples * per_run} runs, more than the maximum {MAX_RUNS}")
 
     dists: dict[str, Dist] = {}
     sections = {sec for sec, _, _, _ in PARAMS}
@@ -438,8 +455,12 @@ def parse_campaign(data: Mapping[str, Any], base_dir: str | Path = ".",
         if unit != want:
             raise CampaignError(f"noise.{key}: {prefix} noise is given in {want} "
                                 f"(write {prefix}_{what}_{want})")
-        lo = 0.0 if what == "std" else None
-        d = parse_dist(raw, f"noise.{key}", lo=lo)
+        mx = NOISE_MAX["omega" if prefix.startswith("omega") else prefix]
+        if what == "std":
+            d = parse_dist(raw, f"noise.{key}", lo=0.0, hi=mx)
+        else:
+            d = parse_dist(raw, f"noise.{key}")
+            _check_bias(d, mx, f"noise.{key}")
         noise.append((prefix, what, d))
     noise.sort(key=lambda t: (t[0], t[1]))
 
@@ -462,6 +483,17 @@ def parse_campaign(data: Mapping[str, Any], base_dir: str | Path = ".",
                     exact_gap=flags["exact_gap"], timeseries=flags["timeseries"],
                     fast=flags["fast"], batch=batch,
                     criteria=crit, description=desc, source=source)
+
+
+def _check_bias(d: Dist, mx: float, where: str) -> None:
+    """A bias distribution whose typical values exceed the signal's sane range is refused."""
+    vals = [d.value] if d.kind == "fixed" else list(d.values or ()) if d.kind == "choice" else []
+    vals += [d.lo, d.hi] if d.kind == "uniform" else []
+    vals += [abs(d.mean) + d.std] if d.kind == "normal" else []
+    for v in vals:
+        if isinstance(v, float) and abs(v) > mx:
+            raise CampaignError(f"{where}: {v:g} is beyond the sane range +-{mx:g} of this "
+                                "signal (the sensor would measure noise only)")
 
 
 def _split_noise_key(key: str) -> tuple[str, str, str]:
@@ -684,9 +716,20 @@ def run_case(case: Mapping[str, Any]) -> dict[str, Any]:
         res = simulate_fast(spec) if fast else simulate(spec)
         row["fast_path"] = fast
         kpis = compute_kpis(res.timeseries, res.meta)
+        g = res.meta.get("alloc_guard") or {}
+        if g:  # the loop's checks of every allocator call (experiments/alloc_guard.py)
+            from experiments.alloc_guard import FAILED_SHARE_FLAG
+
+            kpis["alloc_failed"] = float(g["failed"])
+            kpis["alloc_clipped"] = float(g["clipped"])
+            kpis["alloc_deadline_misses"] = float(g["deadline_misses"])
+            kpis["alloc_suspect"] = bool(g["calls"] and g["failed"] > FAILED_SHARE_FLAG * g["calls"])
+            kpis["alloc_first_failure"] = g["reasons"][0]["reason"] if g["reasons"] else ""
         if case.get("timeseries_path"):
+            from experiments.columns import field_metadata
+
             outputs.write_parquet(case["timeseries_path"], res.timeseries,
-                                  {"run_id": case["run_id"]})
+                                  {"run_id": case["run_id"]}, field_meta=field_metadata)
         del res
         kpis["alloc_status_counts"] = json.dumps(kpis.get("alloc_status_counts") or {},
                                                  sort_keys=True)
@@ -718,8 +761,9 @@ def _kpi_schema_types() -> dict[str, Any]:
     types["alloc_flops_exact"] = pa.bool_()
     types["alloc_status_counts"] = pa.string()
     for k in ("run_id", "maneuver", "controller", "solver", "powertrain", "status", "error",
-              "controller_used", "p_split_side"):
+              "controller_used", "p_split_side", "alloc_first_failure"):
         types[k] = pa.string()
+    types["alloc_suspect"] = pa.bool_()
     types["sample"] = pa.int64()
     types["worker_pid"] = pa.int64()
     types["wall_s"] = pa.float64()
@@ -754,12 +798,23 @@ def _rows_table(rows: Sequence[Mapping[str, Any]]):
 
 
 class KpiStore:
-    """Append-only Parquet dataset of KPI rows under ``out/kpis/`` (see the module docstring)."""
+    """Append-only Parquet dataset of KPI rows under ``out/kpis/`` (see the module docstring).
 
-    def __init__(self, out: str | Path) -> None:
+    Every part carries ``alloc_bench_kpis = "1"`` (and the campaign fingerprint) in its
+    schema metadata. A file named like a part that is not one of ours (no ``run_id`` string
+    column, or another campaign's fingerprint) is refused with :class:`CampaignError`; a part
+    that cannot be read is reported by name in :attr:`damaged`, kept on disk untouched, and
+    its runs count as not done (they are re-run). Compaction removes only the parts it read.
+    """
+
+    def __init__(self, out: str | Path, fingerprint: str | None = None,
+                 create: bool = True) -> None:
         self.dir = Path(out) / KPI_DIR
-        self.dir.mkdir(parents=True, exist_ok=True)
+        self.fingerprint = fingerprint
+        if create:
+            self.dir.mkdir(parents=True, exist_ok=True)
         self._seq = max((self._seq_of(p) for p in self.parts()), default=-1) + 1
+        self.damaged: dict[str, str] = {}
 
     @staticmethod
     def _seq_of(p: Path) -> int:
@@ -769,7 +824,15 @@ class KpiStore:
             return -1
 
     def parts(self) -> list[Path]:
+        if not self.dir.is_dir():
+            return []
         return sorted((p for p in self.dir.glob("part-*.parquet")), key=self._seq_of)
+
+    def _metadata(self) -> dict[bytes, bytes]:
+        md = {b"alloc_bench_kpis": b"1"}
+        if self.fingerprint:
+            md[b"fingerprint"] = self.fingerprint.encode()
+        return md
 
     def append(self, rows: Sequence[Mapping[str, Any]]) -> Path | None:
         if not rows:
@@ -778,8 +841,10 @@ class KpiStore:
 
         path = self.dir / f"part-{self._seq:08d}.parquet"
         self._seq += 1
+        t = _rows_table(rows)
+        t = t.replace_schema_metadata(self._metadata())
         with outputs.atomic_path(path) as tmp:
-            pq.write_table(_rows_table(rows), tmp, compression="zstd")
+            pq.write_table(t, tmp, compression="zstd")
         return path
 
     def write_index(self) -> None:
@@ -790,24 +855,48 @@ class KpiStore:
             with contextlib.suppress(Exception):
                 parts[p.name] = pq.read_metadata(p).num_rows
         outputs.write_json(self.dir / "_index.json",
-                           {"parts": parts, "rows": sum(parts.values())})
+                           {"parts": parts, "rows": sum(parts.values()),
+                            "damaged": dict(self.damaged)})
 
-    def read(self, columns: Sequence[str] | None = None):
-        """All rows as one pyarrow Table, the latest row per run id (None when empty)."""
+    def _read_part(self, p: Path):
+        """The part's table, or None when it is damaged (recorded); foreign: CampaignError."""
         import pyarrow as pa
         import pyarrow.parquet as pq
 
-        tables = []
+        try:
+            t = pq.read_table(p)
+        except Exception as exc:  # torn, truncated, not Parquet at all
+            msg = str(exc).splitlines()[0] if str(exc) else ""
+            self.damaged[p.name] = f"{type(exc).__name__}: {msg}"[:200]
+            return None
+        md = t.schema.metadata or {}
+        rel = f"{KPI_DIR}/{p.name}"
+        if "run_id" not in t.column_names or not pa.types.is_string(t.schema.field("run_id").type):
+            raise CampaignError(f"{rel}: not a KPI part of alloc-bench (no run_id text column); "
+                                "move it out of the results directory")
+        fp = md.get(b"fingerprint")
+        if self.fingerprint and fp is not None and fp.decode() != self.fingerprint:
+            raise CampaignError(f"{rel}: belongs to another campaign (fingerprint "
+                                f"{fp.decode()}); move it out of the results directory")
+        if t.column("run_id").null_count:
+            raise CampaignError(f"{rel}: has rows without a run_id; not written by alloc-bench")
+        return t
+
+    def read(self, columns: Sequence[str] | None = None, with_parts: bool = False):
+        """All rows as one pyarrow Table, the latest row per run id (None when empty)."""
+        import pyarrow as pa
+
+        tables, read_parts = [], []
         for p in self.parts():
-            try:
-                t = pq.read_table(p)
-            except Exception:  # pragma: no cover - atomic writes leave no torn part
+            t = self._read_part(p)
+            if t is None:
                 continue
+            read_parts.append(p)
             if columns is not None:
                 t = t.select([c for c in columns if c in t.column_names])
-            tables.append(t)
+            tables.append(t.replace_schema_metadata(None))
         if not tables:
-            return None
+            return (None, read_parts) if with_parts else None
         t = pa.concat_tables(tables, promote_options="permissive")
         ids = t.column("run_id").to_pylist()
         last: dict[str, int] = {}
@@ -815,29 +904,40 @@ class KpiStore:
             last[rid] = k
         if len(last) != len(ids):
             t = t.take(pa.array(sorted(last.values())))
-        return t
+        return (t, read_parts) if with_parts else t
 
     def compact(self) -> None:
-        """Merge every part into one (written before the old ones are removed: a kill in
-        between leaves duplicates, which :meth:`read` resolves)."""
+        """Merge every readable part into one (written before those parts are removed: a
+        kill in between leaves duplicates, which :meth:`read` resolves). Damaged parts are
+        left where they are."""
         import pyarrow.parquet as pq
 
-        parts = self.parts()
-        if len(parts) <= 1:
+        if len(self.parts()) <= 1:
             return
-        t = self.read()
+        t, read_parts = self.read(with_parts=True)
+        if t is None or len(read_parts) <= 1:
+            return
         path = self.dir / f"part-{self._seq:08d}.parquet"
         self._seq += 1
+        t = t.replace_schema_metadata(self._metadata())
         with outputs.atomic_path(path) as tmp:
             pq.write_table(t, tmp, compression="zstd")
-        for p in parts:
+        for p in read_parts:
             with contextlib.suppress(FileNotFoundError):
                 p.unlink()
 
+    def damage_note(self) -> str:
+        if not self.damaged:
+            return ""
+        names = ", ".join(f"{KPI_DIR}/{k} ({v})" for k, v in sorted(self.damaged.items()))
+        return (f"damaged KPI part(s) kept untouched and not read: {names}; the runs they held "
+                "are not counted as done and are re-run")
 
-def done_run_ids(out: str | Path, retry_failed: bool = False) -> set[str]:
+
+def done_run_ids(out: str | Path, retry_failed: bool = False,
+                 store: KpiStore | None = None) -> set[str]:
     """Run ids recorded under ``out`` (ok and failed; only ok ones with ``retry_failed``)."""
-    store = KpiStore(out)
+    store = store or KpiStore(out, create=False)
     t = store.read(["run_id", "status"])
     if t is None:
         return set()
@@ -847,7 +947,7 @@ def done_run_ids(out: str | Path, retry_failed: bool = False) -> set[str]:
 
 def read_results(out: str | Path) -> dict[str, np.ndarray]:
     """The KPI rows under ``out`` as ``{column: numpy array}`` (latest row per run id)."""
-    t = KpiStore(out).read()
+    t = KpiStore(out, create=False).read()
     if t is None:
         return {}
     return {n: t.column(n).to_numpy(zero_copy_only=False) for n in t.column_names}
@@ -870,6 +970,7 @@ class RunOutcome:
     complete: bool = False
     message: str = ""
     failures: list[tuple[str, str]] = field(default_factory=list)
+    damaged: dict[str, str] = field(default_factory=dict)  # KPI part name -> why unreadable
 
 
 class _Progress:
@@ -891,31 +992,29 @@ class _Progress:
               f"{rate:.2f} runs/s, ETA {eta:.0f} s", file=sys.stderr, flush=True)
 
 
-def _faults_from_env() -> dict[str, Any]:
-    """``ALLOC_BENCH_CAMPAIGN_FAULTS`` = JSON ``{run_id: {"kind": ..., "marker": ...}}``
-    (test hook; read in the parent, so it reaches workers with any start method)."""
-    raw = os.environ.get(FAULT_ENV)
-    if not raw:
-        return {}
-    try:
-        d = json.loads(raw)
-    except ValueError:
-        raise CampaignError(f"{FAULT_ENV}: not valid JSON") from None
-    return d if isinstance(d, dict) else {}
-
-
 def _check_out(c: Campaign, out: Path) -> None:
-    """Refuse an ``out`` that holds a different campaign; write ``campaign.json``."""
+    """Refuse an ``out`` that holds a different campaign or an unreadable ``campaign.json``
+    (nothing is written here)."""
     meta = out / "campaign.json"
     fp = c.fingerprint()
-    if meta.exists():
+    if meta.exists() or meta.is_symlink():
         try:
             old = outputs.read_json(meta)
-        except (OSError, ValueError):
-            old = {}
-        if old.get("fingerprint") not in (None, fp):
+        except (OSError, ValueError) as exc:
+            raise CampaignError(f"--out {out}: campaign.json is unreadable ({type(exc).__name__}"
+                                "); it records which campaign the results belong to: restore "
+                                "it or use another --out") from None
+        if not isinstance(old, dict) or not isinstance(old.get("fingerprint"), str):
+            raise CampaignError(f"--out {out}: campaign.json has no fingerprint; restore it or "
+                                "use another --out")
+        if old["fingerprint"] != fp:
             raise CampaignError(f"--out {out}: holds results of a different campaign (seed, "
                                 f"maneuvers, configs or distributions changed); use another --out")
+
+def _write_meta(c: Campaign, out: Path) -> None:
+    """Write ``campaign.json`` (the resolved campaign and its fingerprint)."""
+    meta = out / "campaign.json"
+    fp = c.fingerprint()
     outputs.write_json(meta, {
         "name": c.name, "source": c.source, "seed": c.seed, "samples": c.samples,
         "fingerprint": fp, "maneuvers": list(c.maneuver_names),
@@ -942,11 +1041,13 @@ def run_campaign(c: Campaign, out: str | Path, *, executor: str = "local", jobs:
     if executor not in ("local", "dask"):
         raise CampaignError(f"--executor: must be local or dask, got {executor!r}")
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     _check_out(c, out)
-    store = KpiStore(out)
-    done = done_run_ids(out, retry_failed)
-    faults = {**_faults_from_env(), **dict(faults or {})}
+    probe = KpiStore(out, c.fingerprint(), create=False)
+    done = done_run_ids(out, retry_failed, store=probe)  # foreign parts: CampaignError here
+    out.mkdir(parents=True, exist_ok=True)
+    _write_meta(c, out)
+    store = KpiStore(out, c.fingerprint())
+    faults = dict(faults or {})
     plugins = tuple(plugins)
 
     def todo() -> Iterator[dict[str, Any]]:
@@ -956,7 +1057,10 @@ def run_campaign(c: Campaign, out: str | Path, *, executor: str = "local", jobs:
                 yield case
 
     n_todo = c.n_runs - len(done & _all_ids(c))
-    res = RunOutcome(total=c.n_runs, skipped=c.n_runs - n_todo)
+    res = RunOutcome(total=c.n_runs, skipped=c.n_runs - n_todo, damaged=dict(probe.damaged))
+    if probe.damaged and not quiet:
+        print(f"alloc-bench campaign: {probe.damage_note()} ({n_todo} runs to do)",
+              file=sys.stderr, flush=True)
     prog = _Progress(n_todo, quiet)
     t0 = time.perf_counter()
     buf: list[dict[str, Any]] = []
@@ -984,18 +1088,23 @@ def run_campaign(c: Campaign, out: str | Path, *, executor: str = "local", jobs:
                 store.compact()
 
     try:
+        n_jobs = (os.cpu_count() or 1) if jobs is None else check_jobs(jobs)
+        n_jobs = max(1, min(n_jobs, n_todo))  # never more workers than runs to do
         if executor == "local":
-            _run_local(todo(), jobs or os.cpu_count() or 1, on_row, flush, res)
+            _run_local(todo(), n_jobs, on_row, flush, res)
         else:
-            _run_dask(todo(), jobs or os.cpu_count() or 1, scheduler, client, on_row, flush, res)
+            _run_dask(todo(), n_jobs, scheduler, client, on_row, flush, res)
     finally:
         flush(force=True)
         store.compact()
         store.write_index()
         res.wall_s = time.perf_counter() - t0
-    res.complete = len(done_run_ids(out) & _all_ids(c)) == c.n_runs
+    res.complete = len(done_run_ids(out, store=store) & _all_ids(c)) == c.n_runs
     if not res.complete and not res.message:
         res.message = "campaign incomplete; re-run the same command to resume"
+    if store.damaged:
+        res.damaged.update(store.damaged)
+        res.message = (res.message + "; " if res.message else "") + store.damage_note()
     return res
 
 
@@ -1091,7 +1200,7 @@ def _run_dask(cases: Iterator[dict[str, Any]], jobs: int, scheduler: str | None,
             if scheduler:
                 try:
                     client = stack.enter_context(Client(scheduler, timeout="20s"))
-                except (OSError, TimeoutError) as exc:
+                except (OSError, TimeoutError, ValueError, TypeError) as exc:
                     raise CampaignError(f"--scheduler {scheduler}: cannot connect "
                                         f"({type(exc).__name__})") from None
             else:
@@ -1147,9 +1256,10 @@ def _failed_row(rid: str, exc: BaseException) -> dict[str, Any]:
 
 # KPIs where a smaller value is worse (the worst case is the minimum)
 _LOWER_IS_WORSE = ("rollover_margin", "shaft_stress_margin", "i_batt_min_a", "rollover_ay")
-_NOT_KPIS = {"sample", "worker_pid", "wall_s", "alloc_flops_exact", "duration_s", "n_steps"}
+_NOT_KPIS = {"sample", "worker_pid", "wall_s", "alloc_flops_exact", "duration_s", "n_steps",
+             "alloc_suspect"}
 _ID_COLS = ("run_id", "maneuver", "controller", "solver", "powertrain", "status", "error",
-            "controller_used", "alloc_status_counts")
+            "controller_used", "alloc_status_counts", "alloc_first_failure")
 MAIN_KPIS = ("beta_max_deg", "beta_dev_max_deg", "r_err_rms_degs", "r_err_max_degs",
              "vx_err_max_kph", "e_total_kj", "slip_max", "path_dev_max_m", "alloc_ns_p99")
 
@@ -1458,7 +1568,20 @@ def write_report(out: str | Path, c: Campaign | None = None, n_boot: int = 1000,
     if paired:
         outputs.write_csv(out / "paired.csv", paired)
     figs = _figures(cols, criteria, out / "figs", c) if (figures and cols) else []
-    L: list[str] = [f"# Campaign {meta.get('name', out.name)}", ""]
+    L: list[str] = [f"# Campaign {meta.get('name', out.name)}", "",
+                    outputs.provenance_line(outputs.provenance(meta.get("fingerprint"))), ""]
+    probe = KpiStore(out, create=False)
+    probe.read(["run_id"])
+    if probe.damaged:
+        L += [f"**Warning**: {probe.damage_note()}.", ""]
+    if not cols:
+        L += ["**No readable KPI rows** under `kpis/`: nothing to report.", ""]
+    if cols and "alloc_suspect" in cols:
+        sus = np.asarray(cols["alloc_suspect"], dtype=object)
+        n_sus = int(sum(1 for v in sus if v is True))
+        if n_sus:
+            L += [f"**Warning**: {n_sus} run(s) whose allocator failed on more than 1% of its "
+                  "calls (`alloc_suspect`; first reason in `alloc_first_failure`).", ""]
     if meta:
         L += [f"Source `{meta.get('source', '')}`, seed {meta.get('seed')}, "
               f"{meta.get('samples')} samples per maneuver and config, powertrain "
@@ -1528,6 +1651,33 @@ def write_report(out: str | Path, c: Campaign | None = None, n_boot: int = 1000,
 # CLI
 
 
+_SCHEMES = ("tcp", "tls", "ws", "wss", "inproc", "ucx")
+
+
+def check_scheduler(address: str) -> str:
+    """A Dask scheduler address: ``[tcp|tls|ws|wss|inproc|ucx]://host:port`` or
+    ``host:port`` (one-line CampaignError otherwise)."""
+    import re
+
+    m = re.fullmatch(r"(?:([a-z]+)://)?(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):(\d{1,5})", address)
+    if m is None or (m.group(1) and m.group(1) not in _SCHEMES) or int(m.group(3)) > 65535:
+        raise CampaignError(f"--scheduler {address!r}: not a scheduler address (expected "
+                            f"tcp://host:port or host:port; schemes: {', '.join(_SCHEMES)})")
+    return address
+
+
+def check_jobs(jobs: int | None) -> int | None:
+    """``--jobs``: refused below 1 and above 4 workers per core (at least 8)."""
+    if jobs is None:
+        return None
+    top = max(8, 4 * (os.cpu_count() or 1))
+    if jobs < 1:
+        raise CampaignError(f"--jobs: must be >= 1, got {jobs}")
+    if jobs > top:
+        raise CampaignError(f"--jobs: {jobs} workers is more than {top} (4 per core here)")
+    return jobs
+
+
 def cmd_campaign(args: Any) -> int:
     """``alloc-bench campaign FILE.toml [--executor local|dask] [--scheduler ADDRESS]
     [--out DIR] [--jobs N] [--runs N] [--retry-failed] [--no-report]``.
@@ -1538,9 +1688,16 @@ def cmd_campaign(args: Any) -> int:
 
     try:
         c = load_campaign(args.file, runs=args.runs)
-        if args.scheduler and args.executor != "dask":
+        if args.scheduler is not None and args.executor != "dask":
             raise CampaignError("--scheduler: only with --executor dask")
+        if args.scheduler is not None:
+            check_scheduler(args.scheduler)
+        check_jobs(args.jobs)
         out = Path(args.out) if args.out else Path("results") / "campaigns" / c.name
+        try:
+            outputs.check_out_dir(out)
+        except outputs.OutputError as exc:
+            raise CampaignError(str(exc)) from None
         if not args.json:
             print(f"campaign {c.name}: {c.n_runs} runs ({c.samples} samples x "
                   f"{len(c.maneuvers)} maneuvers x {len(c.configs)} configs) -> {out}",

@@ -741,6 +741,10 @@ def simulate_fast(spec: RunSpec) -> RunResult:
     if cs["allocator"] is not None:
         meta["allocator"] = cs["allocator"]
         meta["allocator_exact"] = cs["allocator_exact"]
+        from experiments.alloc_guard import stats_from_log  # the loop's guard counts, mirrored
+
+        meta["alloc_guard"], meta["alloc_warning"] = stats_from_log(
+            cs["allocator"], series["alloc_status"], series["alloc_ns"], spec.alloc_deadline_s)
     meta["fast_path"] = True
     return RunResult(spec, series, meta, time.perf_counter() - t0)
 

@@ -104,6 +104,10 @@ SPEED_DRIVER_MODES: tuple[str, ...] = ("none", "before", "after", "both")
 DRIVER_MODES: tuple[str, ...] = ("open_loop", "path")
 
 MU_MAX = 1.5
+# chosen: 300 s is longer than any ISO or FMVSS procedure run as one maneuver, and keeps a run's
+# in-memory time series near 300 MB (about 130 float64 columns at 1 kHz)
+DURATION_MAX_S = 300.0
+CONTROL_STEP_S = 1e-3  # the loop's step (seed Section 5.5): a run must span at least one
 SINE_SAMPLE_S = 1e-3  # chosen: the control step (seed Section 5.5, 1 ms)
 
 # The seed's maneuvers first (the order of its tables), then the ones beyond it.
@@ -290,6 +294,8 @@ def load_maneuver(name_or_path: str | Path) -> Maneuver:
             doc = tomllib.load(fh)
     except tomllib.TOMLDecodeError as exc:
         raise ManeuverError(f"{p}: not valid TOML: {_one_line(str(exc))}") from None
+    except UnicodeDecodeError as exc:
+        raise ManeuverError(f"{p}: not a UTF-8 text file (byte {exc.start})") from None
     except OSError as exc:
         raise ManeuverError(f"{p}: cannot read: {exc.strerror or exc}") from None
     return parse_maneuver(doc, where=str(p), default_name=p.stem)
@@ -526,6 +532,8 @@ def parse_maneuver(doc: dict[str, Any], where: str = "<maneuver>",
     name = doc.get("name", default_name)
     if not isinstance(name, str) or not _NAME_RE.match(name):
         raise _err(where, "name", f"expected a name of letters, digits, _ . -, got {name!r}")
+    if set(name) == {"."}:  # "." and "..": a results directory must stay under --out
+        raise _err(where, "name", f"{name!r} is not a usable name (it names a directory)")
     desc = doc.get("description", "")
     if not isinstance(desc, str):
         raise _err(where, "description", "expected a string")
@@ -541,6 +549,12 @@ def parse_maneuver(doc: dict[str, Any], where: str = "<maneuver>",
         raise _err(where, "duration_s", f"negative duration {duration!r}")
     if duration == 0:
         raise _err(where, "duration_s", "must be > 0")
+    if duration < CONTROL_STEP_S:
+        raise _err(where, "duration_s", f"{duration!r} s is shorter than one control step "
+                   f"({CONTROL_STEP_S * 1e3:g} ms)")
+    if duration > DURATION_MAX_S:
+        raise _err(where, "duration_s", f"{duration!r} s is longer than the maximum "
+                   f"{DURATION_MAX_S:g} s")
     ratio = _num(doc.get("steering_ratio", 18.0), where, "steering_ratio")
     if not ratio > 0:
         raise _err(where, "steering_ratio", f"must be > 0, got {ratio!r}")
