@@ -321,3 +321,90 @@ def test_example_campaign_files_parse():
         c = cp.load_campaign(f, runs=2)
         assert c.n_runs == 2 * len(c.maneuvers) * len(c.configs)
         assert len(list(cp.plan(c))) == c.n_runs
+
+
+# ---------------------------------------------------------------------------------------
+# the store: never lost, never mixed
+
+
+def _done_campaign(tmp_path, runs=2):
+    c = cp.load_campaign(_write(tmp_path, runs=runs))
+    out = tmp_path / "out"
+    res = cp.run_campaign(c, out, jobs=1, quiet=True)
+    assert res.complete
+    return c, out
+
+
+def _snapshot(d: Path) -> dict:
+    return {str(p.relative_to(d)): p.read_bytes() for p in sorted(d.rglob("*")) if p.is_file()}
+
+
+def test_truncated_part_is_reported_kept_and_its_runs_rerun(tmp_path, capsys):
+    """A truncated compacted part: was 0 rows, an empty report and no warning, and the part
+    deleted at compaction. Now: named, kept byte for byte, its runs re-run and said so."""
+    c, out = _done_campaign(tmp_path)
+    part = next((out / "kpis").glob("part-*.parquet"))
+    data = part.read_bytes()
+    part.write_bytes(data[: len(data) // 2])
+    torn = part.read_bytes()
+    res = cp.run_campaign(c, out, jobs=1)
+    err = capsys.readouterr().err
+    assert part.name in err and "re-run" in err and "4 runs to do" in err
+    assert res.complete and res.ok == 4 and part.name in res.damaged
+    assert part.read_bytes() == torn  # nothing that holds data is deleted
+    assert len(cp.read_results(out)["run_id"]) == 4
+    rep = cp.write_report(out, c, n_boot=50, figures=False).read_text()
+    assert "damaged KPI part" in rep and part.name in rep
+
+
+def test_foreign_parquet_and_integer_run_id_refused_by_name(tmp_path):
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    c, out = _done_campaign(tmp_path, runs=1)
+    for name, table in (("part-90000000.parquet", pa.table({"x": [1.0, 2.0]})),
+                        ("part-90000001.parquet", pa.table({"run_id": [1, 2], "status": ["ok"] * 2}))):
+        f = out / "kpis" / name
+        pq.write_table(table, f)
+        before = _snapshot(out)
+        with pytest.raises(cp.CampaignError, match=rf"kpis/{name}: not a KPI part"):
+            cp.run_campaign(c, out, jobs=1, quiet=True)
+        assert _snapshot(out) == before  # refused before anything was written
+        f.unlink()
+    res = cp.run_campaign(c, out, jobs=1, quiet=True)
+    assert res.complete and res.skipped == 2
+
+
+def test_corrupt_campaign_json_is_an_error_not_a_bypass(tmp_path):
+    c, out = _done_campaign(tmp_path, runs=1)
+    other = cp.parse_campaign({**_toml(tmp_path / "c.toml"), "seed": 99}, tmp_path)
+    (out / "campaign.json").write_text("{ not json")
+    before = _snapshot(out)
+    for camp in (c, other):
+        with pytest.raises(cp.CampaignError, match="campaign.json is unreadable"):
+            cp.run_campaign(camp, out, jobs=1, quiet=True)
+    (out / "campaign.json").write_text("{}")
+    with pytest.raises(cp.CampaignError, match="no fingerprint"):
+        cp.run_campaign(other, out, jobs=1, quiet=True)
+    (out / "campaign.json").write_text("{ not json")
+    assert _snapshot(out) == before
+
+
+def test_fault_hook_is_a_parameter_only():
+    import inspect
+
+    src = inspect.getsource(cp)
+    assert "ALLOC_BENCH_CAMPAIGN_FAULTS" not in src and "os.environ" not in src
+
+
+def test_noise_sanity(tmp_path):
+    """Noise standard deviations and biases larger than the signal itself are refused."""
+    p = _write(tmp_path)
+    cp.load_campaign(p)
+    t = p.read_text()
+    for old, new, msg in (("r_std_degs = 0.2", "r_std_degs = 1e9", "above the largest allowed 50"),
+                          ("omega_std_rpm = 0.5", "omega_std_rpm = 1e6", "above the largest"),
+                          ("mean = 0.0, std = 0.3", "mean = 1e7, std = 0.3", "sane range")):
+        p.write_text(t.replace(old, new))
+        with pytest.raises(cp.CampaignError, match=msg):
+            cp.load_campaign(p)

@@ -243,3 +243,93 @@ def test_figures_command_from_stored_results(tmp_path, short, capsys, monkeypatc
     assert main(["figures", "--from", str(res), "--out", str(out)]) == 0
     assert "figure files in" in capsys.readouterr().out
     assert any(out.glob("*.png"))
+
+
+# --- never stale ---------------------------------------------------------------------------
+
+def _kpis(d):
+    return json.loads((d / "kpis.json").read_text())
+
+
+def test_changed_maneuver_file_reruns_and_says_so(tmp_path, short, capsys):
+    out = tmp_path / "res"
+    argv = ["run", "--maneuver", str(short), "--controller", "none", "--out", str(out)]
+    assert main(argv) == 0
+    d = out / "short_step" / "none"
+    first = _kpis(d)
+    short.write_text(SHORT.replace("speed_kph = 60.0", "speed_kph = 90.0"))
+    capsys.readouterr()
+    assert main(argv) == 0
+    err = capsys.readouterr().err
+    assert "re-running" in err and "maneuver_file" in err
+    second = _kpis(d)
+    assert second["run_hash"] != first["run_hash"]
+    assert second["vx_err_max_kph"] != first["vx_err_max_kph"] or \
+        second["e_total_kj"] != first["e_total_kj"]
+    assert main(argv) == 0  # now the same inputs: skipped, and said so
+    assert "skipped 1 run(s)" in capsys.readouterr().err
+
+
+def test_mu_source_change_reruns(tmp_path, short, capsys):
+    out = tmp_path / "res"
+    base = ["run", "--maneuver", str(short), "--controller", "proposed", "--solver",
+            "active_set", "--out", str(out)]
+    assert main(base) == 0
+    d = out / "short_step" / "proposed-active_set"
+    assert _kpis(d)["row"]["mu_source"] == "true"
+    capsys.readouterr()
+    assert main(base + ["--mu-source", "estimated"]) == 0
+    assert "inputs changed: mu_source" in capsys.readouterr().err
+    assert _kpis(d)["row"]["mu_source"] == "estimated"
+
+
+def test_two_maneuvers_with_one_name_refused(tmp_path, short, capsys):
+    other = tmp_path / "other.toml"
+    other.write_text(SHORT.replace("speed_kph = 60.0", "speed_kph = 80.0"))
+    out = tmp_path / "res"
+    rc = main(["--maneuver", str(short), "--maneuver", str(other), "--controller", "none",
+               "--jobs", "1", "--out", str(out)])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert "both have name 'short_step'" in err and err.count("\n") == 1
+    assert not out.exists()
+
+
+def test_skipped_runs_keep_every_summary_column(tmp_path, short):
+    out = tmp_path / "res"
+    argv = ["--solver", "active_set", "--maneuver", str(short), "--controller", "proposed",
+            "--controller", "none", "--jobs", "1", "--out", str(out)]
+    assert main(argv) == 0
+    first = (out / "summary.csv").read_text()
+    assert main(argv) == 0  # everything skipped
+    again = (out / "summary.csv").read_text()
+    assert again.splitlines()[0] == first.splitlines()[0]
+    import csv
+
+    rows = list(csv.DictReader((out / "summary.csv").open()))
+    assert len(rows) == 2 and all(r["mu_source"] == "true" for r in rows)
+    assert all(len(r["run_hash"]) == 16 for r in rows)
+
+
+def test_provenance_everywhere_and_column_metadata(tmp_path, short):
+    import pyarrow.parquet as pq
+
+    out = tmp_path / "res"
+    assert main(["run", "--maneuver", str(short), "--controller", "proposed", "--solver",
+                 "active_set", "--out", str(out)]) == 0
+    d = out / "short_step" / "proposed-active_set"
+    k = _kpis(d)
+    prov = k["provenance"]
+    for key in ("version", "commit", "python", "libraries", "cpu", "cores", "date", "run_hash"):
+        assert key in prov, key
+    assert prov["run_hash"] == k["run_hash"] and prov["libraries"]["numba"]
+    assert prov["libraries"]["numpy"] and prov["libraries"]["osqp"]
+    schema = pq.read_schema(d / "timeseries.parquet")
+    md = {kk.decode(): v.decode() for kk, v in schema.metadata.items()}
+    assert md["run_hash"] == k["run_hash"] and json.loads(md["provenance"])["cpu"] == prov["cpu"]
+    for f in schema:
+        fm = f.metadata or {}
+        assert fm.get(b"unit") and fm.get(b"description"), f.name
+    assert schema.field("r").metadata[b"unit"] == b"rad/s"
+    head = (out / "report.md").read_text().splitlines()[2]
+    assert head.startswith("Provenance: alloc-bench") and "numba" in head and "cores" in head
