@@ -1693,11 +1693,13 @@ def cmd_campaign(args: Any) -> int:
         if args.scheduler is not None:
             check_scheduler(args.scheduler)
         check_jobs(args.jobs)
-        out = Path(args.out) if args.out else Path("results") / "campaigns" / c.name
+        out = args.out if args.out is not None else Path("results") / "campaigns" / c.name
         try:
-            outputs.check_out_dir(out)
+            out = outputs.check_out_dir(out)
         except outputs.OutputError as exc:
             raise CampaignError(str(exc)) from None
+        _check_out(c, out)  # campaign.json and the KPI parts, before a word is printed
+        done_run_ids(out, store=KpiStore(out, c.fingerprint(), create=False))
         if not args.json:
             print(f"campaign {c.name}: {c.n_runs} runs ({c.samples} samples x "
                   f"{len(c.maneuvers)} maneuvers x {len(c.configs)} configs) -> {out}",

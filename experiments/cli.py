@@ -15,6 +15,7 @@ import sys
 from collections.abc import Sequence
 from typing import NoReturn
 
+STATIC_MAX_COUNT = 100_000  # chosen: each problem is kept in memory with its reference solution
 SUBCOMMANDS = ("run", "static", "list", "figures", "validate", "mil", "campaign")
 CONTROLLERS = {
     "proposed": "the seed's Chapter 5 VSC: SMC + allocator (--solver) + slip control + distributor",
@@ -126,6 +127,8 @@ def _cmd_static(args: argparse.Namespace) -> int:
         raise UsageError("static: --solver needs at least one allocator name (or 'all')")
     if args.count < 1:
         raise UsageError("static: --count must be >= 1")
+    if args.count > STATIC_MAX_COUNT:
+        raise UsageError(f"static: --count {args.count} is more than {STATIC_MAX_COUNT} problems")
     from experiments.static import format_static_table, run_static
 
     rows = run_static(solvers, count=args.count, seed=args.seed, problems=args.problems)

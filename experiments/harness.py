@@ -449,7 +449,7 @@ def _row_label(r: dict[str, Any]) -> str:
 
 
 def _out_dir(arg: str | None) -> Path:
-    out = Path(arg) if arg else outputs.default_out_dir()
+    out = arg if arg is not None else outputs.default_out_dir()
     try:
         return outputs.check_out_dir(out)
     except outputs.OutputError as exc:
@@ -481,6 +481,7 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     out = _out_dir(args.out)
     jobs = check_jobs(args.jobs) or (os.cpu_count() or 1)
     plugins = tuple(args.plugin or ())
+    plan_runs(specs, out, plugins)  # name clashes and paths out of --out: refused first
     t0 = time.perf_counter()
     try:
         rows, failures, not_done = run_campaign(specs, out, jobs, plugins, quiet=args.json)
@@ -506,6 +507,7 @@ def cmd_run(args: argparse.Namespace) -> int:
                  args.solver if args.controller == "proposed" else None, args.powertrain,
                  mu_source=args.mu_source, alloc_deadline_s=_deadline(args))
     out = _out_dir(args.out)
+    plan_runs([sp], out, tuple(args.plugin or ()))
     try:
         rows, failures, _ = run_campaign([sp], out, 1, tuple(args.plugin or ()), quiet=True)
     except CampaignInterrupted:

@@ -392,7 +392,7 @@ def _parse_steering(st: Any, where: str, duration: float) -> tuple[str, Params]:
     kind = st.get("kind")
     if kind is None:
         raise _err(where, "steering.kind", f"missing field; kinds: {', '.join(KINDS)}")
-    if kind not in _KIND_FIELDS:
+    if not isinstance(kind, str) or kind not in _KIND_FIELDS:
         raise _err(where, "steering.kind", f"unknown kind {kind!r}; kinds: {', '.join(KINDS)}")
     required, optional = _KIND_FIELDS[kind]
     _unknown(st, {"kind", *required, *optional}, where, "steering.")
