@@ -406,13 +406,16 @@ def _mutate(base: dict, path: str, value) -> dict:
 
 
 @SETTINGS
-@given(field=st.sampled_from(MANEUVER_FIELDS), value=HOSTILE)
-def test_generated_maneuver_files(ctx, field, value):
+@given(changes=st.lists(st.tuples(st.sampled_from(MANEUVER_FIELDS), HOSTILE), min_size=1,
+                        max_size=3))
+def test_generated_maneuver_files(ctx, changes):
     from experiments.maneuvers import ManeuverError, load_maneuver
 
-    doc = _mutate(TINY, field, value)
-    if field == "pedals.t" or field == "pedals.brake":
-        doc.setdefault("pedals", {}).setdefault("t", [0.0, 0.05])
+    doc = TINY
+    for field, value in changes:
+        doc = _mutate(doc, field, value)
+        if field in ("pedals.t", "pedals.brake"):
+            doc.setdefault("pedals", {}).setdefault("t", [0.0, 0.05])
     f = _file(ctx, "gen_maneuver.toml", to_toml(doc))
     try:
         load_maneuver(f)
@@ -426,11 +429,14 @@ def test_generated_maneuver_files(ctx, field, value):
 
 
 @SETTINGS
-@given(field=st.sampled_from(CAMPAIGN_FIELDS), value=HOSTILE)
-def test_generated_campaign_files(ctx, field, value):
+@given(changes=st.lists(st.tuples(st.sampled_from(CAMPAIGN_FIELDS), HOSTILE), min_size=1,
+                        max_size=3))
+def test_generated_campaign_files(ctx, changes):
     from experiments.campaign import CampaignError, load_campaign
 
-    doc = _mutate({**CAMPAIGN, "maneuvers": [str(ctx.tiny)]}, field, value)
+    doc = {**CAMPAIGN, "maneuvers": [str(ctx.tiny)]}
+    for field, value in changes:
+        doc = _mutate(doc, field, value)
     f = _file(ctx, "gen_campaign.toml", to_toml(doc))
     try:
         load_campaign(f)
@@ -444,7 +450,8 @@ def test_generated_campaign_files(ctx, field, value):
 FLAGS = ["--solver", "--maneuver", "--controller", "--powertrain", "--jobs", "--out", "--json",
          "--mu-source", "--alloc-deadline-ms", "--runs", "--executor", "--scheduler", "--count",
          "--from", "--plugin", "--problems"]
-VALUES = ["", "0", "-1", "1e12", "nan", ".", "..", "/proc/x", "{file}", "{file}/x", "x y",
+VALUES = ["", "0", "-1", "1e12", "nan", ".", "..", "/proc/x", "{file}", "{file}/x", "x y", "\x00",
+          "-", "--", "1e-4", "100000", "/sys/x", "a,,b",
           "active_set", "none", "proposed", "hybrid", "lane_change_dry", "{tiny}", "dask"]
 
 
@@ -465,4 +472,37 @@ def test_generated_argument_lists(ctx, cmd, rest):
     TALLY["tried"] += 1
     assert rc == 2, (argv, rc, err)
     assert len(err.strip().splitlines()) == 1, (argv, err)
+    TALLY["clean"] += 1
+
+
+@settings(max_examples=30, derandomize=True, deadline=None, database=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@given(changes=st.lists(st.tuples(st.sampled_from(
+    ["speed_kph", "mu", "steering_ratio", "steering.amplitude_deg", "steering.t_start",
+     "steering.rise_s", "surface"]), HOSTILE), min_size=1, max_size=2))
+def test_generated_maneuvers_the_parser_accepts_run_or_fail_in_one_line(ctx, changes):
+    """Hostile values the parser lets through (huge speeds, odd ratios) are run for real (50
+    steps, no controller): a clean result, or exit 1 with one line per failed run."""
+    from experiments.maneuvers import ManeuverError, load_maneuver
+
+    doc = TINY
+    for field, value in changes:
+        doc = _mutate(doc, field, value)
+    f = _file(ctx, "gen_run.toml", to_toml(doc))
+    try:
+        load_maneuver(f)
+    except ManeuverError:
+        return
+    out = ctx.root / "gen_runs"
+    err, o = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(o):
+        rc = main(["run", "--maneuver", f, "--controller", "none", "--out", str(out)])
+    text = err.getvalue()
+    assert "Traceback" not in text
+    TALLY["tried"] += 1
+    if rc == 1:
+        failed = [ln for ln in text.splitlines() if "run failed" in ln]
+        assert len(failed) == 1, text
+    else:
+        assert rc == 0, (rc, text)
     TALLY["clean"] += 1

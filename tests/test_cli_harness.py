@@ -333,3 +333,38 @@ def test_provenance_everywhere_and_column_metadata(tmp_path, short):
     assert schema.field("r").metadata[b"unit"] == b"rad/s"
     head = (out / "report.md").read_text().splitlines()[2]
     assert head.startswith("Provenance: alloc-bench") and "numba" in head and "cores" in head
+
+
+def test_workers_stop_when_the_parent_is_killed(tmp_path, short):
+    """SIGKILL to the default campaign's parent: its pool workers die with it (they kept
+    running and writing for over a minute)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    psutil = pytest.importorskip("psutil")
+    slow = tmp_path / "slow.toml"
+    slow.write_text(SHORT.replace("duration_s = 2.0", "duration_s = 60.0").replace(
+        "short_step", "slow_step"))
+    out = tmp_path / "killed"
+    proc = subprocess.Popen([sys.executable, "-m", "experiments.cli", "--maneuver", str(slow),
+                             "--controller", "none", "--controller", "fuzzy1", "--powertrain",
+                             "hybrid", "--jobs", "2", "--out", str(out)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=ROOT)
+    try:
+        parent = psutil.Process(proc.pid)
+        t0 = time.monotonic()
+        workers = []
+        while time.monotonic() - t0 < 60 and len(workers) < 2:
+            workers = parent.children(recursive=True)
+            time.sleep(0.2)
+        assert len(workers) >= 2, "the pool never started"
+        time.sleep(1.0)  # the workers are simulating
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(10)
+        gone, alive = psutil.wait_procs(workers, timeout=10)
+        assert not alive, f"workers still running after the parent died: {alive}"
+    finally:
+        if proc.poll() is None:
+            proc.kill()
