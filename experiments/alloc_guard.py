@@ -44,6 +44,7 @@ from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 from allocators import AllocationProblem, AllocationResult, Status
 
@@ -117,6 +118,21 @@ def watch_user_interrupt() -> Iterator[bool]:
 
 # ---------------------------------------------------------------------------------------
 # the guard
+
+
+@njit(cache=True)
+def _finite_and_violation(u: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> tuple[bool, float]:
+    """(every entry finite, largest bound violation) in one pass (no temporaries)."""
+    viol = 0.0
+    for i in range(u.shape[0]):
+        x = u[i]
+        if not np.isfinite(x):
+            return False, 0.0
+        d = max(lb[i] - x, x - ub[i])
+        if d > viol:
+            viol = d
+    return True, viol
+
 
 _STATUSES = {s.value: s for s in Status}
 
@@ -239,9 +255,9 @@ class AllocatorGuard:
         n = p.lb.shape[0]
         if u.shape != (n,):
             return self._fail(p, f"u has shape {u.shape}, expected ({n},)")
-        if not np.isfinite(u).all():
+        finite, viol = _finite_and_violation(u, p.lb, p.ub)
+        if not finite:
             return self._fail(p, f"non-finite u (status {status.value!r})")
-        viol = float(max(np.max(p.lb - u), np.max(u - p.ub), 0.0))
         self.last_raw_viol = viol
         if status in (Status.FAILED, Status.INFEASIBLE):
             self.failed += 1

@@ -735,7 +735,7 @@ def run_case(case: Mapping[str, Any]) -> dict[str, Any]:
                                                  sort_keys=True)
         row.update(kpis)
         row["status"] = "ok"
-    except Exception as exc:  # a failed run is recorded; the campaign goes on
+    except (Exception, SystemExit) as exc:  # a failed run is recorded; the campaign goes on
         row["error"] = _one_line(exc)
     row["wall_s"] = time.perf_counter() - t0
     return row

@@ -330,7 +330,7 @@ def run_campaign(specs: list[RunSpec], out: Path, jobs: int, plugins: tuple[str,
                     done_ok(sp, r.get("wall_s"))
                 except KeyboardInterrupt:
                     raise
-                except Exception as exc:  # a failed run is reported; the others go on
+                except (Exception, SystemExit) as exc:  # a failed run is reported; others go on
                     failures.append((sp, _one_line(exc)))
                     prog.update(sp.label(), False, 0)
         else:
@@ -348,7 +348,7 @@ def run_campaign(specs: list[RunSpec], out: Path, jobs: int, plugins: tuple[str,
                             try:
                                 r = f.result()
                                 done_ok(sp, r.get("wall_s"))
-                            except Exception as exc:
+                            except (Exception, SystemExit) as exc:
                                 failures.append((sp, _one_line(exc)))
                                 prog.update(sp.label(), False, min(len(pending), jobs))
                 except KeyboardInterrupt:

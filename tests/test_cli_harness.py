@@ -338,12 +338,14 @@ def test_provenance_everywhere_and_column_metadata(tmp_path, short):
 def test_workers_stop_when_the_parent_is_killed(tmp_path, short):
     """SIGKILL to the default campaign's parent: its pool workers die with it (they kept
     running and writing for over a minute)."""
+    import contextlib
     import signal
     import subprocess
     import sys
     import time
 
     psutil = pytest.importorskip("psutil")
+    workers = []
     slow = tmp_path / "slow.toml"
     slow.write_text(SHORT.replace("duration_s = 2.0", "duration_s = 60.0").replace(
         "short_step", "slow_step"))
@@ -368,3 +370,20 @@ def test_workers_stop_when_the_parent_is_killed(tmp_path, short):
     finally:
         if proc.poll() is None:
             proc.kill()
+        for w in workers:
+            with contextlib.suppress(psutil.NoSuchProcess):
+                w.kill()
+
+
+def test_figures_says_what_it_runs_into_the_results_folder(tmp_path, capsys, monkeypatch):
+    from experiments import figures
+
+    res = tmp_path / "res"
+    res.mkdir()
+    monkeypatch.setattr(figures, "missing_runs", lambda d: [("lane_change_dry", "none", "", "")])
+    monkeypatch.setattr(figures, "make_figures", lambda src, dest: [])
+    assert main(["figures", "--from", str(res), "--out", str(tmp_path / "figs")]) == 0
+    err = capsys.readouterr().err
+    assert f"{res} lacks 1 run(s) the figures need; running them into {res}" in err
+    assert "lane_change_dry/none@hybrid" in err
+    assert outputs.is_complete(res / "lane_change_dry" / "none")

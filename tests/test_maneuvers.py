@@ -371,3 +371,47 @@ def test_stock_vsc_field(tmp_path):
 
     with _pytest.raises(ManeuverError, match="stock_vsc"):
         load_maneuver(f)
+
+
+# --- names, encodings and durations that cannot be used (issue 12) --------------------------
+
+@pytest.mark.parametrize("name, words", [(".", "not a usable name"), ("..", "not a usable name"),
+                                         ("x ", "expected a name"), ("a/b", "expected a name")])
+def test_names_that_would_leave_the_results_directory(tmp_path, name, words):
+    from experiments.maneuvers import ManeuverError, load_maneuver
+
+    f = tmp_path / "m.toml"
+    f.write_text(f'name = "{name}"\nsurface = "dry"\nspeed_kph = 50.0\nduration_s = 1.0\n'
+                 '[steering]\nkind = "step"\namplitude_deg = 10.0\n')
+    with pytest.raises(ManeuverError, match=words):
+        load_maneuver(f)
+
+
+def test_non_utf8_file_is_one_line(tmp_path):
+    from experiments.maneuvers import ManeuverError, load_maneuver
+
+    f = tmp_path / "m.toml"
+    f.write_bytes(b'name = "caf\xe9"\n')
+    with pytest.raises(ManeuverError, match="not a UTF-8 text file"):
+        load_maneuver(f)
+
+
+@pytest.mark.parametrize("duration, words", [(1e5, "longer than the maximum 300"),
+                                             (1e-4, "shorter than one control step")])
+def test_duration_bounds(tmp_path, duration, words):
+    from experiments.maneuvers import ManeuverError, load_maneuver
+
+    f = tmp_path / "m.toml"
+    f.write_text(f'surface = "dry"\nspeed_kph = 50.0\nduration_s = {duration!r}\n'
+                 '[steering]\nkind = "step"\namplitude_deg = 10.0\n')
+    with pytest.raises(ManeuverError, match=words):
+        load_maneuver(f)
+
+
+def test_kind_not_a_string(tmp_path):
+    from experiments.maneuvers import ManeuverError, load_maneuver
+
+    f = tmp_path / "m.toml"
+    f.write_text('surface = "dry"\nspeed_kph = 50.0\nduration_s = 1.0\n[steering]\nkind = []\n')
+    with pytest.raises(ManeuverError, match="unknown kind"):
+        load_maneuver(f)

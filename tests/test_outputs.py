@@ -261,3 +261,52 @@ def test_no_temp_files_after_many_writes(tmp_path):
     assert listing(tmp_path) == ["k.json", "t.parquet"]
     assert read_json(tmp_path / "k.json") == {"i": 4, "x": None}
     assert not [n for n in os.listdir(tmp_path) if n.endswith(".tmp")]
+
+
+# --- refusing a results directory before anything runs; column metadata; provenance -------
+
+def test_check_out_dir_refuses_without_creating(tmp_path):
+    f = tmp_path / "file"
+    f.write_text("x")
+    for bad, words in ((f, "is a file"), (f / "sub" / "deeper", "is a file, not a directory"),
+                       ("/proc/alloc_bench", "cannot write in /proc"), ("", "not a directory")):
+        with pytest.raises(outputs.OutputError, match=words):
+            outputs.check_out_dir(bad)
+    new = tmp_path / "a" / "b"
+    assert outputs.check_out_dir(new) == new
+    assert not (tmp_path / "a").exists()  # checking creates nothing
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]  # and leaves no probe
+
+
+def test_parquet_field_metadata(tmp_path):
+    from experiments.columns import field_metadata
+
+    p = outputs.write_parquet(tmp_path / "t.parquet", {"t": np.arange(3.0), "s_fl": np.zeros(3)},
+                              {"run_hash": "abc"}, field_meta=field_metadata)
+    import pyarrow.parquet as pq
+
+    sch = pq.read_schema(p)
+    assert sch.field("t").metadata == {b"unit": b"s",
+                                       b"description": b"time at the end of the control step"}
+    assert b"(fl)" in sch.field("s_fl").metadata[b"description"]
+    assert outputs.read_parquet_metadata(p) == {"run_hash": "abc"}
+
+
+def test_every_loop_column_is_described():
+    from experiments.columns import describe
+    from experiments.loop import EXTRA_COLUMNS
+    from plant.vehicle import MEASUREMENT_NAMES
+
+    for name in (*MEASUREMENT_NAMES, *EXTRA_COLUMNS, "alloc_status", "ctrl_ns", "bus_ns", "late"):
+        unit, desc = describe(name)
+        assert unit and len(desc) > 5, name
+    with pytest.raises(KeyError, match="no unit"):
+        describe("made_up_column")
+
+
+def test_provenance_fields():
+    p = outputs.provenance("0123")
+    assert p["run_hash"] == "0123" and p["cores"] >= 1 and p["python"].count(".") == 2
+    assert p["libraries"]["numpy"] == np.__version__
+    line = outputs.provenance_line(p)
+    assert line.startswith("Provenance: alloc-bench") and "run hash 0123" in line
