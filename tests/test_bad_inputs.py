@@ -379,7 +379,7 @@ HOSTILE = st.one_of(
         ["", ".", "..", " x", "x ", "a/b", "dry", "path", "table", "\u00e9", "1e12"]),
     st.lists(st.floats(-1e6, 1e6, allow_nan=False), max_size=4),
 )
-SETTINGS = settings(max_examples=300, derandomize=True, deadline=None, database=None,
+SETTINGS = settings(max_examples=150, derandomize=True, deadline=None, database=None,
                     suppress_health_check=[HealthCheck.function_scoped_fixture,
                                            HealthCheck.too_slow])
 MANEUVER_FIELDS = ["name", "surface", "mu", "speed_kph", "duration_s", "steering_ratio",

@@ -1,7 +1,6 @@
 """The harness through the CLI: run, campaign, skip-complete, bad input, plugins end to end."""
 
 import json
-import os
 from pathlib import Path
 
 import pytest
@@ -158,7 +157,9 @@ def test_static_command(capsys):
     assert main(["static", "--solver", "active_set,exact", "--count", "30", "--json"]) == 0
     rows = json.loads(capsys.readouterr().out)
     assert {r["allocator"] for r in rows} == {"active_set", "exact"}
-    assert os.path.exists(ROOT / "README.md")
+    for r in rows:  # both exact methods: every call optimal, inside the bounds, at the optimum
+        assert r["calls"] == 30 and r["statuses"] == {"optimal": 30}
+        assert r["viol_max"] <= 1e-9 and r["gap_max"] <= 1e-9
 
 
 def test_interrupt_keeps_completed_runs_and_names_the_rest(tmp_path, short, capsys, monkeypatch):
