@@ -729,7 +729,9 @@ def run_case(case: Mapping[str, Any]) -> dict[str, Any]:
             from experiments.columns import field_metadata
 
             outputs.write_parquet(case["timeseries_path"], res.timeseries,
-                                  {"run_id": case["run_id"]}, field_meta=field_metadata)
+                                  {"run_id": case["run_id"], "provenance": json.dumps(
+                                      outputs.provenance(case["run_id"]), sort_keys=True)},
+                                  field_meta=field_metadata)
         del res
         kpis["alloc_status_counts"] = json.dumps(kpis.get("alloc_status_counts") or {},
                                                  sort_keys=True)
@@ -829,7 +831,9 @@ class KpiStore:
         return sorted((p for p in self.dir.glob("part-*.parquet")), key=self._seq_of)
 
     def _metadata(self) -> dict[bytes, bytes]:
-        md = {b"alloc_bench_kpis": b"1"}
+        md = {b"alloc_bench_kpis": b"1",
+              b"provenance": json.dumps(outputs.provenance(self.fingerprint),
+                                        sort_keys=True).encode()}
         if self.fingerprint:
             md[b"fingerprint"] = self.fingerprint.encode()
         return md

@@ -408,3 +408,27 @@ def test_noise_sanity(tmp_path):
         p.write_text(t.replace(old, new))
         with pytest.raises(cp.CampaignError, match=msg):
             cp.load_campaign(p)
+
+
+def test_parts_carry_provenance_and_jobs_capped_at_runs(tmp_path, monkeypatch):
+    import concurrent.futures as cf
+
+    import pyarrow.parquet as pq
+
+    seen = {}
+    real = cf.ProcessPoolExecutor
+
+    class Spy(real):
+        def __init__(self, max_workers=None, **kw):
+            seen["workers"] = max_workers
+            super().__init__(max_workers=max_workers, **kw)
+
+    monkeypatch.setattr(cf, "ProcessPoolExecutor", Spy)
+    c = cp.load_campaign(_write(tmp_path, runs=1))
+    res = cp.run_campaign(c, tmp_path / "out", jobs=8, quiet=True)
+    assert res.complete and seen["workers"] == 2  # 2 runs: never 8 workers
+    part = next((tmp_path / "out" / "kpis").glob("part-*.parquet"))
+    md = pq.read_schema(part).metadata
+    prov = json.loads(md[b"provenance"])
+    assert md[b"fingerprint"].decode() == c.fingerprint() == prov["run_hash"]
+    assert prov["libraries"]["numpy"] and prov["cores"] >= 1

@@ -388,3 +388,21 @@ def test_figures_says_what_it_runs_into_the_results_folder(tmp_path, capsys, mon
     assert f"{res} lacks 1 run(s) the figures need; running them into {res}" in err
     assert "lane_change_dry/none@hybrid" in err
     assert outputs.is_complete(res / "lane_change_dry" / "none")
+
+
+def test_jobs_capped_at_the_number_of_runs(tmp_path, short, monkeypatch):
+    """--jobs 8 for 2 runs forks 2 workers, not 8 (1000 were forked for 12 runs)."""
+    from experiments import harness
+
+    seen = {}
+    real = harness.ProcessPoolExecutor
+
+    class Spy(real):
+        def __init__(self, max_workers=None, **kw):
+            seen["workers"] = max_workers
+            super().__init__(max_workers=max_workers, **kw)
+
+    monkeypatch.setattr(harness, "ProcessPoolExecutor", Spy)
+    assert main(["--solver", "active_set", "--maneuver", str(short), "--controller", "proposed",
+                 "--controller", "none", "--jobs", "8", "--out", str(tmp_path / "o")]) == 0
+    assert seen["workers"] == 2
