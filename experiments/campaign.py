@@ -391,6 +391,9 @@ def parse_campaign(data: Mapping[str, Any], base_dir: str | Path = ".",
     solvers = _str_list(data.get("solvers", ["active_set"]), "solvers")
     known = available()
     for s in solvers:
+        if any(ch in s for ch in "/\\\0") or set(s) == {"."}:  # run ids become file paths
+            raise CampaignError(f"solvers: {s!r} cannot name a results file (no / or \\, "
+                                "not . or ..)")
         if s not in known:
             raise CampaignError(f"solvers: unknown allocator {s!r} (known: {', '.join(known)})")
     configs = tuple((c, s) for c in ctrls for s in (solvers if c == "proposed" else [""]))
@@ -655,6 +658,11 @@ def plan(c: Campaign, out: str | Path | None = None,
                 rid = run_id(mname, ctrl, solver, i)
                 ts_path = None
                 if c.timeseries and out is not None:
+                    runs_dir = (Path(out) / RUNS_DIR).resolve()
+                    ts = (runs_dir / f"{rid}.parquet").resolve()
+                    if not ts.is_relative_to(runs_dir):  # never write outside --out
+                        raise CampaignError(f"run {rid!r}: its time series would be written "
+                                            f"outside {runs_dir}")
                     ts_path = str(Path(out) / RUNS_DIR / f"{rid}.parquet")
                 yield {"run_id": rid, "sample": i, "maneuver": c.maneuvers[mi],
                        "maneuver_name": mname, "controller": ctrl, "solver": solver,

@@ -337,6 +337,12 @@ def test_plugin_name_that_would_leave_out(ctx):
         "    pass\n"))
     assert_refused(ctx, ["run", "--maneuver", str(ctx.tiny), "--controller", "proposed",
                          "--solver", "../../evil", "--plugin", plug, "--out", str(ctx.res)])
+    assert_refused(ctx, ["--maneuver", str(ctx.tiny), "--controller", "proposed", "--solver",
+                         "../../evil", "--plugin", plug, "--jobs", "1", "--out", str(ctx.res)])
+    camp = _campaign(ctx, "c_evil", controllers=["proposed"], solvers=["../../evil"],
+                     timeseries=True)
+    assert_refused(ctx, ["campaign", camp, "--plugin", plug, "--jobs", "1",
+                         "--out", str(ctx.root / "o")])
     assert not (ctx.root.parent / "evil").exists()
 
 
