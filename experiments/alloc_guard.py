@@ -160,7 +160,10 @@ class AllocatorGuard:
         self._slow_ns: list[int] = []
 
     def __getattr__(self, item: str) -> Any:  # name, exact, options of the inner allocator
-        return getattr(self.__dict__["inner"], item)
+        inner = self.__dict__.get("inner")
+        if inner is None or item.startswith("__"):
+            raise AttributeError(item)
+        return getattr(inner, item)
 
     @property
     def label(self) -> str:

@@ -432,3 +432,38 @@ def test_parts_carry_provenance_and_jobs_capped_at_runs(tmp_path, monkeypatch):
     prov = json.loads(md[b"provenance"])
     assert md[b"fingerprint"].decode() == c.fingerprint() == prov["run_hash"]
     assert prov["libraries"]["numpy"] and prov["cores"] >= 1
+
+
+EXITING_PLUGIN = """
+import sys
+from allocators import Allocator, register
+
+@register("exits_always")
+class ExitsAlways(Allocator):
+    description = "test plugin: sys.exit(3) in every solve"
+    def _solve(self, p):
+        sys.exit(3)
+"""
+
+
+def test_plugin_sys_exit_is_its_failure_not_the_campaigns(tmp_path):
+    """sys.exit inside _solve used to end the whole campaign silently (exit 3)."""
+    from allocators import load_plugin
+
+    plug = tmp_path / "exiting.py"
+    plug.write_text(EXITING_PLUGIN)
+    load_plugin(str(plug))
+    p = _write(tmp_path, runs=1)
+    p.write_text(p.read_text().replace('"fixed_point_seed"', '"exits_always"'))
+    c = cp.load_campaign(p)
+    out = tmp_path / "out"
+    res = cp.run_campaign(c, out, jobs=1, quiet=True, plugins=(str(plug),))
+    assert res.complete and res.ok == 2 and res.failed == 0
+    cols = cp.read_results(out)
+    k = list(cols["solver"]).index("exits_always")
+    assert cols["alloc_suspect"][k] and cols["alloc_failed"][k] > 900
+    assert "SystemExit(3) raised by the allocator" in cols["alloc_first_failure"][k]
+    j = 1 - k
+    assert not cols["alloc_suspect"][j] and cols["alloc_failed"][j] == 0
+    rep = cp.write_report(out, c, n_boot=50, figures=False).read_text()
+    assert "1 run(s) whose allocator failed" in rep
