@@ -15,6 +15,7 @@ import sys
 from collections.abc import Sequence
 from typing import NoReturn
 
+STATIC_MAX_COUNT = 100_000  # chosen: each problem is kept in memory with its reference solution
 SUBCOMMANDS = ("run", "static", "list", "figures", "validate", "mil", "campaign")
 CONTROLLERS = {
     "proposed": "the seed's Chapter 5 VSC: SMC + allocator (--solver) + slip control + distributor",
@@ -23,6 +24,10 @@ CONTROLLERS = {
     "stock": "the seed's pick of fuzzy1/fuzzy2 per maneuver (Section 4.2)",
     "none": "no stability control",
 }
+
+
+_DEADLINE_HELP = ("per-call allocator deadline in ms (default 50: 50 control periods); misses "
+                  "are counted, a hopelessly slow allocator stops the run")
 
 
 class UsageError(Exception):
@@ -47,9 +52,12 @@ def _load_plugins(specs: Sequence[str] | None) -> None:
 def _solver_list(text: str | None) -> list[str]:
     from allocators import RegistryError, available, get
 
-    if not text:
+    if text is None:
         return []
-    names = [s.strip() for s in text.split(",") if s.strip()]
+    names = [s.strip() for s in text.split(",")]
+    if not text.strip() or not all(names):
+        raise UsageError(f"--solver {text!r}: empty allocator name; give names separated by "
+                         "commas, e.g. fixed_point,osqp (or 'all')")
     if names == ["all"]:
         return available()
     for n in names:
@@ -119,6 +127,8 @@ def _cmd_static(args: argparse.Namespace) -> int:
         raise UsageError("static: --solver needs at least one allocator name (or 'all')")
     if args.count < 1:
         raise UsageError("static: --count must be >= 1")
+    if args.count > STATIC_MAX_COUNT:
+        raise UsageError(f"static: --count {args.count} is more than {STATIC_MAX_COUNT} problems")
     from experiments.static import format_static_table, run_static
 
     rows = run_static(solvers, count=args.count, seed=args.seed, problems=args.problems)
@@ -143,6 +153,7 @@ def build_parser(command: str | None) -> argparse.ArgumentParser:
         p.add_argument("--json", action="store_true")
         p.add_argument("--mu-source", choices=["true", "estimated"], default="true",
                        help="friction seen by the proposed VSC: the road's, or estimated (Fig 40)")
+        p.add_argument("--alloc-deadline-ms", type=float, default=None, help=_DEADLINE_HELP)
         return p
     p = _Parser(prog=f"alloc-bench {command}")
     p.add_argument("--plugin", action="append", help="plugin file.py or module (repeatable)")
@@ -159,6 +170,7 @@ def build_parser(command: str | None) -> argparse.ArgumentParser:
         p.add_argument("--powertrain", choices=["hybrid", "conventional"], default="hybrid")
         p.add_argument("--out", default=None)
         p.add_argument("--mu-source", choices=["true", "estimated"], default="true")
+        p.add_argument("--alloc-deadline-ms", type=float, default=None, help=_DEADLINE_HELP)
     elif command == "figures":
         p.add_argument("--from", dest="from_dir", default=None)
         p.add_argument("--out", default="paper_figs", help="where the figures go (default paper_figs/)")
@@ -212,6 +224,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except UsageError as exc:
         print(str(exc), file=sys.stderr)
         return 2
+    except OSError as exc:  # a write that failed after the checks (disk full, removed dir)
+        where = f": {exc.filename}" if getattr(exc, "filename", None) else ""
+        print(f"alloc-bench: {exc.strerror or type(exc).__name__}{where}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("alloc-bench: interrupted", file=sys.stderr)
         return 130

@@ -1,7 +1,6 @@
 """The harness through the CLI: run, campaign, skip-complete, bad input, plugins end to end."""
 
 import json
-import os
 from pathlib import Path
 
 import pytest
@@ -75,7 +74,12 @@ def test_campaign_parallel_json(tmp_path, short, capsys):
     assert len(csv) == 4
 
 
-def test_failed_run_exit_1_others_finish(tmp_path, short, capsys):
+def test_failing_allocator_is_counted_flagged_and_exit_1(tmp_path, short, capsys):
+    """A plugin that raises on every call: the loop falls back on every call, the run is
+    stored with the count and the first reasons, one warning line names the allocator and the
+    exception, the summary flags the run, and the exit code is 1 (was: exit 0, reason lost)."""
+    import csv
+
     plug = tmp_path / "raising.py"
     plug.write_text(RAISING_PLUGIN)
     out = tmp_path / "fail"
@@ -83,9 +87,19 @@ def test_failed_run_exit_1_others_finish(tmp_path, short, capsys):
                "proposed", "--jobs", "1", "--out", str(out), "--plugin", str(plug)])
     assert rc == 1
     err = capsys.readouterr().err
-    assert "run failed" in err and "raises_always" in err
-    assert outputs.is_complete(out / "short_step" / "proposed-active_set")
-    assert not (out / "short_step" / "proposed-raises_always" / "kpis.json").exists()
+    warn = [ln for ln in err.splitlines() if "warning" in ln]
+    assert len(warn) == 1 and "'raises_always'" in warn[0]
+    assert "AllocationError: raises_always: rejected" in warn[0]
+    assert "flagged" in err
+    k = json.loads((out / "short_step" / "proposed-raises_always" / "kpis.json").read_text())
+    g = k["alloc_guard"]
+    assert g["calls"] > 1000 and g["failed"] == g["calls"]
+    assert k["alloc_fallbacks"] >= g["calls"] - 1 and k["alloc_suspect"] is True
+    assert g["reasons"][0]["step"] == -1 and len(g["reasons"]) == 5
+    rows = {r["solver"]: r for r in csv.DictReader((out / "summary.csv").open())}
+    assert rows["raises_always"]["alloc_suspect"] == "true"
+    assert rows["active_set"]["alloc_suspect"] == "false"
+    assert rows["active_set"]["alloc_failed"] == "0"
 
 
 def test_example_plugin_through_cli(tmp_path, short):
@@ -143,7 +157,9 @@ def test_static_command(capsys):
     assert main(["static", "--solver", "active_set,exact", "--count", "30", "--json"]) == 0
     rows = json.loads(capsys.readouterr().out)
     assert {r["allocator"] for r in rows} == {"active_set", "exact"}
-    assert os.path.exists(ROOT / "README.md")
+    for r in rows:  # both exact methods: every call optimal, inside the bounds, at the optimum
+        assert r["calls"] == 30 and r["statuses"] == {"optimal": 30}
+        assert r["viol_max"] <= 1e-9 and r["gap_max"] <= 1e-9
 
 
 def test_interrupt_keeps_completed_runs_and_names_the_rest(tmp_path, short, capsys, monkeypatch):
@@ -187,8 +203,34 @@ def test_realtime_paces_to_the_wall_clock(tmp_path):
     row = run_pair(str(f), "proposed", "active_set", realtime=True)
     wall = time.perf_counter() - t0
     assert wall >= 0.4  # the MIL run alone takes at least its simulated time
-    assert "mil_late_steps" in row and 0 <= row["mil_late_steps"] <= 400
-    assert row["mil_overruns"] >= 0 and row["mil_ctrl_us_median"] > 0
+    assert row["mil_ctrl_us_median"] > 0
+
+
+def test_realtime_counts_late_steps_and_overruns(tmp_path):
+    """A controller slower than its 1 ms slot: every paced step is late and an overrun (the
+    old test only asserted counts >= 0)."""
+    import time
+
+    import numpy as np
+
+    from allocators import AllocationResult, Allocator, Status, available, register
+    from experiments.mil import run_pair
+
+    if "sleepy_test" not in available():
+        @register("sleepy_test")
+        class Sleepy(Allocator):
+            description = "test: 2 ms per call"
+
+            def _solve(self, p):
+                time.sleep(2e-3)
+                return AllocationResult(u=np.zeros(p.n), status=Status.OPTIMAL)
+
+    f = tmp_path / "tiny.toml"
+    f.write_text(SHORT.replace("duration_s = 2.0", "duration_s = 0.05").replace("short_step", "tiny"))
+    row = run_pair(str(f), "proposed", "sleepy_test", realtime=True)
+    assert row["mil_late_steps"] == 50 and row["mil_overruns"] == 50
+    fast = run_pair(str(f), "none", "active_set", realtime=True)
+    assert fast["mil_overruns"] < 50
 
 
 def test_figures_command_from_stored_results(tmp_path, short, capsys, monkeypatch):
@@ -202,3 +244,165 @@ def test_figures_command_from_stored_results(tmp_path, short, capsys, monkeypatc
     assert main(["figures", "--from", str(res), "--out", str(out)]) == 0
     assert "figure files in" in capsys.readouterr().out
     assert any(out.glob("*.png"))
+
+
+# --- never stale ---------------------------------------------------------------------------
+
+def _kpis(d):
+    return json.loads((d / "kpis.json").read_text())
+
+
+def test_changed_maneuver_file_reruns_and_says_so(tmp_path, short, capsys):
+    out = tmp_path / "res"
+    argv = ["run", "--maneuver", str(short), "--controller", "none", "--out", str(out)]
+    assert main(argv) == 0
+    d = out / "short_step" / "none"
+    first = _kpis(d)
+    short.write_text(SHORT.replace("speed_kph = 60.0", "speed_kph = 90.0"))
+    capsys.readouterr()
+    assert main(argv) == 0
+    err = capsys.readouterr().err
+    assert "re-running" in err and "maneuver_file" in err
+    second = _kpis(d)
+    assert second["run_hash"] != first["run_hash"]
+    assert second["vx_err_max_kph"] != first["vx_err_max_kph"] or \
+        second["e_total_kj"] != first["e_total_kj"]
+    assert main(argv) == 0  # now the same inputs: skipped, and said so
+    assert "skipped 1 run(s)" in capsys.readouterr().err
+
+
+def test_mu_source_change_reruns(tmp_path, short, capsys):
+    out = tmp_path / "res"
+    base = ["run", "--maneuver", str(short), "--controller", "proposed", "--solver",
+            "active_set", "--out", str(out)]
+    assert main(base) == 0
+    d = out / "short_step" / "proposed-active_set"
+    assert _kpis(d)["row"]["mu_source"] == "true"
+    capsys.readouterr()
+    assert main(base + ["--mu-source", "estimated"]) == 0
+    assert "inputs changed: mu_source" in capsys.readouterr().err
+    assert _kpis(d)["row"]["mu_source"] == "estimated"
+
+
+def test_two_maneuvers_with_one_name_refused(tmp_path, short, capsys):
+    other = tmp_path / "other.toml"
+    other.write_text(SHORT.replace("speed_kph = 60.0", "speed_kph = 80.0"))
+    out = tmp_path / "res"
+    rc = main(["--maneuver", str(short), "--maneuver", str(other), "--controller", "none",
+               "--jobs", "1", "--out", str(out)])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert "both have name 'short_step'" in err and err.count("\n") == 1
+    assert not out.exists()
+
+
+def test_skipped_runs_keep_every_summary_column(tmp_path, short):
+    out = tmp_path / "res"
+    argv = ["--solver", "active_set", "--maneuver", str(short), "--controller", "proposed",
+            "--controller", "none", "--jobs", "1", "--out", str(out)]
+    assert main(argv) == 0
+    first = (out / "summary.csv").read_text()
+    assert main(argv) == 0  # everything skipped
+    again = (out / "summary.csv").read_text()
+    assert again.splitlines()[0] == first.splitlines()[0]
+    import csv
+
+    rows = list(csv.DictReader((out / "summary.csv").open()))
+    assert len(rows) == 2 and all(r["mu_source"] == "true" for r in rows)
+    assert all(len(r["run_hash"]) == 16 for r in rows)
+
+
+def test_provenance_everywhere_and_column_metadata(tmp_path, short):
+    import pyarrow.parquet as pq
+
+    out = tmp_path / "res"
+    assert main(["run", "--maneuver", str(short), "--controller", "proposed", "--solver",
+                 "active_set", "--out", str(out)]) == 0
+    d = out / "short_step" / "proposed-active_set"
+    k = _kpis(d)
+    prov = k["provenance"]
+    for key in ("version", "commit", "python", "libraries", "cpu", "cores", "date", "run_hash"):
+        assert key in prov, key
+    assert prov["run_hash"] == k["run_hash"] and prov["libraries"]["numba"]
+    assert prov["libraries"]["numpy"] and prov["libraries"]["osqp"]
+    schema = pq.read_schema(d / "timeseries.parquet")
+    md = {kk.decode(): v.decode() for kk, v in schema.metadata.items()}
+    assert md["run_hash"] == k["run_hash"] and json.loads(md["provenance"])["cpu"] == prov["cpu"]
+    for f in schema:
+        fm = f.metadata or {}
+        assert fm.get(b"unit") and fm.get(b"description"), f.name
+    assert schema.field("r").metadata[b"unit"] == b"rad/s"
+    head = (out / "report.md").read_text().splitlines()[2]
+    assert head.startswith("Provenance: alloc-bench") and "numba" in head and "cores" in head
+
+
+def test_workers_stop_when_the_parent_is_killed(tmp_path, short):
+    """SIGKILL to the default campaign's parent: its pool workers die with it (they kept
+    running and writing for over a minute)."""
+    import contextlib
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    psutil = pytest.importorskip("psutil")
+    workers = []
+    slow = tmp_path / "slow.toml"
+    slow.write_text(SHORT.replace("duration_s = 2.0", "duration_s = 60.0").replace(
+        "short_step", "slow_step"))
+    out = tmp_path / "killed"
+    proc = subprocess.Popen([sys.executable, "-m", "experiments.cli", "--maneuver", str(slow),
+                             "--controller", "none", "--controller", "fuzzy1", "--powertrain",
+                             "hybrid", "--jobs", "2", "--out", str(out)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=ROOT)
+    try:
+        parent = psutil.Process(proc.pid)
+        t0 = time.monotonic()
+        workers = []
+        while time.monotonic() - t0 < 60 and len(workers) < 2:
+            workers = parent.children(recursive=True)
+            time.sleep(0.2)
+        assert len(workers) >= 2, "the pool never started"
+        time.sleep(1.0)  # the workers are simulating
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(10)
+        gone, alive = psutil.wait_procs(workers, timeout=10)
+        assert not alive, f"workers still running after the parent died: {alive}"
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        for w in workers:
+            with contextlib.suppress(psutil.NoSuchProcess):
+                w.kill()
+
+
+def test_figures_says_what_it_runs_into_the_results_folder(tmp_path, capsys, monkeypatch):
+    from experiments import figures
+
+    res = tmp_path / "res"
+    res.mkdir()
+    monkeypatch.setattr(figures, "missing_runs", lambda d: [("lane_change_dry", "none", "", "")])
+    monkeypatch.setattr(figures, "make_figures", lambda src, dest: [])
+    assert main(["figures", "--from", str(res), "--out", str(tmp_path / "figs")]) == 0
+    err = capsys.readouterr().err
+    assert f"{res} lacks 1 run(s) the figures need; running them into {res}" in err
+    assert "lane_change_dry/none@hybrid" in err
+    assert outputs.is_complete(res / "lane_change_dry" / "none")
+
+
+def test_jobs_capped_at_the_number_of_runs(tmp_path, short, monkeypatch):
+    """--jobs 8 for 2 runs forks 2 workers, not 8 (1000 were forked for 12 runs)."""
+    from experiments import harness
+
+    seen = {}
+    real = harness.ProcessPoolExecutor
+
+    class Spy(real):
+        def __init__(self, max_workers=None, **kw):
+            seen["workers"] = max_workers
+            super().__init__(max_workers=max_workers, **kw)
+
+    monkeypatch.setattr(harness, "ProcessPoolExecutor", Spy)
+    assert main(["--solver", "active_set", "--maneuver", str(short), "--controller", "proposed",
+                 "--controller", "none", "--jobs", "8", "--out", str(tmp_path / "o")]) == 0
+    assert seen["workers"] == 2
