@@ -71,9 +71,9 @@ def test_fuzzy1_table_and_surface_are_odd():
     assert Fuzzy1(FP).step(0.0, 0.0) == pytest.approx(0.0, abs=1e-9)
 
 
-def test_fuzzy2_table_is_even_in_yaw_error_not_odd():
+def test_fuzzy2_table_rows_are_even_not_odd():
     idx = np.array([[LEVELS.index(v) - 4 for v in row] for row in FUZZY2_TABLE])
-    np.testing.assert_array_equal(idx, idx[:, ::-1])  # every row even in the yaw-rate error
+    np.testing.assert_array_equal(idx, idx[:, ::-1])  # every row even in its column variable
     assert not np.array_equal(idx, -idx[::-1, ::-1])  # as printed, not odd
     z = Fuzzy2(FP).surface.z
     np.testing.assert_allclose(z, z[:, ::-1], atol=1e-12)
@@ -92,7 +92,7 @@ def test_signs_oversteer_left_turn_gives_clockwise_moment():
     assert f1.step(0.05, 0.0) > 0
     # mirror: oversteer in a right turn -> counter-clockwise
     assert f1.step(0.05, 0.2) > 0
-    assert f2.step(0.05, 0.2) > 0
+    assert f2.step(0.05, 0.2, -1.0) > 0
 
 
 def test_scaling_and_saturation():
@@ -101,8 +101,9 @@ def test_scaling_and_saturation():
     assert full == pytest.approx(FP.m_max * (1 - 0.25 / 3), rel=1e-3)  # centroid of an edge set
     assert f1.step(FP.e_r_max, 0.0) == pytest.approx(f1.surface(1.0, 0.0) * FP.m_max)
     f2 = Fuzzy2(FP)
+    # rows: yaw-rate error (the default reading of Fig 11)
     assert f2.step(0.3 * FP.e_r_max, 0.5 * FP.beta_full) == pytest.approx(
-        f2.surface(0.5, 0.3) * FP.m_max)
+        f2.surface(0.3, 0.5) * FP.m_max)
 
 
 def test_bad_table():
@@ -123,3 +124,30 @@ def test_fuzzy2_treats_mirrored_turns_alike():
     rng = np.random.default_rng(1)
     for e, b in rng.uniform(-0.2, 0.2, size=(50, 2)):
         assert f.step(e, b, 1.0) == pytest.approx(-f.step(-e, -b, -1.0), abs=1e-9)
+
+
+def test_fuzzy2_rows_are_the_yaw_rate_error_as_in_fig9():
+    """Section 2.3: Fuzzy2 is Fuzzy1's scheme with the sideslip in place of the yaw-acceleration
+    error, so the yaw-rate error labels Fig 11's rows, as it does Fig 9's: a full under-yaw at
+    zero sideslip asks a pro-cornering moment (row P4, column ZERO: P2), a full over-yaw a
+    contra-cornering one (row N4: N2). The transposed reading (rows = sideslip) gives N4 for both."""
+    import dataclasses
+
+    f = Fuzzy2(FP)
+    assert FP.fig11_rows == "yaw_rate_error"
+    for turn in (1.0, -1.0):
+        assert turn * f.step(turn * FP.e_r_max, 0.0, turn) > 0.3 * FP.m_max  # under-yaw: pro
+        assert turn * f.step(-turn * FP.e_r_max, 0.0, turn) < -0.3 * FP.m_max  # over-yaw: contra
+    other = Fuzzy2(dataclasses.replace(FP, fig11_rows="sideslip"))
+    assert other.step(FP.e_r_max, 0.0) < -0.8 * FP.m_max  # the transposed reading's N4
+    assert other.step(0.3 * FP.e_r_max, 0.5 * FP.beta_full) == pytest.approx(
+        other.surface(0.5, 0.3) * FP.m_max)
+
+
+def test_fig11_rows_is_checked():
+    from vsc.params import load
+
+    with pytest.raises(ParameterError, match="fig11_rows"):
+        load(FuzzyParams, table={"fuzzy": {**{k: getattr(FP, k) for k in (
+            "e_r_max", "e_rdot_max", "beta_full", "m_max", "n_grid", "n_out")},
+            "fig11_rows": "columns"}})

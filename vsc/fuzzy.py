@@ -15,19 +15,27 @@ Scaling (``FuzzyParams``): yaw-rate error / e_r_max, yaw-acceleration error / e_
 sideslip / beta_full; the output times m_max is a corrective yaw moment [N m]. The centroid of a
 fully fired edge level is -1 + 0.25/3, so the largest output is about 0.92 m_max.
 
-Reading of the printed tables (both are printed in text form in the seed; nothing reconstructed):
-the header cell reads "<first variable>/<second variable>", the level row under it labels the
-columns with the first variable and the row labels are the second. So Fig 9 has columns =
-yaw-acceleration error, rows = yaw-rate error (the yaw-rate error dominates: rows N4 and P4 are
-constant), and Fig 11 has columns = yaw-rate error, rows = sideslip angle (sideslip dominates:
-"giving the priority to vehicle sideslip angle", Section 2.3).
+Reading of the printed tables (both are printed in text form in the seed; nothing reconstructed).
+Fig 9's header cell reads "YAW ACCELERATION ERROR/YAW RATE ERROR": the level row under it labels
+the columns with the yaw-acceleration error and the row labels are the yaw-rate error (the
+yaw-rate error dominates: rows N4 and P4 are constant). Fig 11's header reads "YAW RATE ERROR
+SIDESLIP ANGLE" (no slash, a different cell layout, so its word order does not settle which
+variable labels the rows). Section 2.3 does: Fuzzy2 is "the same scheme as the yaw controlled
+Fuzzy PI, with the only difference being the sideslip angle instead of the yaw acceleration
+error", so by default (``FuzzyParams.fig11_rows = "yaw_rate_error"``) the rows of Fig 11 are
+the yaw-rate error, as in Fig 9, and its columns the sideslip. Read so, the full-error rows keep
+one sign (P4: pro-cornering for any sideslip; N4: contra-cornering) and the sideslip decides
+the small-error rows ("giving the priority to vehicle sideslip angle"). ``fig11_rows =
+"sideslip"`` is the transposed reading, kept selectable: its zero-sideslip row answers any large
+yaw-rate error, under-yaw included, with a contra-cornering moment.
 
 Signs (ISO 8855): e_r = r_des - r, e_rdot = rdot_des - rdot, beta = atan(Vy/Vx); a positive
 output is a counter-clockwise (left) corrective yaw moment. Oversteer in a left turn (r > r_des,
 and beta < 0) gives a negative moment in both controllers. Symmetry: the Fig 9 table is odd
-(rule(-i, -j) = -rule(i, j)), so Fuzzy1's surface is odd; the printed Fig 11 table is *not* odd:
-every row is even in the yaw-rate error, and the rows for small positive sideslip hold negative
-levels at large yaw-rate errors. We implement it as printed (see ``FUZZY2_TABLE``).
+(rule(-i, -j) = -rule(i, j)), so Fuzzy1's surface is odd; the printed Fig 11 table is *not* odd
+(its rows are even in the sideslip in one reading, in the yaw-rate error in the other), so
+Fuzzy2 reads its signs relative to the turn (see :meth:`Fuzzy2.step`), which makes a left turn
+and its mirror image get mirrored corrections in either reading.
 """
 
 from __future__ import annotations
@@ -66,7 +74,8 @@ FUZZY1_TABLE = (
     ("P4", "P4", "P4", "P4", "P4", "P4", "P4", "P4", "P4"),
 )
 
-# Fig 11 (rows: sideslip angle N4..P4; columns: yaw-rate error N4..P4), as printed.
+# Fig 11 as printed: the first column of each line is the row label (N4..P4), the nine levels
+# after it the columns N4..P4. Which input labels the rows: FuzzyParams.fig11_rows.
 FUZZY2_TABLE = (
     ("N4", "N4", "N4", "N3", "N2", "N3", "N4", "N4", "N4"),
     ("N4", "N4", "N3", "N3", "N2", "N3", "N3", "N4", "N4"),
@@ -201,27 +210,33 @@ class Fuzzy1:
 class Fuzzy2:
     """Sideslip-corrected fuzzy VSC (Fig 11 rules). ``step(e_r, beta) -> M_corr`` [N m, ISO].
 
-    e_r = r_des - r [rad/s], beta = vehicle sideslip [rad] (ISO sign). Stateless.
+    e_r = r_des - r [rad/s], beta = vehicle sideslip [rad] (ISO sign). Stateless. The table's
+    rows are the yaw-rate error (``fig11_rows = "yaw_rate_error"``, default) or the sideslip.
     """
 
     def __init__(self, params: FuzzyParams) -> None:
         self.params = params
         self.surface = FuzzySurface(FUZZY2_TABLE, int(params.n_grid), int(params.n_out))
         self._z = self.surface.z
-        self._sr = 1.0 / params.beta_full  # rows: sideslip
-        self._sc = 1.0 / params.e_r_max  # columns: yaw-rate error
+        self._rows_er = getattr(params, "fig11_rows", "yaw_rate_error") == "yaw_rate_error"
+        self._se = 1.0 / params.e_r_max
+        self._sb = 1.0 / params.beta_full
         self._m = params.m_max
 
     def reset(self) -> None:
         pass
 
     def step(self, e_r: float, beta: float, turn: float = 1.0) -> float:
-        """``turn``: +1 turning left, -1 turning right. The Fig 11 table is even in the yaw-rate
-        error and not odd in sideslip, so it is not consistent in a fixed left-positive frame:
-        a left and a mirrored right turn would get different corrections. We read its signs
-        relative to the turn (inputs and output multiplied by ``turn``; positive =
-        pro-cornering), the one frame in which it treats both turn directions alike."""
+        """``turn``: +1 turning left, -1 turning right. The Fig 11 table is not odd, so it is
+        not consistent in a fixed left-positive frame: a left and a mirrored right turn would
+        get different corrections. We read its signs relative to the turn (inputs and output
+        multiplied by ``turn``; positive = pro-cornering), the one frame in which it treats
+        both turn directions alike."""
         s = 1.0 if turn >= 0.0 else -1.0
-        return s * self._m * bilinear_kernel(self._z, s * beta * self._sr, s * e_r * self._sc)
+        ue = s * e_r * self._se
+        ub = s * beta * self._sb
+        if self._rows_er:
+            return s * self._m * bilinear_kernel(self._z, ue, ub)
+        return s * self._m * bilinear_kernel(self._z, ub, ue)
 
     __call__ = step

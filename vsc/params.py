@@ -170,6 +170,9 @@ class FuzzyParams:
     m_max: float
     n_grid: float
     n_out: float
+    # which input labels the rows of the printed Fig 11 table: "yaw_rate_error" (the yaw-rate
+    # error where Fig 9 has it, sideslip in place of the yaw-acceleration error) or "sideslip"
+    fig11_rows: str = "yaw_rate_error"
 
 
 @dataclass(frozen=True)
@@ -243,5 +246,8 @@ def _validate(obj: Any, where: str) -> None:
         raise ParameterError(f"{where}: mu_min must be < mu_max")
     if isinstance(obj, DistributorParams) and max(obj.eta_f, obj.eta_r, obj.eta_em) > 1:
         raise ParameterError(f"{where}: efficiencies must be <= 1")
+    if isinstance(obj, FuzzyParams) and obj.fig11_rows not in ("yaw_rate_error", "sideslip"):
+        raise ParameterError(f"{where}.fig11_rows: expected yaw_rate_error or sideslip, "
+                             f"got {obj.fig11_rows!r}")
     if isinstance(obj, FuzzyParams) and (obj.n_grid < 3 or obj.n_out < 21):
         raise ParameterError(f"{where}: n_grid must be >= 3 and n_out >= 21")
