@@ -96,8 +96,9 @@ from plant.vehicle import (
     _step,
 )
 from vsc import controllers as vc
+from vsc.abs_tcs import abs_kernel
 from vsc.allocation_step import allocation_terms, bounds_kernel, load_allocation_params
-from vsc.controllers import pedal_brakes_kernel
+from vsc.controllers import driver_kernel
 from vsc.distributor import distributor_kernel
 from vsc.observer import observer_kernel
 from vsc.reference import (
@@ -108,7 +109,6 @@ from vsc.reference import (
 )
 from vsc.sliding_mode import smc_kernel
 from vsc.slip_control import slip_kernel
-from vsc.stock import hybrid_motor_torque_kernel
 
 __all__ = ["FAST_SOLVERS", "clear_setup_cache", "fast_path_supported", "simulate_fast"]
 
@@ -119,7 +119,7 @@ def _invalidate_stale_cache() -> None:
     root = Path(__file__).resolve().parent.parent
     # every module whose njit code (or constants) the compiled loop takes in
     deps = {
-        "vsc": ("allocation_step", "controllers", "distributor", "observer", "reference",
+        "vsc": ("abs_tcs", "allocation_step", "controllers", "distributor", "observer", "reference",
                 "sliding_mode", "slip_control", "stock"),
         "allocators": ("active_set", "checks", "exact", "fixed_point", "layout", "linalg",
                        "pseudo_inverse"),
@@ -155,6 +155,7 @@ M_OMFL, M_OMFR = MI["omega_fl"], MI["omega_fr"]
 _E = {n: i for i, n in enumerate(EXTRA_COLUMNS)}
 E_RDES, E_VXDES, E_BMAX, E_ACTIVE = (_E[n] for n in ("r_des", "vx_des", "beta_max", "vsc_active"))
 E_BMAXC = _E["beta_max_ctrl"]  # mu_source = "true" only here: the controller's limit is the KPIs'
+E_RDESC = _E["r_des_ctrl"]
 
 E_ACC, E_BRK, E_WIN, E_FXDES, E_MZDES = (_E[n] for n in ("accelerator", "brake", "kpi_window",
                                                         "Fx_des", "Mz_des"))
@@ -275,7 +276,8 @@ def _loop(k0: int, k1: int, dt: float, ctrl_kind: int, alloc_code: int,
           pk_mf: np.ndarray, pk_mr: np.ndarray, pk_eng: np.ndarray,
           # driver and maneuver
           sw_t: np.ndarray, sw_rad: np.ndarray, steer_scale: float, ped: np.ndarray,
-          ped_mode: np.ndarray, speed0: float, sd: np.ndarray, xs: np.ndarray, rad1: float,
+          ped_mode: np.ndarray, sp_t: np.ndarray, sp_v: np.ndarray, sd: np.ndarray,
+          xs: np.ndarray, rad1: float,
           noise_idx: np.ndarray, noise_bias: np.ndarray, noise_std: np.ndarray,
           noise_z: np.ndarray, in_idx: np.ndarray, out_idx: np.ndarray,
           # controller parameters
@@ -283,9 +285,11 @@ def _loop(k0: int, k1: int, dt: float, ctrl_kind: int, alloc_code: int,
           p_yws: np.ndarray, p_slip: np.ndarray, p_obs: np.ndarray, p_dist: np.ndarray,
           xw: np.ndarray, yw: np.ndarray, mu_grid: np.ndarray, alpha_grid: np.ndarray,
           sb_table: np.ndarray, s_floor: float, tire_table: np.ndarray, bp: np.ndarray,
+          p_at: np.ndarray,
           # controller states
           x_yaw: np.ndarray, x_us: np.ndarray, x_ds: np.ndarray, x_spd: np.ndarray,
           x_yws: np.ndarray, x_slip: np.ndarray, x_obs: np.ndarray, x_dist: np.ndarray,
+          x_nom: np.ndarray, x_abs: np.ndarray, x_tcs: np.ndarray,
           # allocator
           data: np.ndarray, ua: np.ndarray, W: np.ndarray, ws: np.ndarray, ai: np.ndarray,
           af: np.ndarray,
@@ -320,6 +324,9 @@ def _loop(k0: int, k1: int, dt: float, ctrl_kind: int, alloc_code: int,
     w_em = np.empty(2)
     dout = np.empty(6)
     t_ehb = np.zeros(4)
+    out3 = np.zeros(3)
+    x_nom_yaw = x_nom[0:3]
+    x_nom_ds = x_nom[3:4]
     for k in range(k0, k1):
         t = k * dt
         # driver (loop.simulate, open-loop steering)
@@ -335,7 +342,7 @@ def _loop(k0: int, k1: int, dt: float, ctrl_kind: int, alloc_code: int,
             if hold_code == 2 and not latched:
                 v_hold = y[M_VX]
                 latched = True
-            target = speed0 if hold_code == 1 else v_hold
+            target = np.interp(t, sp_t, sp_v) if hold_code == 1 else v_hold
             acc, brk = _speed_driver(sd, xs, target, y[M_VX], dt)
         else:
             acc = np.interp(t, ped_t, ped[1])
@@ -382,18 +389,30 @@ def _loop(k0: int, k1: int, dt: float, ctrl_kind: int, alloc_code: int,
             cold[0] = 1
             u_prev[:] = 0.0
             hold = False
+            x_nom[0:3] = 0.0  # loop.KpiReference.reset
+            x_nom[3] = inp[I_VX]
+            x_abs[:] = 0.0  # vsc.abs_tcs.AbsTcs.reset
+            x_tcs[:] = 1.0
         # reference (vsc.controllers._reference, ReferenceGenerator.step)
         vx = inp[I_VX]
         mu_mean = 0.25 * (inp[I_MU] + inp[I_MU + 1] + inp[I_MU + 2] + inp[I_MU + 3])
         k_us = x_us[0]
         r_des, _rdot = yaw_reference_kernel(p_yaw, x_yaw, inp[I_DELTA], vx, mu_mean, k_us, dt)
         bmax = beta_max_kernel(mu_mean, vx)
-        understeer_kernel(p_us, x_us, inp[I_BETA], bmax, dt)
+        if ctrl_kind == 0:  # only the proposed VSC adapts k_us (Section 5.3.2)
+            understeer_kernel(p_us, x_us, inp[I_BETA], bmax, dt)
         vx_des = desired_speed_kernel(p_ds, x_ds, inp[I_ACC], inp[I_BRK], dt)
         v_t = inp[I_VTGT]
         if math.isfinite(v_t):
             x_ds[0] = v_t
             vx_des = v_t
+        # the KPIs' nominal reference (loop.KpiReference: k_us fixed)
+        r_nom, _rd = yaw_reference_kernel(p_yaw, x_nom_yaw, inp[I_DELTA], vx, mu_mean, p_us[0],
+                                          dt)
+        vx_nom = desired_speed_kernel(p_ds, x_nom_ds, inp[I_ACC], inp[I_BRK], dt)
+        if math.isfinite(v_t):
+            x_nom_ds[0] = v_t
+            vx_nom = v_t
         st = -1
         it = 0
         fl = 0
@@ -460,17 +479,14 @@ def _loop(k0: int, k1: int, dt: float, ctrl_kind: int, alloc_code: int,
             t_em_r = dout[1]
             for i in range(4):
                 t_ehb[i] = dout[2 + i]
-        else:  # NoVSC.step: pedals to the powertrain (Eq 60) and the brakes
-            acc_c = inp[I_ACC]
-            brk_c = inp[I_BRK]
-            if mode == 0:
-                t_em_f = hybrid_motor_torque_kernel(acc_c * 1.0, brk_c, inp[I_TMAXF],
-                                                    inp[I_TMINF])
-                t_em_r = hybrid_motor_torque_kernel(acc_c * 1.0, brk_c, inp[I_TMAXR],
-                                                    inp[I_TMINR])
-            else:
-                t_eng = acc_c * 1.0 * inp[I_TENGMAX]
-            pedal_brakes_kernel(brk_c, bp, inp[I_MU:I_MU + 4], inp[I_FZ:I_FZ + 4], t_ehb)
+        else:  # NoVSC.step: pedals to the powertrain and the brakes, then the ABS
+            driver_kernel(inp[I_ACC], inp[I_BRK], 1.0, mode == 0, bp, p_at, x_abs, x_tcs, inp,
+                          t_ehb, out3)
+            t_em_f = out3[0]
+            t_em_r = out3[1]
+            t_eng = out3[2]
+            abs_kernel(p_at, x_abs, t_ehb, inp[I_S:I_S + 4], inp[I_TB:I_TB + 4],
+                       inp[I_V:I_V + 4], t_ehb)
         ctrl_ticks[k] = _readcyclecounter() - tc0
         cmd[C_DSW] = dsw
         cmd[C_TEMF] = t_em_f
@@ -486,8 +502,9 @@ def _loop(k0: int, k1: int, dt: float, ctrl_kind: int, alloc_code: int,
         for j in range(y.shape[0]):
             ts[k, j] = y[j]
         row = ex[k]
-        row[E_RDES] = r_des
-        row[E_VXDES] = vx_des
+        row[E_RDES] = r_nom
+        row[E_VXDES] = vx_nom
+        row[E_RDESC] = r_des
         row[E_BMAX] = bmax
         row[E_BMAXC] = bmax
         row[E_ACTIVE] = 1.0 if ctrl_kind == 0 else 0.0
@@ -635,6 +652,10 @@ def simulate_fast(spec: RunSpec) -> RunResult:
         ped = np.ascontiguousarray(np.array(ptab, dtype=np.float64))
         ped_mode = np.array([1, int(m.speed_driver in ("before", "both")),
                              int(m.speed_driver in ("after", "both"))], dtype=np.int64)
+    if var.speed_kph is None:  # loop.simulate: the [speed] profile unless the speed is varied
+        sp_t, sp_v = (np.ascontiguousarray(a) for a in m.speed_table())
+    else:
+        sp_t, sp_v = np.zeros(1), np.array([float(speed)])
     empty = np.zeros(0)
     comps = veh.components
     pk_mf = pack(comps["motor_f"]) if "motor_f" in comps else empty
@@ -673,15 +694,15 @@ def simulate_fast(spec: RunSpec) -> RunResult:
         veh.substeps, veh.ehb_substeps, veh._wk, veh._aux, veh._sc, veh._u, y,
         pk_mf, pk_mr, pk_eng,
         np.ascontiguousarray(sw_t), np.ascontiguousarray(sw_rad), float(var.steer_scale), ped,
-        ped_mode, float(speed), sd, xs, math.radians(1.0),
+        ped_mode, sp_t, sp_v, sd, xs, math.radians(1.0),
         noise_idx, noise_bias, noise_std, np.ascontiguousarray(noise_z), lp._IN_IDX,
         lp._OUT_IDX,
         blocks["p_yaw"], blocks["p_us"], blocks["p_ds"], blocks["p_spd"], blocks["p_yws"],
         blocks["p_slip"], blocks["p_obs"], blocks["p_dist"], blocks["xw"], blocks["yw"],
         blocks["mu_grid"], blocks["alpha_grid"], blocks["sb_table"], blocks["s_floor"],
-        blocks["tire_table"], bp,
+        blocks["tire_table"], bp, cs["p_at"],
         x_yaw, x_us, x_ds, states["x_spd"], states["x_yws"], states["x_slip"],
-        states["x_obs"], states["x_dist"],
+        states["x_obs"], states["x_dist"], np.zeros(4), np.zeros(8), np.ones(2),
         data, ua, W, ws, ai, af,
         ts, ex, status, ctrl_ticks, data_log, u_log)
     gap = bool(spec.exact_gap)
@@ -816,6 +837,7 @@ def _build_controller_setup(spec: RunSpec, m: Any, veh: Vehicle, base: Any) -> d
         # the packed problem buffer: weights, ud and the diagonal flags from a real problem
         data = lp_problem_template(sa)
         bp = np.zeros(2)
+        p_at = np.zeros(12)
         kind, aname, aexact = 0, alloc.name, bool(alloc.exact)
     else:
         blocks.update(p_spd=np.zeros(5), p_yws=np.zeros(5), p_slip=np.zeros(12),
@@ -827,11 +849,12 @@ def _build_controller_setup(spec: RunSpec, m: Any, veh: Vehicle, base: Any) -> d
         ai, af = np.zeros(2, dtype=np.int64), np.zeros(1)
         data = np.zeros(layout.packed_size(2, 4))
         bp = ctrl.bp.packed()
+        p_at = ctrl.slip_limits.p.copy()
         kind, aname, aexact = 1, None, False
     for k, v in list(blocks.items()):
         if isinstance(v, np.ndarray):
             blocks[k] = np.ascontiguousarray(v).copy()
-    return dict(kind=kind, code=code, ai=ai, af=af, bp=bp, blocks=blocks, data=data,
+    return dict(kind=kind, code=code, ai=ai, af=af, bp=bp, p_at=p_at, blocks=blocks, data=data,
                 state_sizes=sizes, name=ctrl.name, allocator=aname, allocator_exact=aexact)
 
 

@@ -45,7 +45,7 @@ from plant.vehicle import (
 )
 from vsc import controllers as vc
 from vsc import params as vp
-from vsc.reference import beta_max_kernel
+from vsc.reference import ReferenceGenerator, beta_max_kernel
 
 CONTROLLERS = ("proposed", "fuzzy1", "fuzzy2", "stock", "none")
 POWERTRAINS = ("hybrid", "conventional")
@@ -124,6 +124,26 @@ def stock_choice(m: Maneuver) -> str:
     return m.stock_vsc
 
 
+class KpiReference:
+    """The one reference per maneuver every controller's KPIs are measured against: the
+    nominal Eq 4/5 yaw target (k_us fixed: the Section 5.3.2 adaptation changes only the
+    proposed VSC's own internal target, logged as ``r_des_ctrl``) and the driver's desired
+    speed (Eq 63, or the speed the driver holds), from the inputs the controller sees."""
+
+    def __init__(self, ctrl: Any, dt: float) -> None:
+        r = ctrl.ref
+        self.ref = ReferenceGenerator(r.yaw.params, r.speed.params, r.yaw.vehicle, dt=dt,
+                                      adapt=False)
+
+    def reset(self, inp: np.ndarray) -> None:
+        self.ref.reset(float(inp[vc.I_VX]))
+
+    def step(self, inp: np.ndarray) -> tuple[float, float]:
+        """(r_des [rad/s], vx_des [m/s])"""
+        r_des, _rdot, vx_des, _bmax = vc._reference(self.ref, inp)
+        return r_des, vx_des
+
+
 def _controller(spec: RunSpec, m: Maneuver, veh: Vehicle, nominal_params):
     p = nominal_params
     nominal = vc.nominal_from({
@@ -160,7 +180,7 @@ _IN_IDX = np.array([a for a, _ in _DIRECT], dtype=np.int64)
 _OUT_IDX = np.array([b for _, b in _DIRECT], dtype=np.int64)
 
 EXTRA_COLUMNS = (
-    "r_des", "vx_des", "beta_max", "beta_max_ctrl", "vsc_active", "accelerator", "brake", "kpi_window",
+    "r_des", "vx_des", "beta_max", "beta_max_ctrl", "r_des_ctrl", "vsc_active", "accelerator", "brake", "kpi_window",
     "Fx_des", "Mz_des",
 ) + tuple(f"s_des_{w}" for w in vc.W4) + tuple(f"slip_bound_{w}" for w in vc.W4) + (
     "alloc_ns", "alloc_iter", "alloc_flops", "alloc_gap", "alloc_viol", "alloc_err",
@@ -193,6 +213,7 @@ def simulate(spec: RunSpec) -> RunResult:
     meas0 = veh.reset(speed=speed)
     y = np.array([meas0[name] for name in MEASUREMENT_NAMES])
     ctrl = _controller(spec, m, veh, base)
+    kref = KpiReference(ctrl, spec.dt)
     noise_idx = np.array([vc.IX[nm] for nm, _, _ in var.noise], dtype=np.int64)
     noise_std = np.array([sd for _, sd, _ in var.noise])
     noise_bias = np.array([b for _, _, b in var.noise])
@@ -246,7 +267,8 @@ def simulate(spec: RunSpec) -> RunResult:
             if hold == "reached" and not latched:
                 v_hold = float(y[MI["vx"]])  # the speed reached when the pedal table ends
                 latched = True
-            target = speed if hold == "initial" else v_hold
+            target = (m.speed_target(t) if var.speed_kph is None else speed) \
+                if hold == "initial" else v_hold
             acc, brk = sdrv.update(target, float(y[MI["vx"]]))
         else:
             acc, brk = ped
@@ -284,6 +306,7 @@ def simulate(spec: RunSpec) -> RunResult:
             bus_ns[k] += time.perf_counter_ns() - tb0
         if first:
             ctrl.reset(inp)
+            kref.reset(inp)
             first = False
         tc0 = time.perf_counter_ns()
         out = ctrl.step(inp)
@@ -319,8 +342,8 @@ def simulate(spec: RunSpec) -> RunResult:
                 while time.perf_counter_ns() < deadline:
                     pass
         row = ex[k]
-        row[_E["r_des"]] = out.r_des
-        row[_E["vx_des"]] = out.vx_des
+        row[_E["r_des"]], row[_E["vx_des"]] = kref.step(inp)
+        row[_E["r_des_ctrl"]] = out.r_des
         # the Eq 7 limit of the KPIs is the true road's: with an estimated mu the controller's
         # own limit (logged as beta_max_ctrl) can differ
         row[_E["beta_max"]] = (out.beta_max if spec.mu_source == "true" else

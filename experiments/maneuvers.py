@@ -20,6 +20,9 @@ A maneuver file (SPEC "Maneuver files (TOML)")::
     accelerator = [0.2, 0.0, 0.0]  # 0..1 (may be omitted: all zero)
     brake = [0.0, 0.3, 0.3]        # 0..1 (may be omitted: all zero)
     speed_driver = "none"          # optional: none | before | after | both (see below)
+    [speed]                        # optional: the desired-speed profile of the speed driver
+    t = [0.0, 1.0, 3.0]            # s, strictly increasing
+    kph = [90.0, 90.0, 70.0]       # >= 0; linear interpolation, held outside [t[0], t[-1]]
 
 Surface and friction. ``surface`` names the tire coefficient set (App. B has one per surface);
 ``mu`` overrides the friction coefficient. With only ``surface`` the mu is the surface's nominal
@@ -62,6 +65,11 @@ when the speed driver (Eq 10) is in charge. Without a ``[pedals]`` table the spe
 ``none`` (the table's end values are held), ``before`` (for t < t[0] the speed driver holds
 ``speed_kph``), ``after`` (for t > t[-1] the speed driver holds the speed the vehicle has at
 t[-1]: the loop latches it), ``both``. :meth:`Maneuver.speed_hold` tells which.
+
+Speed profile. With a ``[speed]`` table the speed driver (Eq 10: accelerator *or* brake from one
+PID on the speed error) follows that desired speed instead of holding ``speed_kph``, wherever it
+would hold the initial speed (:meth:`Maneuver.speed_target`). This is how a driver brakes to a
+target speed with closed-loop feedback: the seed's J-turn drivers do (see the J-turn files).
 """
 
 from __future__ import annotations
@@ -114,8 +122,9 @@ _BUILTIN_ORDER = (
 
 _TOP_FIELDS = frozenset({
     "name", "description", "surface", "mu", "speed_kph", "duration_s",
-    "steering_ratio", "driver", "steering", "pedals", "stock_vsc",
+    "steering_ratio", "driver", "steering", "pedals", "stock_vsc", "speed",
 })
+_SPEED_FIELDS = frozenset({"t", "kph"})
 _PEDAL_FIELDS = frozenset({"t", "accelerator", "brake", "speed_driver"})
 
 # Per kind: required fields, optional fields with defaults (None: absent).
@@ -161,6 +170,8 @@ class Maneuver:
     speed_driver: str = "none"
     description: str = ""
     stock_vsc: str = "fuzzy1"  # the stock fuzzy VSC for this maneuver (seed Section 4.2)
+    speed_t: tuple[float, ...] | None = None  # [speed] profile: times [s]
+    speed_profile_kph: tuple[float, ...] | None = None  # [speed] profile: desired speeds [kph]
     source: str = field(default="", compare=False)
     _sw_t: np.ndarray = field(default=None, compare=False, repr=False)  # type: ignore[assignment]
     _sw_rad: np.ndarray = field(default=None, compare=False, repr=False)  # type: ignore[assignment]
@@ -229,6 +240,22 @@ class Maneuver:
         if t > self.pedal_t[-1] and self.speed_driver in ("after", "both"):
             return "reached"
         return None
+
+    def speed_target(self, t: float) -> float:
+        """The speed [m/s] the speed driver holds at t while it holds the initial speed:
+        ``speed_kph``, or the ``[speed]`` profile when the file has one."""
+        if self.speed_t is None:
+            return self.speed
+        pt, pv = self.speed_table()
+        return float(np.interp(t, pt, pv))
+
+    def speed_table(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(t [s], v [m/s])`` of the speed profile (one knot at the initial speed without
+        a ``[speed]`` table), for numba code."""
+        if self.speed_t is None:
+            return np.zeros(1), np.array([self.speed])
+        return (np.asarray(self.speed_t, dtype=np.float64),
+                np.asarray(self.speed_profile_kph, dtype=np.float64) / 3.6)
 
     def pedals(self, t: float) -> tuple[float, float] | None:
         """``(accelerator, brake)`` in 0..1 at t, or None when the speed driver is in charge."""
@@ -519,6 +546,24 @@ def _parse_pedals(pd: Any, where: str) -> tuple[Any, Any, Any, str]:
     return t, vals["accelerator"], vals["brake"], mode
 
 
+def _parse_speed(sp: Any, where: str) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    if not isinstance(sp, dict):
+        raise _err(where, "speed", "expected a table [speed]")
+    _unknown(sp, _SPEED_FIELDS, where, "speed.")
+    for k in ("t", "kph"):
+        if k not in sp:
+            raise _err(where, f"speed.{k}", "missing field")
+    t = _numlist(sp["t"], where, "speed.t", 1)
+    _increasing(t, where, "speed.t")
+    v = _numlist(sp["kph"], where, "speed.kph", 1)
+    if len(v) != len(t):
+        raise _err(where, "speed.kph", f"lengths differ (t has {len(t)}, kph has {len(v)})")
+    for i, x in enumerate(v):
+        if x < 0:
+            raise _err(where, f"speed.kph[{i}]", f"must be >= 0, got {x!r}")
+    return t, v
+
+
 def parse_maneuver(doc: dict[str, Any], where: str = "<maneuver>",
                    default_name: str = "maneuver") -> Maneuver:
     """Build a :class:`Maneuver` from a parsed TOML document; ``where`` names it in errors."""
@@ -571,10 +616,14 @@ def parse_maneuver(doc: dict[str, Any], where: str = "<maneuver>",
         ped_t, ped_a, ped_b, mode = _parse_pedals(doc["pedals"], where)
         ped = np.array([ped_t, ped_a, ped_b], dtype=np.float64)
         ped.setflags(write=False)
+    sp_t = sp_v = None
+    if "speed" in doc:
+        sp_t, sp_v = _parse_speed(doc["speed"], where)
     return Maneuver(
         name=name, surface=surface, mu=mu, speed=speed_kph / 3.6, duration_s=duration,
         steering_kind=kind, steering_params=params, steering_ratio=ratio, driver=driver,
         pedal_t=ped_t, pedal_accelerator=ped_a, pedal_brake=ped_b, speed_driver=mode,
-        description=_one_line(desc), stock_vsc=stock, source=where, _sw_t=sw_t, _sw_rad=sw_rad,
+        description=_one_line(desc), stock_vsc=stock, speed_t=sp_t, speed_profile_kph=sp_v,
+        source=where, _sw_t=sw_t, _sw_rad=sw_rad,
         _ped=ped,
     )

@@ -13,9 +13,17 @@ the plant itself.
 - :class:`StockVSC` (Sections 2.3, 2.4, 4.2): Fuzzy1 or Fuzzy2 gives a corrective yaw
   moment; the ``wheel_select`` allocator turns it into a brake torque on the chosen wheel
   (allocation in brake-torque space: ``B`` maps wheel torques to net force and yaw moment);
-  the driver's pedals drive the engine (conventional) or, by Eq 60, the motors (hybrid),
-  with the torque intervention of Section 2.4 cutting tractive torque while |beta| > Eq 7.
-- :class:`NoVSC`: the driver's pedals straight to the powertrain and the brakes.
+  the driver's pedals drive the engine (conventional) or, by Eq 60, the motors (hybrid, the
+  brake pedal blended: motors up to their regenerative envelope, friction the rest), with the
+  torque intervention of Section 2.4 cutting tractive torque while |beta| > Eq 7; the
+  production ABS and TCS (vsc/abs_tcs.py) limit the wheel slips.
+- :class:`NoVSC`: the driver's pedals straight to the powertrain and the brakes (with the same
+  blending, ABS and TCS).
+
+Reference: every controller computes the nominal Eq 4/5 target; only the proposed VSC raises
+its understeer coefficient while |beta| > Eq 7 (Section 5.3.2), and only in its own internal
+target. The KPIs of every controller are measured against the nominal target the loop
+computes (experiments/loop.py ``KpiReference``), so they compare.
 
 Fallback rule (allocation): a call whose status is ``failed`` or ``infeasible`` is replaced
 by the previous step's allocation clipped into the new bounds (zero slip on the first call),
@@ -41,6 +49,7 @@ from numba import njit
 from allocators import AllocationContext, AllocationProblem, Allocator, Status
 from plant import tire
 from vsc import params as vp
+from vsc.abs_tcs import AbsTcs, abs_kernel, tcs_kernel
 from vsc.allocation_step import AllocationParams, AllocationStep, load_allocation_params
 from vsc.distributor import TorqueDistributor
 from vsc.fuzzy import Fuzzy1, Fuzzy2
@@ -48,7 +57,12 @@ from vsc.observer import ForceObserver
 from vsc.reference import ReferenceGenerator
 from vsc.sliding_mode import SpeedSMC, YawSMC
 from vsc.slip_control import SlipController
-from vsc.stock import TorqueIntervention, hybrid_motor_torque
+from vsc.stock import (
+    BLEND_MODES,
+    TorqueIntervention,
+    blend_kernel,
+    hybrid_motor_torque_kernel,
+)
 
 W4 = ("fl", "fr", "rl", "rr")
 INPUTS: tuple[str, ...] = (
@@ -115,24 +129,30 @@ class ControlOutput:
 
 @dataclass(frozen=True)
 class BrakePedal:
-    """Driver brake pedal to friction brakes for ``none`` and the stock VSC.
+    """Driver brake pedal to friction brakes (and, hybrid, the motors) for ``none`` and stock.
 
     The total brake force follows the same progressive pedal map as the desired speed of Eq 63
     (Fig 46b: ``F = f_max (l b + (1 - l) b^2)``), so the deceleration a pedal asks for is the one
     the reference generator expects; it is split front/rear by a fixed balance (chosen: 60/40,
-    typical of an SUV). Each wheel's torque is capped at its friction capacity
-    ``mu Fz r_w`` (an ideal ABS, standard on the stock vehicle; chosen, the seed does not model
-    one) unless ``abs_on`` is 0.
+    typical of an SUV). On the hybrid car the motors take part of it (``blend``: a
+    :data:`vsc.stock.BLEND_MODES` code; ``i_f``, ``i_r``: motor-to-wheel ratios). The wheel slip
+    is then limited by the production ABS of :mod:`vsc.abs_tcs`. ``ideal_cap`` = 1 restores
+    the former "ideal ABS" (each wheel's demand capped at ``mu Fz r_w``; off by default: the cap
+    sits at or above the pure-slip peak and lets wheels lock under combined slip).
     """
 
     f_max: float  # N, full-pedal total brake force (vsc.toml [desired_speed] f_brake_max)
     linear: float  # share of the linear term (vsc.toml [desired_speed] brake_linear)
     r_w: float  # m, rolling radius
     front_share: float = 0.6
-    abs_on: float = 1.0
+    ideal_cap: float = 0.0
+    blend: float = 2.0  # vsc.stock.BLEND_MODES["envelope"]
+    i_f: float = 1.0
+    i_r: float = 1.0
 
     def packed(self) -> np.ndarray:
-        return np.array([self.f_max, self.linear, self.r_w, self.front_share, self.abs_on])
+        return np.array([self.f_max, self.linear, self.r_w, self.front_share, self.ideal_cap,
+                         self.blend, self.i_f, self.i_r])
 
 
 class ProposedVSC:
@@ -261,8 +281,8 @@ class ProposedVSC:
 @njit(cache=True)
 def pedal_brakes_kernel(brake: float, bp: np.ndarray, mu: np.ndarray, fz: np.ndarray,
                         out: np.ndarray) -> None:
-    """Brake pedal to the four brake torques (:class:`BrakePedal`, packed), callable from numba.
-    ``mu``, ``fz``: per-wheel friction and load for the ABS cap."""
+    """Brake pedal to the four brake-torque demands (:class:`BrakePedal`, packed), callable
+    from numba. ``mu``, ``fz``: per-wheel friction and load for the optional ideal cap."""
     b = min(max(brake, 0.0), 1.0)
     f = bp[0] * (bp[1] * b + (1.0 - bp[1]) * b * b)  # Fig 46b, as Eq 63
     tf = 0.5 * bp[3] * f * bp[2]
@@ -278,13 +298,34 @@ def pedal_brakes_kernel(brake: float, bp: np.ndarray, mu: np.ndarray, fz: np.nda
                 out[i] = cap
 
 
-def _pedal_brakes(brake: float, bp: np.ndarray, inp: np.ndarray, out: np.ndarray) -> np.ndarray:
-    pedal_brakes_kernel(float(brake), bp, inp[I_MU:I_MU + 4], inp[I_FZ:I_FZ + 4], out)
-    return out
+@njit(cache=True)
+def driver_kernel(acc: float, brk: float, tract_gain: float, hybrid: bool, bp: np.ndarray,
+                  p_at: np.ndarray, x_abs: np.ndarray, x_tcs: np.ndarray, inp: np.ndarray,
+                  fric: np.ndarray, out3: np.ndarray) -> None:
+    """The driver's pedals to the powertrain and the friction-brake demand (before the ABS),
+    for ``none`` and the stock VSC. ``out3`` = [T_em_f, T_em_r, T_eng]; ``fric``: friction
+    torques [N m]. ``tract_gain``: the Section 2.4 intervention; the TCS (vsc.abs_tcs) cuts each
+    driven axle's tractive torque by its own gain."""
+    pedal_brakes_kernel(brk, bp, inp[I_MU:I_MU + 4], inp[I_FZ:I_FZ + 4], fric)
+    tcs_kernel(p_at, x_tcs, inp[I_S:I_S + 4], inp[I_V:I_V + 4])
+    if hybrid:
+        # Eq 60's accelerator part; the brake part blended with the friction brakes
+        blend_kernel(bp[5], brk, fric, inp[I_TMINF], inp[I_TMINR], bp[6], bp[7], x_abs[4:],
+                     fric, out3)
+        out3[0] = hybrid_motor_torque_kernel(acc * tract_gain * x_tcs[0], 0.0, inp[I_TMAXF],
+                                             inp[I_TMINF]) + out3[0]
+        out3[1] = hybrid_motor_torque_kernel(acc * tract_gain * x_tcs[1], 0.0, inp[I_TMAXR],
+                                             inp[I_TMINR]) + out3[1]
+        out3[2] = 0.0
+    else:
+        out3[0] = 0.0
+        out3[1] = 0.0
+        out3[2] = acc * tract_gain * x_tcs[0] * inp[I_TENGMAX]  # FWD: the front axle's TCS
 
 
 class NoVSC:
-    """No stability control: pedals to powertrain (Eq 60 for hybrid) and brakes."""
+    """No stability control: pedals to powertrain (Eq 60 for hybrid, blended with the friction
+    brakes) and brakes, with the production ABS and TCS (:mod:`vsc.abs_tcs`)."""
 
     name = "none"
 
@@ -292,28 +333,40 @@ class NoVSC:
                  brake_pedal: BrakePedal | None = None, dt: float = 1e-3) -> None:
         self.powertrain = powertrain
         ds = blocks["desired_speed"]
-        self.bp = brake_pedal or BrakePedal(ds.f_brake_max, ds.brake_linear, nominal.r_w)
+        dist = blocks["distributor"]
+        self.bp = brake_pedal or BrakePedal(
+            ds.f_brake_max, ds.brake_linear, nominal.r_w,
+            blend=BLEND_MODES[blocks["stock"].brake_blend], i_f=dist.i_f, i_r=dist.i_r)
         self._bp = self.bp.packed()
-        # the reference is computed for logging and KPIs only
-        self.ref = ReferenceGenerator(blocks["reference"], blocks["desired_speed"], nominal, dt=dt)
+        self.slip_limits = AbsTcs(blocks["abs_tcs"], dt)
+        self._out3 = np.zeros(3)
+        # the reference is computed for logging only: the nominal Eq 4-5 target (the
+        # Section 5.3.2 understeer adaptation belongs to the proposed VSC)
+        self.ref = ReferenceGenerator(blocks["reference"], blocks["desired_speed"], nominal, dt=dt,
+                                      adapt=False)
 
     def reset(self, inp: np.ndarray) -> None:
         self.ref.reset(float(inp[I_VX]))
+        self.slip_limits.reset()
 
     def _driver(self, inp: np.ndarray, out: ControlOutput, tract_gain: float = 1.0) -> None:
-        acc, brk = float(inp[I_ACC]), float(inp[I_BRK])
-        if self.powertrain == "hybrid":
-            # Eq 60: pedals onto each motor's envelope; regeneration takes part of the braking
-            out.T_em_f = hybrid_motor_torque(acc * tract_gain, brk, inp[I_TMAXF], inp[I_TMINF])
-            out.T_em_r = hybrid_motor_torque(acc * tract_gain, brk, inp[I_TMAXR], inp[I_TMINR])
-        else:
-            out.T_eng = acc * tract_gain * float(inp[I_TENGMAX])
-        _pedal_brakes(brk, self._bp, inp, out.T_ehb)
+        sl = self.slip_limits
+        driver_kernel(float(inp[I_ACC]), float(inp[I_BRK]), tract_gain,
+                      self.powertrain == "hybrid", self._bp, sl.p, sl.x_abs, sl.x_tcs, inp,
+                      out.T_ehb, self._out3)
+        out.T_em_f, out.T_em_r, out.T_eng = (float(v) for v in self._out3)
+
+    def _abs(self, inp: np.ndarray, out: ControlOutput) -> None:
+        """The ABS over the whole friction torque of each wheel (driver and VSC)."""
+        sl = self.slip_limits
+        abs_kernel(sl.p, sl.x_abs, out.T_ehb, inp[I_S:I_S + 4], inp[I_TB:I_TB + 4],
+                   inp[I_V:I_V + 4], out.T_ehb)
 
     def step(self, inp: np.ndarray) -> ControlOutput:
         r_des, _, vx_des, beta_lim = _reference(self.ref, inp)
         out = ControlOutput(r_des=r_des, vx_des=vx_des, beta_max=beta_lim)
         self._driver(inp, out)
+        self._abs(inp, out)
         return out
 
 
@@ -372,8 +425,8 @@ class StockVSC(NoVSC):
         if active:
             ctx = AllocationContext(turn=tsign, oversteer=bool(m_corr * tsign < 0),
                                     delta=float(inp[I_DELTA]))
-            # ABS: the brake torque a wheel takes is bounded by its friction capacity
-            # mu Fz r_w (production ESC modulates pressure under ABS; chosen)
+            # the allocation's bound: a wheel's friction capacity mu Fz r_w (chosen); the
+            # production ABS (vsc.abs_tcs) then regulates the slip of the wheel's total torque
             cap = inp[I_MU:I_MU + 4] * np.maximum(inp[I_FZ:I_FZ + 4], 0.0) * self.nominal.r_w
             lb = -np.maximum(np.minimum(cap, self.t_brake_max) - out.T_ehb, 0.0)
             p = AllocationProblem(self.B, np.array([0.0, m_corr]), self.Wv, self.Wu, lb,
@@ -381,12 +434,13 @@ class StockVSC(NoVSC):
             res = self.allocator.allocate(p)
             fallback = res.status in (Status.FAILED, Status.INFEASIBLE)
             u = np.zeros(4) if fallback else res.u
-            out.T_ehb = out.T_ehb + np.maximum(-u, 0.0)
+            out.T_ehb = out.T_ehb + np.maximum(-u, 0.0)  # corrective torques on top
             out.problem, out.alloc_u = p, res.u
             out.alloc_status, out.alloc_ns = str(res.status), res.solve_ns
             out.alloc_iter, out.alloc_flops, out.alloc_fallback = (res.iterations, res.flops,
                                                                    fallback)
             out.alloc_flops_exact = res.flops_exact
+        self._abs(inp, out)
         out.vsc_active = bool(active or self.intervention.active)
         out.Mz_des = m_corr
         return out

@@ -179,6 +179,25 @@ class FuzzyParams:
 class StockParams:
     cut_time: float
     recover_time: float
+    # hybrid brake blending of the driver's pedal (vsc.stock.blend_kernel): "envelope" (motors
+    # up to their regenerative limit, friction the rest), "eq60" (motors b T_EMmin by Eq 60,
+    # friction the rest), "none" (Eq 60 regeneration on top of the full friction pedal)
+    brake_blend: str = "envelope"
+
+
+@dataclass(frozen=True)
+class AbsTcsParams:
+    abs_on: bool
+    abs_slip_on: float
+    abs_slip_off: float
+    abs_rate_dec: float
+    abs_rate_inc: float
+    v_min: float
+    tcs_on: bool
+    tcs_slip_on: float
+    tcs_slip_off: float
+    tcs_cut_time: float
+    tcs_recover_time: float
 
 
 # section name, positive fields, nonnegative fields
@@ -215,6 +234,9 @@ _SECTIONS: dict[type, tuple[str, tuple[str, ...], tuple[str, ...]]] = {
     ),
     FuzzyParams: ("fuzzy", ("e_r_max", "e_rdot_max", "beta_full", "m_max", "n_grid", "n_out"), ()),
     StockParams: ("stock", ("cut_time", "recover_time"), ()),
+    AbsTcsParams: ("abs_tcs", ("abs_slip_on", "abs_slip_off", "abs_rate_dec", "abs_rate_inc",
+                               "v_min", "tcs_slip_on", "tcs_slip_off", "tcs_cut_time",
+                               "tcs_recover_time"), ()),
 }
 
 
@@ -246,6 +268,12 @@ def _validate(obj: Any, where: str) -> None:
         raise ParameterError(f"{where}: mu_min must be < mu_max")
     if isinstance(obj, DistributorParams) and max(obj.eta_f, obj.eta_r, obj.eta_em) > 1:
         raise ParameterError(f"{where}: efficiencies must be <= 1")
+    if isinstance(obj, StockParams) and obj.brake_blend not in ("envelope", "eq60", "none"):
+        raise ParameterError(f"{where}.brake_blend: expected envelope, eq60 or none, "
+                             f"got {obj.brake_blend!r}")
+    if isinstance(obj, AbsTcsParams) and not (obj.abs_slip_off < obj.abs_slip_on
+                                              and obj.tcs_slip_off < obj.tcs_slip_on):
+        raise ParameterError(f"{where}: slip_off must be < slip_on (hysteresis)")
     if isinstance(obj, FuzzyParams) and obj.fig11_rows not in ("yaw_rate_error", "sideslip"):
         raise ParameterError(f"{where}.fig11_rows: expected yaw_rate_error or sideslip, "
                              f"got {obj.fig11_rows!r}")

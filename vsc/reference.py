@@ -291,10 +291,12 @@ class ReferenceGenerator:
 
     ``step(delta, vx, mu, beta, accel, brake)`` -> ``(r_des, rdot_des, vx_des, beta_max, k_us)``.
     The k_us used at a step is the one adapted from the *previous* step's beta (causal).
+    ``adapt=False``: the nominal target (k_us fixed), what the KPIs of every controller use.
     """
 
     def __init__(self, ref: ReferenceParams, speed: DesiredSpeedParams, vehicle: NominalVehicle,
-                 v0: float = 0.0, dt: float = 1e-3) -> None:
+                 v0: float = 0.0, dt: float = 1e-3, adapt: bool = True) -> None:
+        self.adapt = bool(adapt)  # False: k_us stays nominal (no Section 5.3.2 adaptation)
         self.yaw = YawReference(ref, vehicle, dt)
         self.understeer = UndersteerAdaptation(ref, dt)
         self.speed = DesiredSpeed(speed, vehicle.m0, v0, dt, vehicle.g)
@@ -309,6 +311,7 @@ class ReferenceGenerator:
         k = self.understeer.k_us
         r_des, rdot = self.yaw.step(delta, vx, mu, k)
         bmax = beta_max_kernel(mu, vx)
-        self.understeer.step(beta, bmax)
+        if self.adapt:
+            self.understeer.step(beta, bmax)
         v_des = self.speed.step(accel, brake)
         return r_des, rdot, v_des, bmax, k

@@ -10,6 +10,9 @@
   only positive (tractive) torque is cut, braking/regeneration passes unchanged.
 * :func:`hybrid_motor_torque`: Eq 60 (Section 4.2): T_EM = a T_EMmax(w) + b T_EMmin(w), the
   pedals mapped straight onto the motor's torque envelope (T_EMmin < 0 is the regen limit).
+* :func:`blend_kernel`: the driver's brake demand shared between the axle motors and the
+  friction brakes (Section 4.2: the driver's "braking command ... is satisfied by the electric
+  motors, instead of the engine"), so the hybrid car does not brake twice.
 """
 
 from __future__ import annotations
@@ -20,7 +23,9 @@ from numba import njit
 from vsc.params import StockParams
 
 __all__ = [
+    "BLEND_MODES",
     "TorqueIntervention",
+    "blend_kernel",
     "brake_wheel_selection",
     "hybrid_motor_torque",
     "intervention_kernel",
@@ -28,6 +33,9 @@ __all__ = [
 ]
 
 FL, FR, RL, RR = 0, 1, 2, 3
+
+#: ``[stock] brake_blend`` -> the mode code of :func:`blend_kernel`
+BLEND_MODES = {"none": 0.0, "eq60": 1.0, "envelope": 2.0}
 
 
 def hybrid_motor_torque(accel: float, brake: float, t_em_max: float, t_em_min: float) -> float:
@@ -40,6 +48,39 @@ def hybrid_motor_torque(accel: float, brake: float, t_em_max: float, t_em_min: f
 #: :func:`hybrid_motor_torque` compiled, for composers that run the loop in numba (the same
 #: source, so the same arithmetic)
 hybrid_motor_torque_kernel = njit(cache=True)(hybrid_motor_torque)
+
+
+@njit(cache=True)
+def blend_kernel(mode: float, brake: float, demand: np.ndarray, t_em_min_f: float,
+                 t_em_min_r: float, i_f: float, i_r: float, abs_active: np.ndarray,
+                 fric: np.ndarray, regen: np.ndarray) -> None:
+    """Hybrid brake blending of the driver's demand (wheel torques ``demand`` [N m], >= 0).
+
+    ``mode`` 2 (envelope): each axle's motor takes the axle's demand up to its regenerative
+    limit ``-T_EMmin i`` at the wheels, the friction brakes the rest (half per wheel); 1 (eq60):
+    the motor takes ``-b T_EMmin i`` (Eq 60), at most the demand, friction the rest; 0 (none):
+    Eq 60 on top of the full friction demand. In modes 1-2 an axle with a wheel under ABS
+    control (``abs_active``) regenerates nothing (the open differential cannot modulate one
+    wheel): friction takes the whole demand. ``fric``: friction torques [N m];
+    ``regen``: motor torques [N m] at the motor shafts (<= 0), front and rear."""
+    b = min(max(brake, 0.0), 1.0)
+    for a in range(2):
+        tmin = t_em_min_f if a == 0 else t_em_min_r
+        i = i_f if a == 0 else i_r
+        d0 = demand[2 * a]
+        d1 = demand[2 * a + 1]
+        if mode == 0.0:
+            regen[a] = b * tmin  # Eq 60
+            fric[2 * a] = d0
+            fric[2 * a + 1] = d1
+            continue
+        cap = -tmin * i if mode == 2.0 else -b * tmin * i
+        if abs_active[2 * a] != 0.0 or abs_active[2 * a + 1] != 0.0:
+            cap = 0.0
+        r = min(d0 + d1, max(cap, 0.0))  # regenerated wheel torque of the axle
+        regen[a] = -r / i
+        fric[2 * a] = max(d0 - 0.5 * r, 0.0)
+        fric[2 * a + 1] = max(d1 - 0.5 * r, 0.0)
 
 
 @njit(cache=True)
