@@ -837,7 +837,7 @@ def _build_controller_setup(spec: RunSpec, m: Any, veh: Vehicle, base: Any) -> d
         # the packed problem buffer: weights, ud and the diagonal flags from a real problem
         data = lp_problem_template(sa)
         bp = np.zeros(2)
-        p_at = np.zeros(12)
+        p_at = np.zeros(13)
         kind, aname, aexact = 0, alloc.name, bool(alloc.exact)
     else:
         blocks.update(p_spd=np.zeros(5), p_yws=np.zeros(5), p_slip=np.zeros(12),

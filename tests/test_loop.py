@@ -117,3 +117,50 @@ def test_estimated_friction_runs_and_kpis_keep_the_true_limit():
     assert np.max(e["beta_max_ctrl"]) > np.max(e["beta_max"])  # it believed the road was grippier
     with pytest.raises(ValueError, match="mu_source"):
         simulate(RunSpec("lane_change_snow", "proposed", "active_set", mu_source="guess"))
+
+
+def test_kpis_use_one_nominal_reference_for_every_controller(tmp_path):
+    """The logged r_des (what the KPIs use) is the nominal Eq 4/5 target for every controller;
+    the proposed VSC's adapted target is r_des_ctrl, lower while |beta| > Eq 7."""
+    from experiments.kpis import compute_kpis
+
+    m = tmp_path / "jw.toml"
+    m.write_text('surface = "wet"\nspeed_kph = 90.0\nduration_s = 3.0\n[steering]\n'
+                 'kind = "table"\nt = [0.0, 0.5, 1.0, 3.0]\ndeg = [0.0, 0.0, 60.0, 60.0]\n')
+    prop = simulate(RunSpec(str(m), "proposed", "active_set"))
+    ts = prop.timeseries
+    over = np.abs(ts["beta"]) > ts["beta_max"]
+    assert over.any()  # the adaptation acts
+    assert np.max(np.abs(ts["r_des"]) - np.abs(ts["r_des_ctrl"])) > 0.01  # rad/s
+    # r_des is the nominal target: the same Eq 4/5 model a `none` run logs for its own motion
+    none = simulate(RunSpec(str(m), "none"))
+    np.testing.assert_array_equal(none.timeseries["r_des"], none.timeseries["r_des_ctrl"])
+    k = compute_kpis(ts, prop.meta)
+    w = ts["kpi_window"]
+    err = np.degrees(ts["r_des"][w] - ts["r"][w])
+    assert k["r_err_max_degs"] == pytest.approx(np.abs(err).max())
+
+
+def test_speed_profile_driver_eases_the_pedal_while_the_stock_vsc_brakes(tmp_path):
+    """The J-turn driver (Eq 10 PID on a desired-speed profile): the speed error of the stock
+    car stays small although its VSC brakes a wheel through the turn, as in the seed's J-turn
+    tables (1-2 kph); the open-loop pedal of the former files left it far behind."""
+    from experiments.kpis import compute_kpis
+
+    head = ('surface = "dry"\nspeed_kph = 90.0\nduration_s = 4.0\n[steering]\nkind = "table"\n'
+            't = [0.0, 1.0, 1.5, 4.0]\ndeg = [0.0, 0.0, 90.0, 90.0]\n')
+    prof = tmp_path / "prof.toml"
+    prof.write_text(head + "[speed]\nt = [0.0, 1.0, 3.0]\nkph = [90.0, 90.0, 70.0]\n")
+    pedal = tmp_path / "pedal.toml"
+    pedal.write_text(head + '[pedals]\nt = [1.0, 1.2, 3.0, 3.2]\nbrake = [0.0, 0.45, 0.45, 0.0]\n'
+                     'speed_driver = "both"\n')
+    k = {}
+    for name, f in (("prof", prof), ("pedal", pedal)):
+        r = simulate(RunSpec(str(f), "stock", powertrain="hybrid"))
+        k[name] = compute_kpis(r.timeseries, r.meta)
+        if name == "prof":
+            ts = r.timeseries
+            np.testing.assert_allclose(ts["vx_des"][2000], 80.0 / 3.6, atol=0.02)
+            assert ts["brake"].max() > 0.1  # the PID brakes
+    assert k["prof"]["vx_err_max_kph"] < 4.0
+    assert k["pedal"]["vx_err_max_kph"] > 2 * k["prof"]["vx_err_max_kph"]

@@ -105,13 +105,17 @@ def test_lane_change_net_steering_zero_and_counter_steer():
 
 
 def test_j_turns_brake_while_steering_snow_only_lifts_off():
+    """The asphalt J-turn drivers brake by the Eq 10 PID following a desired-speed profile
+    (Section 2.4 reading, see the files), not by an open-loop pedal."""
     for name in ("j_turn_dry", "j_turn_wet"):
         m = load_maneuver(name)
-        assert m.pedals(0.5) is None and m.speed_hold(0.5) == "initial"
-        acc, brk = m.pedals(2.0)
-        assert acc == 0.0 and brk == pytest.approx(0.3)
+        assert m.pedal_t is None and m.speed_t is not None
+        for t in (0.5, 2.0, 5.0):
+            assert m.pedals(t) is None and m.speed_hold(t) == "initial"
+        assert m.speed_target(0.5) == pytest.approx(m.speed)
+        assert m.speed_target(2.0) == pytest.approx(80.0 / 3.6)  # braking at 0.28 g
+        assert m.speed_target(5.0) == pytest.approx(70.0 / 3.6)  # then held
         assert m.steering_wheel_angle(2.0) > 0
-        assert m.speed_hold(5.0) == "reached" and m.pedal_end_s == pytest.approx(3.2)
     m = load_maneuver("j_turn_snow")
     assert m.pedals(0.5) is None
     for t in (1.0, 2.0, 9.9):
@@ -371,3 +375,22 @@ def test_stock_vsc_field(tmp_path):
 
     with _pytest.raises(ManeuverError, match="stock_vsc"):
         load_maneuver(f)
+
+
+def test_speed_profile_table(tmp_path):
+    st = '[steering]\nkind = "table"\nt = [0.0, 6.0]\ndeg = [0.0, 0.0]\n'
+    m = load_maneuver(write(tmp_path, BASE + st + "[speed]\nt = [1.0, 3.0]\nkph = [80.0, 60.0]\n"))
+    assert m.speed_target(0.0) == pytest.approx(80.0 / 3.6)
+    assert m.speed_target(2.0) == pytest.approx(70.0 / 3.6)
+    assert m.speed_target(9.0) == pytest.approx(60.0 / 3.6)
+    t, v = m.speed_table()
+    np.testing.assert_allclose(v, [80.0 / 3.6, 60.0 / 3.6])
+    plain = load_maneuver(write(tmp_path, BASE + st, "p.toml"))
+    assert plain.speed_target(3.0) == plain.speed and plain.speed_table()[1][0] == plain.speed
+    for bad, msg in (("t = [1.0, 1.0]\nkph = [1.0, 2.0]", "speed.t"),
+                     ("t = [1.0, 2.0]\nkph = [1.0]", "lengths differ"),
+                     ("t = [1.0]\nkph = [-1.0]", "speed.kph"),
+                     ("t = [1.0]", "speed.kph: missing"),
+                     ("t = [1.0]\nkph = [1.0]\nv = 2", "unknown")):
+        with pytest.raises(ManeuverError, match=msg):
+            load_maneuver(write(tmp_path, BASE + st + "[speed]\n" + bad + "\n", "b.toml"))

@@ -220,3 +220,32 @@ def test_bad_mode_is_a_parameter_error(tmp_path):
     bad.write_text(text.replace('mode = "eq4"', 'mode = "magic"'))
     with pytest.raises(ParameterError, match="mode"):
         load(ReferenceParams, bad)
+
+
+def test_reference_without_adaptation_keeps_the_nominal_k_us():
+    """Section 5.3.2's k_us rise belongs to the proposed VSC; the stock and no-VSC cars (and
+    every controller's KPIs) use the nominal Eq 4/5 target."""
+    from vsc import params as vp
+    from vsc.reference import ReferenceGenerator
+
+    b = vp.load_all()
+    nom = vp.load(vp.NominalVehicle)
+    ad = ReferenceGenerator(b["reference"], b["desired_speed"], nom, v0=25.0)
+    fixed = ReferenceGenerator(b["reference"], b["desired_speed"], nom, v0=25.0, adapt=False)
+    for _ in range(500):  # |beta| far over Eq 7
+        r_a = ad.step(0.05, 25.0, 1.0, 0.3, 0.0, 0.0)
+        r_n = fixed.step(0.05, 25.0, 1.0, 0.3, 0.0, 0.0)
+    assert r_a[4] > b["reference"].k_us and r_n[4] == b["reference"].k_us
+    assert abs(r_a[0]) < abs(r_n[0])
+
+
+def test_only_the_proposed_vsc_adapts_its_reference():
+    from allocators import get
+    from vsc import controllers as vc
+    from vsc import params as vp
+
+    b = vp.load_all()
+    nom = vp.load(vp.NominalVehicle)
+    assert not vc.NoVSC(nom, b, "hybrid").ref.adapt
+    assert not vc.StockVSC("fuzzy1", get("wheel_select")(), nom, b, "hybrid").ref.adapt
+    assert vc.ProposedVSC(get("active_set")(), nom, b).ref.adapt

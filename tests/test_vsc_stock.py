@@ -60,3 +60,83 @@ def test_torque_intervention_cuts_and_recovers():
     ti.step(200.0, 1.0, 0.1)
     ti.reset()
     assert ti.gain == 1.0
+
+
+def _hybrid_inputs(brake: float, t_em_min: float = -200.0):
+    from vsc import controllers as vc
+
+    inp = np.zeros(vc.N_IN)
+    inp[vc.I_VX] = 25.0
+    inp[vc.I_MU:vc.I_MU + 4] = 1.0
+    inp[vc.I_FZ:vc.I_FZ + 4] = 5000.0
+    inp[vc.I_V:vc.I_V + 4] = 25.0
+    inp[vc.I_TMINF] = inp[vc.I_TMINR] = t_em_min
+    inp[vc.I_TMAXF] = inp[vc.I_TMAXR] = 250.0
+    inp[vc.I_BRK] = brake
+    inp[vc.I_VTGT] = 25.0
+    return inp
+
+
+def _none(blend: str = "envelope"):
+    import dataclasses
+
+    from vsc import controllers as vc
+    from vsc import params as vp
+
+    blocks = vp.load_all()
+    blocks["stock"] = dataclasses.replace(blocks["stock"], brake_blend=blend)
+    return vc.NoVSC(load(NominalVehicle), blocks, "hybrid")
+
+
+def test_hybrid_brake_pedal_is_blended_not_doubled():
+    """Section 4.2: the driver's braking command is met by the motors *instead of* another
+    actuator: motor regeneration plus friction equals the pedal's demand (formerly Eq 60's
+    regeneration came on top of the full friction pedal)."""
+    from vsc.controllers import pedal_brakes_kernel
+
+    ctl = _none()
+    i_f, i_r = ctl.bp.i_f, ctl.bp.i_r
+    for brake, tmin in ((0.2, -200.0), (0.6, -200.0), (0.6, -40.0)):
+        inp = _hybrid_inputs(brake, tmin)
+        ctl.reset(inp)
+        out = ctl.step(inp)
+        demand = np.zeros(4)
+        pedal_brakes_kernel(brake, ctl._bp, inp[6:10], inp[6:10], demand)
+        wheel_regen = -(out.T_em_f * i_f + out.T_em_r * i_r)
+        assert wheel_regen + out.T_ehb.sum() == pytest.approx(demand.sum(), rel=1e-12)
+        # the motors take what their envelope allows, friction the rest
+        assert wheel_regen == pytest.approx(min(demand[:2].sum(), -tmin * i_f)
+                                            + min(demand[2:].sum(), -tmin * i_r))
+        assert np.all(out.T_ehb >= 0.0)
+    # a light pedal is met by regeneration alone
+    inp = _hybrid_inputs(0.2)
+    ctl.reset(inp)
+    assert np.all(ctl.step(inp).T_ehb == 0.0)
+
+
+def test_brake_blend_readings():
+    from vsc.controllers import pedal_brakes_kernel
+
+    inp = _hybrid_inputs(0.4)
+    demand = np.zeros(4)
+    old = _none("none")
+    pedal_brakes_kernel(0.4, old._bp, inp[6:10], inp[6:10], demand)
+    old.reset(inp)
+    out = old.step(inp)  # the former double braking: full friction and Eq 60 on top
+    np.testing.assert_allclose(out.T_ehb, demand)
+    assert out.T_em_f == pytest.approx(0.4 * -200.0)
+    eq60 = _none("eq60")
+    eq60.reset(inp)
+    out = eq60.step(inp)  # Eq 60 motors, friction the rest
+    assert out.T_em_f == pytest.approx(0.4 * -200.0)
+    assert out.T_ehb[:2].sum() == pytest.approx(demand[:2].sum() - 0.4 * 200.0 * eq60.bp.i_f)
+
+
+def test_regeneration_blends_out_while_the_abs_acts():
+    ctl = _none()
+    inp = _hybrid_inputs(0.6)
+    ctl.reset(inp)
+    ctl.slip_limits.x_abs[4] = 1.0  # fl under ABS control: no regeneration on the front axle
+    ctl.slip_limits.x_abs[0] = 1e4
+    out = ctl.step(inp)
+    assert out.T_em_f == 0.0 and out.T_em_r < 0.0

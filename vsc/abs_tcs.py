@@ -18,7 +18,10 @@ models neither; a 2008 SUV has both as standard. Used by ``none`` and the stock 
 * :func:`tcs_kernel` (traction control): per driven axle, a gain on the positive (tractive)
   torque, cut at ``cut_rate`` while the larger drive slip of the axle's wheels exceeds
   ``s_on`` and restored at ``rec_rate`` once it is below ``s_off`` (engine/motor torque
-  intervention of production TCS).
+  intervention of production TCS), and :func:`tcs_brake_kernel`: a brake torque on a wheel
+  that spins beyond ``s_on`` and faster than the other wheel of its axle (the brake
+  intervention of production TCS, which stands in for a differential lock: through an open
+  differential a cut of the axle torque alone cannot stop one unloaded wheel spinning).
 
 Parameter layout ``p`` (packed by :class:`AbsTcs`): see ``_P``; states ``x_abs`` = [ceiling x4,
 active x4], ``x_tcs`` = [gain front, gain rear].
@@ -31,11 +34,11 @@ from numba import njit
 
 from vsc.params import AbsTcsParams
 
-__all__ = ["AbsTcs", "abs_kernel", "tcs_kernel"]
+__all__ = ["AbsTcs", "abs_kernel", "tcs_brake_kernel", "tcs_kernel"]
 
 # packed parameters
-(_ON, _SON, _SOFF, _RDEC, _RINC, _VMIN, _TON, _TSON, _TSOFF, _TCUT, _TREC, _DT) = range(12)
-N_P = 12
+(_ON, _SON, _SOFF, _RDEC, _RINC, _VMIN, _TON, _TSON, _TSOFF, _TCUT, _TREC, _TKB, _DT) = range(13)
+N_P = 13
 
 
 @njit(cache=True)
@@ -91,6 +94,19 @@ def tcs_kernel(p: np.ndarray, x: np.ndarray, slip: np.ndarray, v: np.ndarray) ->
         x[a] = g
 
 
+@njit(cache=True)
+def tcs_brake_kernel(p: np.ndarray, slip: np.ndarray, v: np.ndarray, fric: np.ndarray) -> None:
+    """Add the TCS brake torque [N m] to ``fric``: on a wheel spinning beyond ``s_on`` *and*
+    faster than the other wheel of its axle, proportional to the smaller excess. Both wheels
+    spinning alike are left to the torque cut: braking them would fight the drive torque."""
+    if p[_TON] == 0.0:
+        return
+    for i in range(4):
+        e = min(slip[i] - p[_TSON], slip[i] - slip[i ^ 1])  # i ^ 1: the other wheel of the axle
+        if e > 0.0 and v[i] >= p[_VMIN]:
+            fric[i] += p[_TKB] * e
+
+
 class AbsTcs:
     """ABS and TCS of one car: packed parameters and states, for the Python controllers."""
 
@@ -114,4 +130,5 @@ def packed(params: AbsTcsParams, dt: float) -> np.ndarray:
     q = params
     return np.array([1.0 if q.abs_on else 0.0, q.abs_slip_on, q.abs_slip_off, q.abs_rate_dec,
                      q.abs_rate_inc, q.v_min, 1.0 if q.tcs_on else 0.0, q.tcs_slip_on,
-                     q.tcs_slip_off, 1.0 / q.tcs_cut_time, 1.0 / q.tcs_recover_time, float(dt)])
+                     q.tcs_slip_off, 1.0 / q.tcs_cut_time, 1.0 / q.tcs_recover_time,
+                     q.tcs_brake_gain, float(dt)])

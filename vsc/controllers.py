@@ -49,7 +49,7 @@ from numba import njit
 from allocators import AllocationContext, AllocationProblem, Allocator, Status
 from plant import tire
 from vsc import params as vp
-from vsc.abs_tcs import AbsTcs, abs_kernel, tcs_kernel
+from vsc.abs_tcs import AbsTcs, abs_kernel, tcs_brake_kernel, tcs_kernel
 from vsc.allocation_step import AllocationParams, AllocationStep, load_allocation_params
 from vsc.distributor import TorqueDistributor
 from vsc.fuzzy import Fuzzy1, Fuzzy2
@@ -321,6 +321,7 @@ def driver_kernel(acc: float, brk: float, tract_gain: float, hybrid: bool, bp: n
         out3[0] = 0.0
         out3[1] = 0.0
         out3[2] = acc * tract_gain * x_tcs[0] * inp[I_TENGMAX]  # FWD: the front axle's TCS
+    tcs_brake_kernel(p_at, inp[I_S:I_S + 4], inp[I_V:I_V + 4], fric)
 
 
 class NoVSC:

@@ -198,6 +198,7 @@ class AbsTcsParams:
     tcs_slip_off: float
     tcs_cut_time: float
     tcs_recover_time: float
+    tcs_brake_gain: float
 
 
 # section name, positive fields, nonnegative fields
@@ -236,7 +237,7 @@ _SECTIONS: dict[type, tuple[str, tuple[str, ...], tuple[str, ...]]] = {
     StockParams: ("stock", ("cut_time", "recover_time"), ()),
     AbsTcsParams: ("abs_tcs", ("abs_slip_on", "abs_slip_off", "abs_rate_dec", "abs_rate_inc",
                                "v_min", "tcs_slip_on", "tcs_slip_off", "tcs_cut_time",
-                               "tcs_recover_time"), ()),
+                               "tcs_recover_time"), ("tcs_brake_gain",)),
 }
 
 

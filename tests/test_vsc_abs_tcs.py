@@ -1,0 +1,136 @@
+"""Production ABS and TCS of the stock car and of ``none`` (vsc/abs_tcs.py)."""
+
+import numpy as np
+import pytest
+
+from experiments.loop import RunSpec, simulate
+from vsc.abs_tcs import AbsTcs, abs_kernel, tcs_kernel
+from vsc.params import AbsTcsParams, ParameterError, load
+
+P = load(AbsTcsParams)
+
+
+def _abs(slip, demand=2000.0, t_meas=1500.0, v=20.0, at=None):
+    at = at or AbsTcs(P)
+    out = np.zeros(4)
+    abs_kernel(at.p, at.x_abs, np.full(4, demand), np.full(4, slip), np.full(4, t_meas),
+               np.full(4, v), out)
+    return at, out
+
+
+def test_abs_three_phases_with_hysteresis():
+    at, out = _abs(-0.05)  # below the threshold: the demand passes
+    assert np.all(out == 2000.0) and not at.abs_active.any()
+    at, out = _abs(-(P.abs_slip_on + 0.01), at=at)  # incipient lock: from the measured torque, down
+    assert at.abs_active.all()
+    assert out[0] == pytest.approx(1500.0 - P.abs_rate_dec * 1e-3)
+    c = out[0]
+    at, out = _abs(-0.5 * (P.abs_slip_on + P.abs_slip_off), at=at)  # inside the band: hold
+    assert out[0] == c
+    at, out = _abs(-0.5 * P.abs_slip_off, at=at)  # recovered: re-apply, slower than the dump
+    assert out[0] == pytest.approx(c + P.abs_rate_inc * 1e-3)
+    assert P.abs_rate_inc < P.abs_rate_dec
+    at, out = _abs(-0.01, demand=100.0, at=at)  # the driver asks less than the ceiling: ABS ends
+    assert np.all(out == 100.0) and not at.abs_active.any()
+    at, out = _abs(-0.5, v=0.5 * P.v_min)  # below v_min the slip is not measured
+    assert np.all(out == 2000.0)
+
+
+def test_tcs_cuts_and_restores_the_axle_with_the_spinning_wheel():
+    at = AbsTcs(P)
+    for _ in range(20):
+        tcs_kernel(at.p, at.x_tcs, np.array([P.tcs_slip_on + 0.05, 0.0, 0.0, 0.0]),
+                   np.full(4, 10.0))
+    assert at.x_tcs[0] == pytest.approx(1.0 - 20e-3 / P.tcs_cut_time)
+    assert at.x_tcs[1] == 1.0
+    tcs_kernel(at.p, at.x_tcs, np.zeros(4), np.full(4, 10.0))
+    assert at.x_tcs[0] == pytest.approx(1.0 - 20e-3 / P.tcs_cut_time + 1e-3 / P.tcs_recover_time)
+
+
+def test_hysteresis_is_checked():
+    t = {f: getattr(P, f) for f in P.__dataclass_fields__}
+    t["abs_slip_off"] = P.abs_slip_on
+    with pytest.raises(ParameterError, match="hysteresis"):
+        load(AbsTcsParams, table={"abs_tcs": t})
+
+
+def _maneuver(tmp_path, text):
+    p = tmp_path / "m.toml"
+    p.write_text(text)
+    return str(p)
+
+
+@pytest.mark.parametrize("powertrain", ["hybrid", "conventional"])
+def test_full_braking_in_a_turn_keeps_the_slip_below_0p2(tmp_path, powertrain):
+    """Full pedal while steering 90 deg at 90 kph on dry asphalt: the former ideal cap
+    (mu Fz r_w per wheel) locked the unloaded wheels; the ABS keeps every slip under 0.2."""
+    m = _maneuver(tmp_path, """
+surface = "dry"
+speed_kph = 90.0
+duration_s = 3.0
+[steering]
+kind = "table"
+t = [0.0, 0.5, 0.8, 3.0]
+deg = [0.0, 0.0, 90.0, 90.0]
+[pedals]
+t = [0.0, 0.5, 0.6, 3.0]
+brake = [0.0, 0.0, 1.0, 1.0]
+""")
+    r = simulate(RunSpec(m, "none", powertrain=powertrain))
+    ts = r.timeseries
+    s = np.array([ts[f"s_{w}"] for w in ("fl", "fr", "rl", "rr")])
+    assert np.abs(s).max() < 0.2
+    assert ts["vx"][-1] < ts["vx"][0] - 15.0  # it does brake hard (about 0.6 g or more)
+
+
+def test_tcs_stops_a_floored_launch_from_spinning_on_snow(tmp_path):
+    m = _maneuver(tmp_path, """
+surface = "snow"
+speed_kph = 20.0
+duration_s = 3.0
+[steering]
+kind = "table"
+t = [0.0, 3.0]
+deg = [0.0, 0.0]
+[pedals]
+t = [0.0, 0.5, 0.6, 3.0]
+accelerator = [0.0, 0.0, 1.0, 1.0]
+""")
+    for pt in ("hybrid", "conventional"):
+        ts = simulate(RunSpec(m, "none", powertrain=pt)).timeseries
+        s = np.array([ts[f"s_{w}"] for w in ("fl", "fr", "rl", "rr")])
+        # after the first spin-up of the pedal step (peak 0.4-0.5, a wheel gains slip faster
+        # than an engine's torque falls), regulated near the threshold
+        assert s.max() < 0.6, pt
+        assert 0.1 < s[:, 1000:].max() < 0.25, pt
+        assert ts["vx"][-1] > ts["vx"][0] + 1.5, pt  # and it still accelerates (~0.1-0.2 g)
+
+
+def test_without_abs_and_tcs_the_same_car_locks_and_spins(tmp_path, monkeypatch):
+    """The test above is not vacuous: with [abs_tcs] off the wheels lock and spin."""
+    import dataclasses
+
+    from vsc import params as vp
+
+    real = vp.load_all
+
+    def off(path=None):
+        b = real(path)
+        b["abs_tcs"] = dataclasses.replace(b["abs_tcs"], abs_on=False, tcs_on=False)
+        return b
+
+    monkeypatch.setattr(vp, "load_all", off)
+    m = _maneuver(tmp_path, """
+surface = "snow"
+speed_kph = 20.0
+duration_s = 2.0
+[steering]
+kind = "table"
+t = [0.0, 2.0]
+deg = [0.0, 0.0]
+[pedals]
+t = [0.0, 0.5, 0.6, 2.0]
+accelerator = [0.0, 0.0, 1.0, 1.0]
+""")
+    ts = simulate(RunSpec(m, "none")).timeseries
+    assert max(ts[f"s_{w}"].max() for w in ("fl", "fr", "rl", "rr")) > 0.5
