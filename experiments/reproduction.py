@@ -1,10 +1,15 @@
 """The seed's tables beside ours: ``python -m experiments.reproduction RESULTS_DIR [OUT.md]``.
 
 For every row of the seed's Fig 13-14, 41 and 55-58 tables, our run of the same controller,
-powertrain and maneuver (proposed: the first solver found), each KPI as ``ours (seed)``, and
-a flag where ours differs from the seed's by more than 30% (and by more than a floor of
-0.3 kph, 0.3 deg/s, 0.3 deg, 30 kJ, so that small numbers do not flag on noise). The prose of
-docs/reproduction.md explains each flagged difference; this module only computes.
+powertrain and maneuver, each KPI as ``ours (seed)``, and a flag where ours differs from the
+seed's by more than 30% (and by more than a floor of 0.3 kph, 0.3 deg/s, 0.3 deg, 30 kJ, so
+that small numbers do not flag on noise). The proposed rows come from an exact allocator
+(:data:`EXACT_SOLVER`, ``active_set``; named in the table's heading): the seed's controller
+solves its allocation, and an allocator that stops at an iteration cap would make the rows
+measure the allocator, not the controller. Where the results hold fixed-point runs, a second,
+separately labelled table sets the proposed rows of :data:`FIXED_POINT_SOLVER` beside the
+seed's (not counted in the first table's flags). The prose of docs/reproduction.md explains
+each flagged difference; this module only computes.
 """
 
 from __future__ import annotations
@@ -37,22 +42,34 @@ def load_summary(results: Path) -> list[dict[str, Any]]:
         return list(csv.DictReader(fh))
 
 
-def match(rows: list[dict[str, Any]], ref: dict[str, Any]) -> dict[str, Any] | None:
+EXACT_SOLVER = "active_set"
+FIXED_POINT_SOLVER = "fixed_point"
+
+
+def match(rows: list[dict[str, Any]], ref: dict[str, Any],
+          solver: str = EXACT_SOLVER) -> dict[str, Any] | None:
+    """Our row for a seed row; for the proposed VSC, the run with allocator ``solver``."""
     for r in rows:
         if (r["maneuver"] == ref["maneuver"] and r["controller"] == ref["controller"]
-                and r["powertrain"] == ref["powertrain"]):
+                and r["powertrain"] == ref["powertrain"]
+                and (ref["controller"] != "proposed" or (r.get("solver") or "") == solver)):
             return r
     return None
 
 
-def table(rows: list[dict[str, Any]]) -> tuple[str, int, int]:
-    """Markdown table; returns (text, cells compared, cells flagged)."""
+def table(rows: list[dict[str, Any]], solver: str = EXACT_SOLVER,
+          proposed_only: bool = False) -> tuple[str, int, int]:
+    """Markdown table; returns (text, cells compared, cells flagged). ``solver``: the
+    allocator of the proposed rows; ``proposed_only``: only the seed's proposed rows."""
     head = "| seed fig | maneuver | run | " + " | ".join(c[1] for c in COLS) + " |"
     lines = [head, "|" + "---|" * (3 + len(COLS))]
     n = flagged = 0
     for ref in seed_reference():
-        ours = match(rows, ref)
-        run = f"{ref['label']} ({ref['controller']}@{ref['powertrain']})"
+        if proposed_only and ref["controller"] != "proposed":
+            continue
+        ours = match(rows, ref, solver)
+        sol = f"-{solver}" if ref["controller"] == "proposed" else ""
+        run = f"{ref['label']} ({ref['controller']}{sol}@{ref['powertrain']})"
         cells = []
         for key, _, floor in COLS:
             s = _num(ref.get(key))
@@ -77,8 +94,22 @@ def main(argv: list[str] | None = None) -> int:
         print("usage: python -m experiments.reproduction RESULTS_DIR [OUT.md]", file=sys.stderr)
         return 2
     rows = load_summary(Path(argv[0]))
+    solvers = {r.get("solver") or "" for r in rows if r["controller"] == "proposed"}
+    if solvers and EXACT_SOLVER not in solvers:
+        print(f"reproduction: no proposed-{EXACT_SOLVER} runs in {argv[0]} (the proposed rows "
+              f"come from the exact allocator); run the campaign with --solver "
+              f"{EXACT_SOLVER},...", file=sys.stderr)
+        return 2
     text, n, flagged = table(rows)
-    text += f"\n\n{flagged} of {n} cells differ from the seed by more than 30% (marked **!**).\n"
+    text = (f"Proposed rows: `proposed-{EXACT_SOLVER}` (an exact allocator).\n\n" + text
+            + f"\n\n{flagged} of {n} cells differ from the seed by more than 30% "
+            "(marked **!**).\n")
+    if FIXED_POINT_SOLVER in solvers:
+        t2, n2, f2 = table(rows, FIXED_POINT_SOLVER, proposed_only=True)
+        text += (f"\n### A separate comparison: the proposed VSC with `{FIXED_POINT_SOLVER}`\n\n"
+                 f"The same seed rows from `proposed-{FIXED_POINT_SOLVER}` runs (projected "
+                 "fixed-point iteration under its iteration cap; not counted above).\n\n"
+                 + t2 + f"\n\n{f2} of {n2} cells differ from the seed by more than 30%.\n")
     if len(argv) > 1:
         Path(argv[1]).write_text(text)
     else:

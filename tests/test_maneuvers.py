@@ -394,3 +394,25 @@ def test_speed_profile_table(tmp_path):
                      ("t = [1.0]\nkph = [1.0]\nv = 2", "unknown")):
         with pytest.raises(ManeuverError, match=msg):
             load_maneuver(write(tmp_path, BASE + st + "[speed]\n" + bad + "\n", "b.toml"))
+
+
+@pytest.mark.parametrize("name", ["lane_change_dry", "lane_change_wet", "lane_change_snow"])
+def test_lane_changes_move_the_desired_path_one_lane(name):
+    """A lane change ends one lane (about 3.5 m) to the side: the nominal Eq 4/5 yaw rate of
+    the steering profile, integrated at the initial speed (the former dry file: 15.9 m)."""
+    from vsc import params as vp
+    from vsc.reference import ReferenceGenerator
+
+    m = load_maneuver(name)
+    b = vp.load_all()
+    g = ReferenceGenerator(b["reference"], b["desired_speed"], vp.load(vp.NominalVehicle),
+                           v0=m.speed, adapt=False)
+    psi = y = 0.0
+    dt = 1e-3
+    mu = float(np.mean(m.mu_per_wheel()))
+    for k in range(int(m.duration_s / dt)):
+        r = g.step(float(m.road_wheel_angle(k * dt)), m.speed, mu, 0.0, 0.0, 0.0)[0]
+        psi += r * dt
+        y += m.speed * math.sin(psi) * dt
+    assert abs(psi) < 0.02  # heading back to straight (within the reference's saturation)
+    assert 3.0 < y < 4.2
