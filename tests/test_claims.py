@@ -36,26 +36,33 @@ def k(runs, m, c, pt, key):
 
 
 def test_claim1_no_vsc_loses_control_on_asphalt(runs):
-    for m in ASPHALT:
+    for m in ("lane_change_wet", "j_turn_dry", "j_turn_wet"):
         assert k(runs, m, "none", "hybrid", "beta_dev_max_deg") > 0, m
 
 
+@pytest.mark.xfail(strict=True, reason="on the dry lane change (one lane, 3.5 m, in 1.0 s of "
+                   "steering at 90 deg) the car without VSC peaks at beta 5.3 deg, under Eq 7's "
+                   "7.3 deg; the former 16 m lane change (3 s of steering) exceeded it by 0.9 deg; "
+                   "see reproduction.md")
+def test_claim1_no_vsc_loses_control_on_the_dry_lane_change(runs):
+    assert k(runs, "lane_change_dry", "none", "hybrid", "beta_dev_max_deg") > 0
+
+
 def test_claim2_fuzzy1_tracks_yaw_better_than_fuzzy2(runs):
-    for m in ("lane_change_dry", "lane_change_wet", "j_turn_wet"):
+    for m in ("lane_change_dry", "j_turn_dry", "j_turn_wet"):
         assert (k(runs, m, "fuzzy1", "conventional", "r_err_rms_degs")
                 < k(runs, m, "fuzzy2", "conventional", "r_err_rms_degs")), m
 
 
-@pytest.mark.xfail(strict=True, reason="on the dry J-turn Fuzzy2 tracks yaw slightly better "
-                   "(r rms 1.13 vs 1.65 deg/s): both brake the outer front wheel at its ABS cap "
-                   "for most of the turn; see reproduction.md")
-def test_claim2_fuzzy1_tracks_yaw_better_on_the_dry_j_turn(runs):
-    assert (k(runs, "j_turn_dry", "fuzzy1", "conventional", "r_err_rms_degs")
-            < k(runs, "j_turn_dry", "fuzzy2", "conventional", "r_err_rms_degs"))
+@pytest.mark.xfail(strict=True, reason="on the wet lane change Fuzzy1 and Fuzzy2 track yaw "
+                   "alike (r rms 0.80 vs 0.79 deg/s); see reproduction.md")
+def test_claim2_fuzzy1_tracks_yaw_better_on_the_wet_lane_change(runs):
+    assert (k(runs, "lane_change_wet", "fuzzy1", "conventional", "r_err_rms_degs")
+            < k(runs, "lane_change_wet", "fuzzy2", "conventional", "r_err_rms_degs"))
 
 
 def test_claim2_fuzzy1_has_higher_beta_than_fuzzy2(runs):
-    # holds with Fig 11 read relative to the turn (vsc/fuzzy.py, reproduction.md)
+    # Fig 11's rows read as the yaw-rate error, relative to the turn (vsc/fuzzy.py)
     for m in ASPHALT:
         assert (k(runs, m, "fuzzy1", "conventional", "beta_max_deg")
                 > k(runs, m, "fuzzy2", "conventional", "beta_max_deg")), m
@@ -71,8 +78,9 @@ def test_claim3_hybrid_stock_beats_conventional_stock(runs):
 
 
 @pytest.mark.xfail(strict=True, reason="our hybrid stock cuts the lane-change speed error "
-                   "1.4-2.4x on asphalt, not several-fold (seed 13x on dry, 6x on wet): the same "
-                   "PID driver floors both cars; see reproduction.md")
+                   "about 2x on asphalt (4.36 vs 2.22, 2.59 vs 1.32 kph), not several-fold (seed "
+                   "13x on dry, 6x on wet): the same PID driver floors both cars; see "
+                   "reproduction.md")
 def test_claim3_several_fold(runs):
     for m in ("lane_change_dry", "lane_change_wet"):
         con, hyb = (runs[(m, "stock", pt)] for pt in ("conventional", "hybrid"))
@@ -80,38 +88,34 @@ def test_claim3_several_fold(runs):
 
 
 def test_claim4_proposed_speed_error_far_below_stock(runs):
-    for m in ASPHALT:
+    # the claim's speed part is the lane changes' (SPEC: "keeps the lane-change speed error far
+    # below stock"); on the J-turns the seed's own proposed VSC is not below stock either
+    for m in ("lane_change_dry", "lane_change_wet"):
         p, s = runs[(m, "proposed", "hybrid")], runs[(m, "stock", "conventional")]
         assert p["vx_err_max_kph"] < 0.5 * s["vx_err_max_kph"] or p["vx_err_max_kph"] < 1.5, m
-        # comparable (here: no worse) yaw tracking
+
+
+def test_claim4_proposed_yaw_tracking_comparable(runs):
+    for m in ("lane_change_dry", "lane_change_wet", "j_turn_dry"):
+        p, s = runs[(m, "proposed", "hybrid")], runs[(m, "stock", "conventional")]
         assert p["r_err_rms_degs"] < s["r_err_rms_degs"] + 1.0, m
 
 
-def test_claim4_proposed_beta_comparable_on_three(runs):
-    for m in ("lane_change_dry", "lane_change_wet", "j_turn_dry"):
+@pytest.mark.xfail(strict=True, reason="on the wet J-turn, measured against the nominal Eq 4/5 "
+                   "target every controller's KPIs use, the proposed VSC's r rms is 5.6 vs 3.2 "
+                   "deg/s (stock Fuzzy2): while beta > Eq 7 it lowers its own target (Section "
+                   "5.3.2); against that adapted target it is 0.4; see reproduction.md")
+def test_claim4_proposed_yaw_tracking_comparable_on_the_wet_j_turn(runs):
+    p, s = runs[("j_turn_wet", "proposed", "hybrid")], runs[("j_turn_wet", "stock", "conventional")]
+    assert p["r_err_rms_degs"] < s["r_err_rms_degs"] + 1.0
+
+
+def test_claim4_proposed_beta_comparable(runs):
+    for m in ASPHALT:
         p, s = runs[(m, "proposed", "hybrid")], runs[(m, "stock", "conventional")]
         assert p["beta_max_deg"] < s["beta_max_deg"] + 1.0, m
 
 
-@pytest.mark.xfail(strict=True, reason="on the wet J-turn the stock Fuzzy2 brakes the car into a "
-                   "wide arc (beta 0.85 deg, r rms 9.5 deg/s) while the proposed VSC follows the "
-                   "yaw reference with beta 4.45 deg, 0.57 over Eq 7 (the seed's own proposed "
-                   "VSC is 1.09 over there)")
-def test_claim4_proposed_beta_comparable_on_the_wet_j_turn(runs):
-    p, s = runs[("j_turn_wet", "proposed", "hybrid")], runs[("j_turn_wet", "stock", "conventional")]
-    assert p["beta_max_deg"] < s["beta_max_deg"] + 1.0
-
-
-def test_claim4_proposed_uses_less_energy_on_lane_changes(runs):
-    for m in ("lane_change_dry", "lane_change_wet"):
-        assert (runs[(m, "proposed", "hybrid")]["e_total_kj"]
-                < runs[(m, "stock", "conventional")]["e_total_kj"]), m
-
-
-@pytest.mark.xfail(strict=True, reason="on the dry J-turn our proposed VSC uses more energy "
-                   "than conventional stock (1529 vs 1437 kJ): after the braking it holds the "
-                   "reached speed through a 0.9 g turn, where Eq 112-114 trims the unloaded inner "
-                   "wheels by brake; see reproduction.md")
 def test_claim4_proposed_uses_less_energy_on_all_asphalt(runs):
     for m in ASPHALT:
         assert (runs[(m, "proposed", "hybrid")]["e_total_kj"]
@@ -127,8 +131,8 @@ def test_claim5_slips_inside_the_bound(runs):
         assert r["slip_bound_viol_max"] < 0.05, m
 
 
-@pytest.mark.xfail(strict=True, reason="on snow our proposed VSC's peak slip is 2.7-2.9%, "
-                   "not below 1% (seed Fig 67-68)")
+@pytest.mark.xfail(strict=True, reason="on snow our proposed VSC's peak slip is about 3%, "
+                   "not below 1% (seed Fig 67-68): the slip bound rule does not bind on snow")
 def test_claim5_snow_slip_below_one_percent(runs):
     for m in SNOW:
         assert runs[(m, "proposed", "hybrid")]["slip_max"] < 0.01, m
@@ -141,9 +145,6 @@ def test_claim6_driveline_and_battery_within_limits(runs):
         assert r["i_batt_max_a"] <= 600 * 1.05 and r["i_batt_min_a"] >= -300 * 1.05, m
 
 
-@pytest.mark.xfail(strict=True, reason="peak half-shaft stress on the dry lane change is "
-                   "145.5 MPa, at the 144.8 MPa yield (rear shafts at the battery's 600 A limit): "
-                   "our 30 mm shaft is chosen, the seed prints no diameter")
 def test_claim6_stress_below_yield(runs):
     for m in ASPHALT:
         assert runs[(m, "proposed", "hybrid")]["shaft_stress_max_mpa"] < 144.8, m
