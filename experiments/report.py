@@ -564,7 +564,12 @@ def write_report(out_dir: str | Path, rows: Sequence[Mapping[str, Any]]) -> Path
              "magnitude, rms over the window); energy over the window (Eq 8/9, 61/62), "
              "tractive = battery (hybrid) or fuel (conventional). Seed rows are the "
              "dissertation's published tables. '-' = not applicable or never over the limit. "
-             "Flops marked '~' are estimates.", ""]
+             "Flops marked '~' are estimates.", "",
+             "Desired values: one reference per maneuver for every controller, the nominal "
+             "Eq 4/5 yaw rate (fixed k_us) and the driver's desired speed. The proposed VSC's "
+             "Section 5.3.2 adaptation (k_us raised while |beta| > Eq 7) changes only its own "
+             "internal target (time series column r_des_ctrl), not the one its KPIs are "
+             "measured against.", ""]
     srcs = sorted({str(r.get("mu_source") or "true") for r in rs if r.get("controller") == "proposed"})
     if srcs:
         lines += [f"Friction seen by the proposed VSC (mu_source): {', '.join(srcs)} "
