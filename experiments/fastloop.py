@@ -14,9 +14,11 @@ those objects are handed to the compiled loop, and their states are arrays it re
 the first step as ``ctrl.reset`` does.
 
 Supported: ``controller`` ``proposed`` (allocators ``active_set`` [default], ``fixed_point``,
-``fixed_point_seed``, ``pinv_clip``, ``cgi``, ``exact``) and ``none``; both powertrains; open-
-loop steering tables (every kind but ``path``) with pedal tables and the Eq 10 speed driver
-(anti-windup, derivative filter, the ``after`` latch); variations (plant parameters, friction,
+``fixed_point_seed``, ``pinv_clip``, ``cgi``, ``exact``) and ``none`` (with its brake blending,
+ABS and TCS: ``vsc.controllers.driver_kernel``, ``vsc.abs_tcs.abs_kernel``); both powertrains;
+open-loop steering tables (every kind but ``path``) with pedal tables and the Eq 10 speed
+driver (anti-windup, derivative filter, the ``after`` latch, a ``[speed]`` profile); the KPIs'
+nominal reference (``loop.KpiReference``); variations (plant parameters, friction,
 speed, steering scale, sensor noise: drawn up front from the same generator, so the same
 numbers). Not supported (``fast_path_supported`` is False, use ``simulate``): the stock fuzzy
 VSCs, external solvers, the path driver, ``mil``, ``realtime`` and the axle-split allocation

@@ -11,6 +11,11 @@ different lengths of road). It opens at the first step at which the driver leave
 straight cruising: |handwheel| > 1 deg, or the brake pedal above 1%, or the accelerator
 released by more than 5% from its cruising value; and stays open to the end of the run.
 
+KPI reference (``KpiReference``): one per maneuver for every controller, the nominal Eq 4/5
+yaw rate (fixed k_us) and the driver's desired speed, logged as ``r_des`` and ``vx_des``; the
+controller's own yaw target is ``r_des_ctrl`` (the proposed VSC's differs while it raises k_us,
+Section 5.3.2).
+
 Per allocation call the loop also logs the gap to the ``exact`` reference on the same problem
 (``alloc_gap``, see ``allocators.checks.objective_gap``), the bound violation and the
 allocation error ``|Bu - v|``.
@@ -267,6 +272,7 @@ def simulate(spec: RunSpec) -> RunResult:
             if hold == "reached" and not latched:
                 v_hold = float(y[MI["vx"]])  # the speed reached when the pedal table ends
                 latched = True
+            # the [speed] profile, unless a variation sets another initial speed
             target = (m.speed_target(t) if var.speed_kph is None else speed) \
                 if hold == "initial" else v_hold
             acc, brk = sdrv.update(target, float(y[MI["vx"]]))
