@@ -98,7 +98,7 @@ from plant.vehicle import (
     _step,
 )
 from vsc import controllers as vc
-from vsc.abs_tcs import abs_kernel
+from vsc.abs_tcs import N_X_ABS, abs_kernel
 from vsc.allocation_step import allocation_terms, bounds_kernel, load_allocation_params
 from vsc.controllers import driver_kernel
 from vsc.distributor import distributor_kernel
@@ -704,7 +704,7 @@ def simulate_fast(spec: RunSpec) -> RunResult:
         blocks["mu_grid"], blocks["alpha_grid"], blocks["sb_table"], blocks["s_floor"],
         blocks["tire_table"], bp, cs["p_at"],
         x_yaw, x_us, x_ds, states["x_spd"], states["x_yws"], states["x_slip"],
-        states["x_obs"], states["x_dist"], np.zeros(4), np.zeros(8), np.ones(2),
+        states["x_obs"], states["x_dist"], np.zeros(4), np.zeros(N_X_ABS), np.ones(2),
         data, ua, W, ws, ai, af,
         ts, ex, status, ctrl_ticks, data_log, u_log)
     gap = bool(spec.exact_gap)

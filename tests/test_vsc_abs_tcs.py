@@ -36,6 +36,15 @@ def test_abs_three_phases_with_hysteresis():
     assert np.all(out == 2000.0)
 
 
+def test_abs_rear_axle_is_select_low():
+    at = AbsTcs(P)
+    out = np.zeros(4)
+    slip = np.array([0.0, 0.0, -0.01, -(P.abs_slip_on + 0.05)])  # rr (low mu) near lock
+    abs_kernel(at.p, at.x_abs, np.full(4, 1000.0), slip, np.array([1000.0, 1000.0, 1000.0, 400.0]),
+               np.full(4, 20.0), out)
+    assert out[3] < 400.0 and out[2] == out[3] and out[0] == out[1] == 1000.0
+
+
 def test_tcs_cuts_and_restores_the_axle_with_the_spinning_wheel():
     at = AbsTcs(P)
     for _ in range(20):
@@ -80,7 +89,7 @@ brake = [0.0, 0.0, 1.0, 1.0]
     ts = r.timeseries
     s = np.array([ts[f"s_{w}"] for w in ("fl", "fr", "rl", "rr")])
     assert np.abs(s).max() < 0.2
-    assert ts["vx"][-1] < ts["vx"][0] - 15.0  # it does brake hard (about 0.6 g or more)
+    assert ts["vx"][-1] < ts["vx"][0] - 12.0  # it does brake hard (0.5 g or more, while turning)
 
 
 def test_tcs_stops_a_floored_launch_from_spinning_on_snow(tmp_path):

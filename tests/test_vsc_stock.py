@@ -140,3 +140,28 @@ def test_regeneration_blends_out_while_the_abs_acts():
     ctl.slip_limits.x_abs[0] = 1e4
     out = ctl.step(inp)
     assert out.T_em_f == 0.0 and out.T_em_r < 0.0
+    # a rear wheel near lock on regeneration alone (no friction demand, so no ABS cycle yet):
+    # the rear motor stops regenerating, and stays off until the pedal is released
+    inp = _hybrid_inputs(0.2)
+    ctl.reset(inp)
+    assert ctl.step(inp).T_em_r < 0.0
+    inp[vc_I_S() + 3] = -0.3
+    assert ctl.step(inp).T_em_r == 0.0
+    inp[vc_I_S() + 3] = 0.0
+    assert ctl.step(inp).T_em_r == 0.0  # latched
+    inp[vc_I_BRK()] = 0.0
+    ctl.step(inp)
+    inp[vc_I_BRK()] = 0.2
+    assert ctl.step(inp).T_em_r < 0.0
+
+
+def vc_I_S():
+    from vsc import controllers as vc
+
+    return vc.I_S
+
+
+def vc_I_BRK():
+    from vsc import controllers as vc
+
+    return vc.I_BRK

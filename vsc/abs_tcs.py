@@ -14,7 +14,14 @@ models neither; a 2008 SUV has both as standard. Used by ``none`` and the stock 
   (both valves closed), and once the slip has recovered below ``s_off`` it rises at
   ``rate_inc`` (inlet valve pulsed, slower than the dump). The wheel leaves ABS control when
   the demanded torque falls below the ceiling. Below ``v_min`` the slip is not measurable and
-  the ABS passes the demand.
+  the ABS passes the demand. The rear axle runs *select-low* (both rear wheels get the lower
+  ceiling once either is under control), as production ABS does for stability on split
+  friction (BMW service text: "Select Low control at the rear axle for the purpose of
+  increasing stability").
+* :func:`regen_latch_kernel`: an axle's regenerative braking is switched off (latched until
+  the brake pedal is released) once one of its wheels exceeds the ABS slip threshold or is
+  under ABS control: the motor brakes both wheels through the open differential and the ABS
+  cannot modulate it per wheel (usual practice of hybrid brake blending).
 * :func:`tcs_kernel` (traction control): per driven axle, a gain on the positive (tractive)
   torque, cut at ``cut_rate`` while the larger drive slip of the axle's wheels exceeds
   ``s_on`` and restored at ``rec_rate`` once it is below ``s_off`` (engine/motor torque
@@ -24,7 +31,7 @@ models neither; a 2008 SUV has both as standard. Used by ``none`` and the stock 
   differential a cut of the axle torque alone cannot stop one unloaded wheel spinning).
 
 Parameter layout ``p`` (packed by :class:`AbsTcs`): see ``_P``; states ``x_abs`` = [ceiling x4,
-active x4], ``x_tcs`` = [gain front, gain rear].
+active x4, regeneration off front, rear], ``x_tcs`` = [gain front, gain rear].
 """
 
 from __future__ import annotations
@@ -34,7 +41,8 @@ from numba import njit
 
 from vsc.params import AbsTcsParams
 
-__all__ = ["AbsTcs", "abs_kernel", "tcs_brake_kernel", "tcs_kernel"]
+__all__ = ["AbsTcs", "abs_kernel", "regen_latch_kernel", "tcs_brake_kernel", "tcs_kernel"]
+N_X_ABS = 10
 
 # packed parameters
 (_ON, _SON, _SOFF, _RDEC, _RINC, _VMIN, _TON, _TSON, _TSOFF, _TCUT, _TREC, _TKB, _DT) = range(13)
@@ -73,6 +81,23 @@ def abs_kernel(p: np.ndarray, x: np.ndarray, demand: np.ndarray, slip: np.ndarra
                 out[i] = c
         else:
             out[i] = d
+    if x[6] != 0.0 or x[7] != 0.0:  # rear select-low
+        lo = min(out[2], out[3])
+        out[2] = lo
+        out[3] = lo
+
+
+@njit(cache=True)
+def regen_latch_kernel(p: np.ndarray, x: np.ndarray, brake: float, slip: np.ndarray,
+                       v: np.ndarray) -> None:
+    """Update x[8:10], the per-axle "no regeneration" latches (see the module docstring)."""
+    for a in range(2):
+        if brake <= 0.0 or p[_ON] == 0.0:
+            x[8 + a] = 0.0
+            continue
+        for i in (2 * a, 2 * a + 1):
+            if x[4 + i] != 0.0 or (slip[i] < -p[_SON] and v[i] >= p[_VMIN]):
+                x[8 + a] = 1.0
 
 
 @njit(cache=True)
@@ -113,7 +138,7 @@ class AbsTcs:
     def __init__(self, params: AbsTcsParams, dt: float = 1e-3) -> None:
         self.params = params
         self.p = packed(params, dt)
-        self.x_abs = np.zeros(8)
+        self.x_abs = np.zeros(N_X_ABS)
         self.x_tcs = np.ones(2)
 
     def reset(self) -> None:
@@ -122,7 +147,7 @@ class AbsTcs:
 
     @property
     def abs_active(self) -> np.ndarray:
-        return self.x_abs[4:] != 0.0
+        return self.x_abs[4:8] != 0.0
 
 
 def packed(params: AbsTcsParams, dt: float) -> np.ndarray:

@@ -49,7 +49,7 @@ from numba import njit
 from allocators import AllocationContext, AllocationProblem, Allocator, Status
 from plant import tire
 from vsc import params as vp
-from vsc.abs_tcs import AbsTcs, abs_kernel, tcs_brake_kernel, tcs_kernel
+from vsc.abs_tcs import AbsTcs, abs_kernel, regen_latch_kernel, tcs_brake_kernel, tcs_kernel
 from vsc.allocation_step import AllocationParams, AllocationStep, load_allocation_params
 from vsc.distributor import TorqueDistributor
 from vsc.fuzzy import Fuzzy1, Fuzzy2
@@ -310,7 +310,8 @@ def driver_kernel(acc: float, brk: float, tract_gain: float, hybrid: bool, bp: n
     tcs_kernel(p_at, x_tcs, inp[I_S:I_S + 4], inp[I_V:I_V + 4])
     if hybrid:
         # Eq 60's accelerator part; the brake part blended with the friction brakes
-        blend_kernel(bp[5], brk, fric, inp[I_TMINF], inp[I_TMINR], bp[6], bp[7], x_abs[4:],
+        regen_latch_kernel(p_at, x_abs, brk, inp[I_S:I_S + 4], inp[I_V:I_V + 4])
+        blend_kernel(bp[5], brk, fric, inp[I_TMINF], inp[I_TMINR], bp[6], bp[7], x_abs[8:10],
                      fric, out3)
         out3[0] = hybrid_motor_torque_kernel(acc * tract_gain * x_tcs[0], 0.0, inp[I_TMAXF],
                                              inp[I_TMINF]) + out3[0]

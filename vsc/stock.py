@@ -52,17 +52,17 @@ hybrid_motor_torque_kernel = njit(cache=True)(hybrid_motor_torque)
 
 @njit(cache=True)
 def blend_kernel(mode: float, brake: float, demand: np.ndarray, t_em_min_f: float,
-                 t_em_min_r: float, i_f: float, i_r: float, abs_active: np.ndarray,
+                 t_em_min_r: float, i_f: float, i_r: float, regen_off: np.ndarray,
                  fric: np.ndarray, regen: np.ndarray) -> None:
     """Hybrid brake blending of the driver's demand (wheel torques ``demand`` [N m], >= 0).
 
     ``mode`` 2 (envelope): each axle's motor takes the axle's demand up to its regenerative
     limit ``-T_EMmin i`` at the wheels, the friction brakes the rest (half per wheel); 1 (eq60):
     the motor takes ``-b T_EMmin i`` (Eq 60), at most the demand, friction the rest; 0 (none):
-    Eq 60 on top of the full friction demand. In modes 1-2 an axle with a wheel under ABS
-    control (``abs_active``) regenerates nothing (the open differential cannot modulate one
-    wheel): friction takes the whole demand. ``fric``: friction torques [N m];
-    ``regen``: motor torques [N m] at the motor shafts (<= 0), front and rear."""
+    Eq 60 on top of the full friction demand. In modes 1-2 an axle whose ``regen_off`` flag
+    is set (front, rear: a wheel near lock or under ABS control, vsc.abs_tcs) regenerates
+    nothing (the open differential cannot modulate one wheel): friction takes the whole demand.
+    ``fric``: friction torques [N m]; ``regen``: motor torques [N m] at the motor shafts (<= 0), front and rear."""
     b = min(max(brake, 0.0), 1.0)
     for a in range(2):
         tmin = t_em_min_f if a == 0 else t_em_min_r
@@ -75,7 +75,7 @@ def blend_kernel(mode: float, brake: float, demand: np.ndarray, t_em_min_f: floa
             fric[2 * a + 1] = d1
             continue
         cap = -tmin * i if mode == 2.0 else -b * tmin * i
-        if abs_active[2 * a] != 0.0 or abs_active[2 * a + 1] != 0.0:
+        if regen_off[a] != 0.0:
             cap = 0.0
         r = min(d0 + d1, max(cap, 0.0))  # regenerated wheel torque of the axle
         regen[a] = -r / i
