@@ -43,6 +43,12 @@ def test_abs_rear_axle_is_select_low():
     abs_kernel(at.p, at.x_abs, np.full(4, 1000.0), slip, np.array([1000.0, 1000.0, 1000.0, 400.0]),
                np.full(4, 20.0), out)
     assert out[3] < 400.0 and out[2] == out[3] and out[0] == out[1] == 1000.0
+    # a VSC brake on one rear wheel alone is not cut by select-low
+    at = AbsTcs(P)
+    abs_kernel(at.p, at.x_abs, np.array([0.0, 0.0, 800.0, 0.0]),
+               np.array([0.0, 0.0, -0.05, -(P.abs_slip_on + 0.05)]), np.full(4, 0.0),
+               np.full(4, 20.0), out)
+    assert out[2] == 800.0 and out[3] == 0.0
 
 
 def test_tcs_cuts_and_restores_the_axle_with_the_spinning_wheel():

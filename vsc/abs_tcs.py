@@ -14,8 +14,8 @@ models neither; a 2008 SUV has both as standard. Used by ``none`` and the stock 
   (both valves closed), and once the slip has recovered below ``s_off`` it rises at
   ``rate_inc`` (inlet valve pulsed, slower than the dump). The wheel leaves ABS control when
   the demanded torque falls below the ceiling. Below ``v_min`` the slip is not measurable and
-  the ABS passes the demand. The rear axle runs *select-low* (both rear wheels get the lower
-  ceiling once either is under control), as production ABS does for stability on split
+  the ABS passes the demand. The rear axle runs *select-low* (a rear wheel gets at most the ceiling
+  of the other while that one is under control), as production ABS does for stability on split
   friction (BMW service text: "Select Low control at the rear axle for the purpose of
   increasing stability").
 * :func:`regen_latch_kernel`: an axle's regenerative braking is switched off (latched until
@@ -81,10 +81,13 @@ def abs_kernel(p: np.ndarray, x: np.ndarray, demand: np.ndarray, slip: np.ndarra
                 out[i] = c
         else:
             out[i] = d
-    if x[6] != 0.0 or x[7] != 0.0:  # rear select-low
-        lo = min(out[2], out[3])
-        out[2] = lo
-        out[3] = lo
+    # rear select-low: a rear wheel takes at most the ceiling of the other rear wheel while that
+    # one is under ABS control (a VSC brake on one rear wheel alone is not cut: the unbraked
+    # wheel never enters ABS control)
+    o2 = min(out[2], x[3]) if x[7] != 0.0 else out[2]
+    o3 = min(out[3], x[2]) if x[6] != 0.0 else out[3]
+    out[2] = o2
+    out[3] = o3
 
 
 @njit(cache=True)
