@@ -42,7 +42,7 @@ def test_claim1_no_vsc_loses_control_on_asphalt(runs):
 
 @pytest.mark.xfail(strict=True, reason="on the dry lane change (one lane, 3.5 m, in 1.0 s of "
                    "steering at 90 deg) the car without VSC peaks at beta 5.3 deg, under Eq 7's "
-                   "7.3 deg; the former 16 m lane change (3 s of steering) exceeded it by 0.9 deg; "
+                   "7.3 deg; the former 16 m lane change (3 s of steering) exceeded it by 2.3 deg; "
                    "see reproduction.md")
 def test_claim1_no_vsc_loses_control_on_the_dry_lane_change(runs):
     assert k(runs, "lane_change_dry", "none", "hybrid", "beta_dev_max_deg") > 0
