@@ -170,12 +170,35 @@ class FuzzyParams:
     m_max: float
     n_grid: float
     n_out: float
+    # which input labels the rows of the printed Fig 11 table: "yaw_rate_error" (the yaw-rate
+    # error where Fig 9 has it, sideslip in place of the yaw-acceleration error) or "sideslip"
+    fig11_rows: str = "yaw_rate_error"
 
 
 @dataclass(frozen=True)
 class StockParams:
     cut_time: float
     recover_time: float
+    # hybrid brake blending of the driver's pedal (vsc.stock.blend_kernel): "envelope" (motors
+    # up to their regenerative limit, friction the rest), "eq60" (motors b T_EMmin by Eq 60,
+    # friction the rest), "none" (Eq 60 regeneration on top of the full friction pedal)
+    brake_blend: str = "envelope"
+
+
+@dataclass(frozen=True)
+class AbsTcsParams:
+    abs_on: bool
+    abs_slip_on: float
+    abs_slip_off: float
+    abs_rate_dec: float
+    abs_rate_inc: float
+    v_min: float
+    tcs_on: bool
+    tcs_slip_on: float
+    tcs_slip_off: float
+    tcs_cut_time: float
+    tcs_recover_time: float
+    tcs_brake_gain: float
 
 
 # section name, positive fields, nonnegative fields
@@ -212,6 +235,9 @@ _SECTIONS: dict[type, tuple[str, tuple[str, ...], tuple[str, ...]]] = {
     ),
     FuzzyParams: ("fuzzy", ("e_r_max", "e_rdot_max", "beta_full", "m_max", "n_grid", "n_out"), ()),
     StockParams: ("stock", ("cut_time", "recover_time"), ()),
+    AbsTcsParams: ("abs_tcs", ("abs_slip_on", "abs_slip_off", "abs_rate_dec", "abs_rate_inc",
+                               "v_min", "tcs_slip_on", "tcs_slip_off", "tcs_cut_time",
+                               "tcs_recover_time"), ("tcs_brake_gain",)),
 }
 
 
@@ -243,5 +269,14 @@ def _validate(obj: Any, where: str) -> None:
         raise ParameterError(f"{where}: mu_min must be < mu_max")
     if isinstance(obj, DistributorParams) and max(obj.eta_f, obj.eta_r, obj.eta_em) > 1:
         raise ParameterError(f"{where}: efficiencies must be <= 1")
+    if isinstance(obj, StockParams) and obj.brake_blend not in ("envelope", "eq60", "none"):
+        raise ParameterError(f"{where}.brake_blend: expected envelope, eq60 or none, "
+                             f"got {obj.brake_blend!r}")
+    if isinstance(obj, AbsTcsParams) and not (obj.abs_slip_off < obj.abs_slip_on
+                                              and obj.tcs_slip_off < obj.tcs_slip_on):
+        raise ParameterError(f"{where}: slip_off must be < slip_on (hysteresis)")
+    if isinstance(obj, FuzzyParams) and obj.fig11_rows not in ("yaw_rate_error", "sideslip"):
+        raise ParameterError(f"{where}.fig11_rows: expected yaw_rate_error or sideslip, "
+                             f"got {obj.fig11_rows!r}")
     if isinstance(obj, FuzzyParams) and (obj.n_grid < 3 or obj.n_out < 21):
         raise ParameterError(f"{where}: n_grid must be >= 3 and n_out >= 21")
