@@ -21,7 +21,7 @@ from numba import njit
 
 from .base import Allocator
 from .layout import unpack
-from .linalg import chol_solve_subset, form_hf_ws, reduced_rhs
+from .linalg import all_finite, chol_solve_subset, form_hf_ws, reduced_rhs
 from .problem import AllocationProblem, AllocationResult, Status
 from .registry import register
 
@@ -131,7 +131,8 @@ def active_set_ws(H, f, lb, ub, u, W, max_iter, ws, idx):
 @njit(cache=True)
 def active_set_full(data, u, W, ws, max_iter):
     """Form H and f and solve; ``W`` holds the working set (n) then index scratch (n);
-    ``ws`` is float scratch of at least workspace_size(m, n). No allocation."""
+    ``ws`` is float scratch of at least workspace_size(m, n). No allocation.
+    Status 3: the answer is not finite (reported as ``failed``)."""
     m, n, B, v, Wv, Wu, ud, lb, ub = unpack(data)
     H = ws[:n * n].reshape((n, n))
     f = ws[n * n:n * n + n]
@@ -139,6 +140,8 @@ def active_set_full(data, u, W, ws, max_iter):
     fl = form_hf_ws(data, H, f, ws[k:k + m * n + m])
     k += m * n + m
     st, it, fl2 = active_set_ws(H, f, lb, ub, u, W[:n], max_iter, ws[k:], W[n:])
+    if not all_finite(u):
+        st = 3
     return st, it, fl + fl2
 
 
@@ -186,8 +189,9 @@ class ActiveSet(Allocator):
                 self._u, self._W, self._ws, self._shape = u, W, ws, p.B.shape
         # the kernel updates u and W in place: they are the warm start of the next call
         st, it, fl = active_set_full(p.data, u, W, ws, self.max_iter)
-        if st == 2:
+        if st >= 2:
             self.reset()
-            return AllocationResult(u.copy(), Status.FAILED, it, fl, True,
-                                    extras={"reason": "non-positive pivot"})
+            reason = "non-positive pivot" if st == 2 else "non-finite solution"
+            return AllocationResult(np.clip(p.ud, p.lb, p.ub), Status.FAILED, it, fl, True,
+                                    extras={"reason": reason})
         return AllocationResult(u.copy(), _STATUS[st], it, fl, True)

@@ -25,7 +25,9 @@ class Allocator:
     - ``needs_context``: True when it needs ``problem.context`` (it raises AllocationError
       when the context is missing).
 
-    Instances may keep warm-start state between calls; :meth:`reset` clears it.
+    Instances may keep warm-start state between calls; :meth:`reset` clears it. Any call that
+    ends ``failed`` or ``infeasible`` (or raises inside the solver) resets it, so that the next
+    problem is solved as if it came first (one bad problem never breaks an allocator).
     """
 
     name: ClassVar[str] = ""
@@ -35,7 +37,9 @@ class Allocator:
     converges: ClassVar[bool] = True
     solution_tol: ClassVar[float] = 1e-7
     needs_context: ClassVar[bool] = False
-    # set by allocators whose kernels always return a clipped, finite u (skips a ~2 us check)
+    # set by allocators whose own code never returns a non-finite u as anything but
+    # ``failed`` (the compiled kernels check it themselves; ``verify.finish`` does for the
+    # external backends): skips a ~2 us numpy check here. The conformance suite tests it.
     finite_by_construction: ClassVar[bool] = False
 
     def __init__(self, **options: Any) -> None:
@@ -69,6 +73,9 @@ class Allocator:
             res.u = np.clip(problem.ud, problem.lb, problem.ub)
             res.status = Status.FAILED
             res.extras.setdefault("reason", "non-finite solution")
+        st = res.status
+        if st is not Status.OPTIMAL and st != Status.OPTIMAL and st != Status.MAX_ITER:
+            self.reset()  # workspace and warm start may be poisoned: start afresh next call
         return res
 
     def _solve(self, problem: AllocationProblem) -> AllocationResult:  # pragma: no cover

@@ -40,6 +40,7 @@ from .base import Allocator
 from .osqp_ import triu_pattern
 from .problem import AllocationProblem, AllocationResult
 from .registry import register
+from .scaling import Scaler
 from .verify import DEFAULT_TOL, FlopModel, finish
 
 SETTINGS = dict(
@@ -80,6 +81,7 @@ class Clarabel(Allocator):
         self.settings = make_settings(**settings)
         self._solver: clarabel.DefaultSolver | None = None
         self._n = -1
+        self._scaler = Scaler()
 
     def reset(self) -> None:
         self._solver = None
@@ -87,20 +89,23 @@ class Clarabel(Allocator):
 
     def _solve(self, p: AllocationProblem) -> AllocationResult:
         n = p.n
-        b = np.concatenate((p.ub, -p.lb))
+        sc = self._scaler
+        if not sc(p.H, p.f, p.lb, p.ub):
+            return finish(p, None, False, "H has a non-positive diagonal", 0, 0)
+        b = np.concatenate((sc.ubs, -sc.lbs))
         if self._solver is None or self._n != n:
             P, r, c = triu_pattern(n)
             self._r, self._c = r, c
-            P.data[:] = p.H[r, c]
+            P.data[:] = sc.Hs[r, c]
             A = sp.vstack([sp.identity(n), -sp.identity(n)], format="csc")
-            self._solver = clarabel.DefaultSolver(P, -p.f, A, b, [clarabel.NonnegativeConeT(2 * n)],
-                                                  self.settings)
+            self._solver = clarabel.DefaultSolver(P, -sc.fs, A, b,
+                                                  [clarabel.NonnegativeConeT(2 * n)], self.settings)
             self._n = n
         else:
-            self._solver.update(P=p.H[self._r, self._c], q=-p.f, b=b)
+            self._solver.update(P=sc.Hs[self._r, self._c], q=-sc.fs, b=b)
         res = self._solver.solve()
         it = int(res.iterations)
         fl = self._flops(n, 2 * n, it, "refactor", setup="kkt")
-        x = np.asarray(res.x) if res.x is not None and len(res.x) == n else None
+        x = sc.back(res.x)
         return finish(p, x, res.status == _SOLVED, str(res.status), it, fl, tol=DEFAULT_TOL,
                       max_iter_hit=res.status == _MAX_ITER)

@@ -67,6 +67,7 @@ import numpy as np
 from .base import Allocator
 from .problem import AllocationProblem, AllocationResult, Status
 from .registry import RegistryError, register
+from .scaling import Scaler
 from .verify import DEFAULT_TOL, FlopModel, finish
 
 if importlib.util.find_spec("cvxpy") is None:  # the builtins guard skips this module
@@ -124,6 +125,7 @@ class _CvxpyAllocator(Allocator):
         self._flops = FlopModel()
         self._shape: tuple[int, int] | None = None
         self.compile_ns_first: int | None = None
+        self._scaler = Scaler()
 
     # -- parameters shared by every formulation --------------------------------------
     def _make_params(self, m: int, n: int) -> None:
@@ -228,12 +230,26 @@ class CvxpyWls(_CvxpyAllocator):
 
     def _solve(self, p: AllocationProblem) -> AllocationResult:
         self._ensure(p)
-        self._set_params(p)
+        # scaled as every external backend (allocators.scaling): u = d x, the objective times
+        # c = 1/s^2 (the factors times sqrt(c)); the minimiser is unchanged
+        sc = self._scaler
+        if not sc(p.H, p.f, p.lb, p.ub):
+            return finish(p, None, False, "H has a non-positive diagonal", 0, 0)
+        d = sc.d
+        rc = 1.0 / (d[0] * np.sqrt(p.H[0, 0]))  # sqrt(c) = 1/s, since d_0 = s / sqrt(H_00)
+        Sv = _sqrtm_psd(p.Wv)
+        Su = _sqrtm_psd(p.Wu)
+        self.SvB.value = rc * (Sv @ p.B) * d[None, :]
+        self.Svv.value = rc * (Sv @ p.v)
+        self.Su.value = rc * Su * d[None, :]
+        self.Suud.value = rc * (Su @ p.ud)
+        self.lb.value = sc.lbs.copy()
+        self.ub.value = sc.ubs.copy()
         status, it, comp, sol = self._run(self.prob)
         ex = self._timing_extras(comp, sol)
         fl = self._flop_estimate(self.prob, it)
         ok = status == "optimal"
-        x = self.u.value if self.u.value is not None else None
+        x = sc.back(self.u.value)
         return finish(p, x, ok, status, it, fl, tol=DEFAULT_TOL,
                       max_iter_hit=status == "user_limit", extras=ex)
 

@@ -33,6 +33,7 @@ import numpy as np
 from .base import Allocator
 from .problem import AllocationProblem, AllocationResult
 from .registry import register
+from .scaling import Scaler
 from .verify import DEFAULT_TOL, FlopModel, finish
 
 #: DAQP exit flags: 1 optimal, 2 soft optimal, -1 infeasible, -2 cycling, -3 unbounded,
@@ -57,6 +58,7 @@ class Daqp(Allocator):
         self.warm_start = bool(warm_start)
         self._model: daqp.Model | None = None
         self._n = -1
+        self._scaler = Scaler()
 
     def reset(self) -> None:
         self._model = None
@@ -64,27 +66,26 @@ class Daqp(Allocator):
 
     def _solve(self, p: AllocationProblem) -> AllocationResult:
         n = p.n
+        sc = self._scaler
+        # the scaled problem lives in writable buffers kept by the instance (DAQP's bindings
+        # need writable arrays; the problem's are read-only views); fs is negated in place
+        if not sc(p.H, p.f, p.lb, p.ub):
+            return finish(p, None, False, "H has a non-positive diagonal", 0, 0)
+        np.negative(sc.fs, out=sc.fs)
         if self._model is None or self._n != n:
-            self._model = daqp.Model()
+            model = daqp.Model()
             self._A = np.zeros((0, n))
             self._sense = np.zeros(n, dtype=np.int32)
-            self._lb, self._ub, self._mf = np.empty(n), np.empty(n), np.empty(n)
-            np.copyto(self._lb, p.lb)
-            np.copyto(self._ub, p.ub)
-            np.negative(p.f, out=self._mf)
-            self._model.setup(p.H, self._mf, self._A, self._ub, self._lb)
-            self._n = n
+            flag = model.setup(sc.Hs, sc.fs, self._A, sc.ubs, sc.lbs)
+            if isinstance(flag, int | np.integer) and flag < 0:
+                return finish(p, None, False, f"setup exitflag {flag}", 0, 0)
+            self._model, self._n = model, n
+        elif self.warm_start:
+            self._model.update(H=sc.Hs, f=sc.fs, bupper=sc.ubs, blower=sc.lbs)
         else:
-            # DAQP's bindings need writable buffers; the problem's arrays are read-only views
-            np.copyto(self._lb, p.lb)
-            np.copyto(self._ub, p.ub)
-            np.negative(p.f, out=self._mf)
-            if self.warm_start:
-                self._model.update(H=p.H, f=self._mf, bupper=self._ub, blower=self._lb)
-            else:
-                self._model.update(H=p.H, f=self._mf, bupper=self._ub, blower=self._lb,
-                                   sense=self._sense)
+            self._model.update(H=sc.Hs, f=sc.fs, bupper=sc.ubs, blower=sc.lbs, sense=self._sense)
         x, _, flag, info = self._model.solve()
+        x = sc.back(x)
         it = int(info["iterations"])
         fl = self._flops(n, n, it, "active_set")
         return finish(p, x, flag in _OK, f"exitflag {flag}", it, fl, tol=DEFAULT_TOL,

@@ -18,7 +18,7 @@ from numba import njit
 
 from .base import Allocator
 from .layout import unpack
-from .linalg import chol_solve_subset, form_hf, quad_value, reduced_rhs
+from .linalg import all_finite, chol_solve_subset, form_hf, quad_value, reduced_rhs
 from .problem import AllocationError, AllocationProblem, AllocationResult, Status
 from .registry import register
 
@@ -98,6 +98,8 @@ def exact_full(data, u_out):
     f = np.empty(n)
     fl = form_hf(data, H, f)
     found, faces, fl2 = exact_kernel(H, f, lb, ub, u_out)
+    if found and not all_finite(u_out):
+        found = False
     return found, faces, fl + fl2
 
 
@@ -116,9 +118,9 @@ class Exact(Allocator):
             raise AllocationError(f"exact: n = {p.n} > {MAX_N} variables is too many to enumerate")
         u = np.empty(p.n)
         found, faces, fl = exact_full(p.data, u)
-        if not found:  # cannot happen for PD H; reported, not hidden
+        if not found:  # PD H in exact arithmetic; rounding can break it: reported, not hidden
             return AllocationResult(np.clip(p.ud, p.lb, p.ub), Status.FAILED, int(faces), int(fl),
-                                    True, extras={"reason": "no feasible face minimiser"})
+                                    True, extras={"reason": "no finite feasible face minimiser"})
         return AllocationResult(u, Status.OPTIMAL, int(faces), int(fl), True)
 
 

@@ -30,7 +30,7 @@ from numba import njit
 
 from .base import Allocator
 from .layout import unpack
-from .linalg import form_hf
+from .linalg import all_finite, form_hf
 from .problem import AllocationProblem, AllocationResult, Status
 from .registry import register
 
@@ -146,7 +146,15 @@ def seed_full(data, u, d_threshold, max_iter):
     m, n, B, v, Wv, Wu, ud, lb, ub = unpack(data)
     H, f, fl0 = _form(data)
     ok, it, fl = fixed_point_seed_kernel(H, f, lb, ub, u, d_threshold, max_iter)
-    return ok, it, fl0 + fl
+    return _code(ok, u), it, fl0 + fl
+
+
+@njit(cache=True)
+def _code(ok, u):
+    """0 the stop rule fired, 1 iteration cap, 2 a non-finite answer (``failed``)."""
+    if not all_finite(u):
+        return 2
+    return 0 if ok else 1
 
 
 @njit(cache=True)
@@ -159,7 +167,19 @@ def projected_full(data, u, mu, tol, max_iter):
         for i in range(1, n):
             mu = min(mu, Wu[i, i])
     ok, it, fl = fixed_point_kernel(H, f, lb, ub, u, mu, tol, max_iter)
-    return ok, it, fl0 + fl
+    return _code(ok, u), it, fl0 + fl
+
+
+_CODES = (Status.OPTIMAL, Status.MAX_ITER)
+
+
+def result_of(p: AllocationProblem, u: np.ndarray, code: int, it: int, fl: int) -> AllocationResult:
+    """The result of a fixed-point kernel's (code, iterations, flops); code 2 is ``failed``
+    with ``u = clip(ud)`` (the caller's ``reset`` then drops the warm start)."""
+    if code == 2:
+        return AllocationResult(np.clip(p.ud, p.lb, p.ub), Status.FAILED, int(it), int(fl), True,
+                                extras={"reason": "non-finite iterate"})
+    return AllocationResult(u, _CODES[code], int(it), int(fl), True)
 
 
 def _lambda_min_wu(p: AllocationProblem) -> float:
@@ -194,8 +214,8 @@ class FixedPointSeed(Allocator):
 
     def _solve(self, p: AllocationProblem) -> AllocationResult:
         u = np.empty(p.n)
-        ok, it, fl = seed_full(p.data, u, self.d_threshold, self.max_iter)
-        return AllocationResult(u, Status.OPTIMAL if ok else Status.MAX_ITER, it, fl, True)
+        code, it, fl = seed_full(p.data, u, self.d_threshold, self.max_iter)
+        return result_of(p, u, code, it, fl)
 
 
 @register("fixed_point")
@@ -228,5 +248,5 @@ class FixedPoint(Allocator):
             u = p.ud.copy()  # the kernel clips it into the box
             if self.warm_start:
                 self._u = u
-        ok, it, fl = projected_full(p.data, u, _lambda_min_wu(p), self.tol, self.max_iter)
-        return AllocationResult(u.copy(), Status.OPTIMAL if ok else Status.MAX_ITER, it, fl, True)
+        code, it, fl = projected_full(p.data, u, _lambda_min_wu(p), self.tol, self.max_iter)
+        return result_of(p, u.copy(), code, it, fl)

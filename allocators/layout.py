@@ -56,6 +56,12 @@ def unpack(data):
 
 # validation codes returned by check_packed (index in the second value where relevant)
 OK, NONFINITE, LB_GT_UB, WV_ASYM, WU_ASYM, WV_NEG, WU_NONPOS, NEEDS_EIG = 0, 1, 2, 3, 4, 5, 6, 7
+H_NONFINITE, F_NONFINITE = 8, 9
+
+#: a weight's least eigenvalue (or diagonal entry) must exceed this fraction of its largest
+#: entry to count as positive definite: the same relative test on the diagonal and the
+#: eigenvalue paths, so scaling a weight never changes the verdict
+DEFINITE_RTOL = 1e-12
 
 
 @njit(cache=True)
@@ -104,11 +110,45 @@ def check_packed(data):
     for i in range(m):
         if Wv[i, i] < 0.0:
             return WV_NEG, i
+    wu_max = 0.0
     for i in range(n):
-        if Wu[i, i] <= 0.0:
+        for j in range(n):
+            wu_max = max(wu_max, abs(Wu[i, j]))
+    for i in range(n):
+        if Wu[i, i] <= DEFINITE_RTOL * wu_max:
             return WU_NONPOS, i
     data[2] = 1.0 if wv_diag else 0.0
     data[3] = 1.0 if wu_diag else 0.0
     if not (wv_diag and wu_diag):
         return NEEDS_EIG, 0
+    return check_formed(data)
+
+
+@njit(cache=True)
+def check_formed(data):
+    """H = B'WvB + Wu and f = B'Wv v + Wu ud finite once formed (no storage: entry by entry).
+
+    Returns (OK | H_NONFINITE | F_NONFINITE, 0). A problem whose H or f overflows double
+    precision cannot be solved by any allocator; it is refused at construction."""
+    m, n, B, v, Wv, Wu, ud, lb, ub = unpack(data)
+    for i in range(n):
+        for j in range(n):
+            s = Wu[i, j]
+            for k in range(m):
+                t = 0.0
+                for q in range(m):
+                    t += Wv[k, q] * B[q, j]
+                s += B[k, i] * t
+            if not np.isfinite(s):
+                return H_NONFINITE, 0
+        s = 0.0
+        for j in range(n):
+            s += Wu[i, j] * ud[j]
+        for k in range(m):
+            t = 0.0
+            for q in range(m):
+                t += Wv[k, q] * v[q]
+            s += B[k, i] * t
+        if not np.isfinite(s):
+            return F_NONFINITE, 0
     return OK, 0

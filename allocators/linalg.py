@@ -168,3 +168,13 @@ def quad_value(H, f, u):
             t += H[i, j] * u[j]
         s += u[i] * (0.5 * t - f[i])
     return s, n * (2 * n + 4)
+
+
+@njit(cache=True)
+def all_finite(u):
+    """True when every entry of ``u`` is finite (the in-house kernels' own check: an answer
+    that is not finite is never returned as anything but ``failed``)."""
+    for i in range(u.shape[0]):
+        if not np.isfinite(u[i]):
+            return False
+    return True

@@ -52,6 +52,7 @@ from .base import Allocator
 from .flops import cholesky_flops
 from .problem import AllocationProblem, AllocationResult
 from .registry import register
+from .scaling import Scaler
 from .verify import DEFAULT_TOL, FlopModel, finish
 
 SETTINGS = dict(
@@ -154,6 +155,7 @@ class Osqp(Allocator):
         self._silencer = _StdoutSilencer() if self.quiet else None
         self._solver: osqp.OSQP | None = None
         self._n = -1
+        self._scaler = Scaler()
 
     def reset(self) -> None:
         self._solver = None
@@ -161,19 +163,23 @@ class Osqp(Allocator):
 
     def _setup(self, p: AllocationProblem) -> None:
         n = p.n
+        sc = self._scaler
         P, r, c = triu_pattern(n)
         self._r, self._c = r, c
-        P.data[:] = p.H[r, c]
+        P.data[:] = sc.Hs[r, c]
         s = osqp.OSQP()
-        s.setup(P, -p.f, sp.identity(n, format="csc"), p.lb, p.ub, **self.settings)
+        s.setup(P, -sc.fs, sp.identity(n, format="csc"), sc.lbs, sc.ubs, **self.settings)
         self._solver, self._n = s, n
         self._polish_flops = cholesky_flops(2 * n)
 
     def _solve(self, p: AllocationProblem) -> AllocationResult:
+        sc = self._scaler
+        if not sc(p.H, p.f, p.lb, p.ub):
+            return finish(p, None, False, "H has a non-positive diagonal", 0, 0)
         if self._solver is None or self._n != p.n:
             self._setup(p)
         else:
-            self._solver.update(Px=p.H[self._r, self._c], q=-p.f, l=p.lb, u=p.ub)
+            self._solver.update(Px=sc.Hs[self._r, self._c], q=-sc.fs, l=sc.lbs, u=sc.ubs)
         if self._silencer is not None:
             with self._silencer:
                 res = self._solver.solve(raise_error=False)
@@ -183,7 +189,7 @@ class Osqp(Allocator):
         it = int(info.iter)
         n = p.n
         fl = self._flops(n, n, it, "solve", setup="kkt", extra=self._polish_flops)
-        x = res.x if res.x is not None and res.x.size == n else None
+        x = sc.back(res.x)
         return finish(p, x, info.status_val == _SOLVED, str(info.status), it, fl,
                       tol=DEFAULT_TOL, max_iter_hit=info.status_val == _MAX_ITER,
                       extras={"polish_status": int(info.status_polish)})

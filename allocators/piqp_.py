@@ -29,6 +29,7 @@ import piqp
 from .base import Allocator
 from .problem import AllocationProblem, AllocationResult
 from .registry import register
+from .scaling import Scaler
 from .verify import DEFAULT_TOL, FlopModel, finish
 
 SETTINGS = dict(
@@ -67,6 +68,7 @@ class Piqp(Allocator):
         self.settings = settings
         self._solver: piqp.DenseSolver | None = None
         self._n = -1
+        self._scaler = Scaler()
 
     def reset(self) -> None:
         self._solver = None
@@ -74,16 +76,19 @@ class Piqp(Allocator):
 
     def _solve(self, p: AllocationProblem) -> AllocationResult:
         n = p.n
+        sc = self._scaler
+        if not sc(p.H, p.f, p.lb, p.ub):
+            return finish(p, None, False, "H has a non-positive diagonal", 0, 0)
         if self._solver is None or self._n != n:
             s = piqp.DenseSolver()
             configure(s, **self.settings)
-            s.setup(p.H.T, -p.f, None, None, None, None, None, p.lb, p.ub)
+            s.setup(sc.Hs.T, -sc.fs, None, None, None, None, None, sc.lbs, sc.ubs)
             self._solver, self._n = s, n
         else:
-            self._solver.update(P=p.H.T, c=-p.f, x_l=p.lb, x_u=p.ub)
+            self._solver.update(P=sc.Hs.T, c=-sc.fs, x_l=sc.lbs, x_u=sc.ubs)
         st = self._solver.solve()
         res = self._solver.result
         it = int(res.info.iter)
         fl = self._flops(n, 2 * n, it, "refactor", setup="kkt")
-        return finish(p, res.x, st == _SOLVED, str(st), it, fl, tol=DEFAULT_TOL,
+        return finish(p, sc.back(res.x), st == _SOLVED, str(st), it, fl, tol=DEFAULT_TOL,
                       max_iter_hit=st == _MAX_ITER)

@@ -15,6 +15,7 @@ Nothing here knows about vehicles: ``B`` is any (m, n) matrix.
 from __future__ import annotations
 
 import enum
+import warnings
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -66,14 +67,24 @@ class AllocationContext:
 _FIELDS = ("B", "v", "Wv", "Wu", "ud", "lb", "ub")
 
 
+def _to_float(name: str, x: Any) -> np.ndarray:
+    """``x`` as a float64 array; complex input is refused (a cast would drop the imaginary
+    part with only a warning), as is anything not numeric."""
+    if np.iscomplexobj(x):
+        raise AllocationError(f"{name}: complex values are not allowed")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", np.exceptions.ComplexWarning)
+            return np.asarray(x, dtype=np.float64)
+    except (TypeError, ValueError, np.exceptions.ComplexWarning):
+        raise AllocationError(f"{name}: not a real numeric array") from None
+
+
 def _as_array(name: str, x: Any, ndim: int) -> np.ndarray:
     if type(x) is np.ndarray and x.dtype == np.float64:
         a = x
     else:
-        try:
-            a = np.asarray(x, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise AllocationError(f"{name}: not a numeric array") from None
+        a = _to_float(name, x)
     if a.ndim != ndim:
         raise AllocationError(f"{name}: expected {ndim}-D array, got shape {a.shape}")
     return a
@@ -84,10 +95,7 @@ def _weight(name: str, w: Any, k: int) -> np.ndarray:
     if type(w) is np.ndarray and w.dtype == np.float64:
         a = w
     else:
-        try:
-            a = np.asarray(w, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise AllocationError(f"{name}: not a numeric array") from None
+        a = _to_float(name, w)
     if a.ndim == 1:
         if a.shape != (k,):
             raise AllocationError(f"{name}: expected shape ({k},) or ({k}, {k}), got {a.shape}")
@@ -98,8 +106,10 @@ def _weight(name: str, w: Any, k: int) -> np.ndarray:
 
 
 def _check_definite(name: str, a: np.ndarray, definite: bool) -> None:
+    # relative to the matrix's own scale, as the diagonal test in layout.check_packed is, so
+    # a weight and the same weight times 1e-13 get the same verdict
     lam = np.linalg.eigvalsh(a)
-    tol = 1e-12 * max(float(np.max(np.abs(a))), 1.0)
+    tol = layout.DEFINITE_RTOL * float(np.max(np.abs(a)))
     if definite and lam[0] <= tol:
         raise AllocationError(f"{name}: must be positive definite (min eigenvalue {lam[0]:.3g})")
     if lam[0] < -tol:
@@ -169,12 +179,26 @@ class AllocationProblem:
             if code == layout.WV_NEG:
                 raise AllocationError("Wv: must be positive semidefinite (negative diagonal entry)")
             if code == layout.WU_NONPOS:
-                raise AllocationError("Wu: must be positive definite (diagonal entry <= 0)")
+                raise AllocationError("Wu: must be positive definite (diagonal entry <= 0, or "
+                                      f"below {layout.DEFINITE_RTOL:g} of the largest)")
+            if code == layout.H_NONFINITE:
+                raise AllocationError("H = B'WvB + Wu: overflows double precision (not finite "
+                                      "once formed); rescale B, Wv or Wu")
+            if code == layout.F_NONFINITE:
+                raise AllocationError("f = B'Wv v + Wu ud: overflows double precision (not "
+                                      "finite once formed); rescale v, ud or the weights")
             if code == layout.NEEDS_EIG:
                 if data[2] == 0.0:
                     _check_definite("Wv", Wv, definite=False)
                 if data[3] == 0.0:
                     _check_definite("Wu", Wu, definite=True)
+                code, _ = layout.check_formed(data)
+                if code == layout.H_NONFINITE:
+                    raise AllocationError("H = B'WvB + Wu: overflows double precision (not "
+                                          "finite once formed); rescale B, Wv or Wu")
+                if code == layout.F_NONFINITE:
+                    raise AllocationError("f = B'Wv v + Wu ud: overflows double precision (not "
+                                          "finite once formed); rescale v, ud or the weights")
         data.flags.writeable = False
         o = layout.HEADER
         self.data = data

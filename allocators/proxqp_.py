@@ -41,6 +41,7 @@ from .base import Allocator
 from .flops import cholesky_flops
 from .problem import AllocationProblem, AllocationResult
 from .registry import register
+from .scaling import Scaler
 from .verify import DEFAULT_TOL, FlopModel, finish
 
 EPS = 1e-11
@@ -77,6 +78,7 @@ class ProxQp(Allocator):
         self.eps = float(eps)
         self._qp: proxqp.dense.QP | None = None
         self._n = -1
+        self._scaler = Scaler()
 
     def reset(self) -> None:
         self._qp = None
@@ -84,6 +86,9 @@ class ProxQp(Allocator):
 
     def _solve(self, p: AllocationProblem) -> AllocationResult:
         n = p.n
+        sc = self._scaler
+        if not sc(p.H, p.f, p.lb, p.ub):
+            return finish(p, None, False, "H has a non-positive diagonal", 0, 0)
         if self._qp is None or self._n != n:
             qp = proxqp.dense.QP(n, 0, 0, True)
             configure(qp, self.eps)
@@ -91,20 +96,20 @@ class ProxQp(Allocator):
             guess = proxqp.InitialGuess
             qp.settings.initial_guess = (guess.NO_INITIAL_GUESS if self.warm_start
                                          else guess.EQUALITY_CONSTRAINED_INITIAL_GUESS)
-            qp.init(p.H, -p.f, None, None, None, None, None, p.lb, p.ub)
+            qp.init(sc.Hs, -sc.fs, None, None, None, None, None, sc.lbs, sc.ubs)
             qp.solve()
             if self.warm_start:
                 qp.settings.initial_guess = proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
-            self._qp, self._n = qp, n
+            self._qp, self._n = qp, n  # kept only once init and the first solve went through
             self._refactor = cholesky_flops(2 * n)
         else:
             qp = self._qp
-            qp.update(H=p.H, g=-p.f, l_box=p.lb, u_box=p.ub)
+            qp.update(H=sc.Hs, g=-sc.fs, l_box=sc.lbs, u_box=sc.ubs)
             qp.solve()
         info = qp.results.info
         it = int(info.iter)
         fl = self._flops(n, n, it, "solve", setup="kkt",
                          extra=int(info.mu_updates) * self._refactor)
         st = info.status
-        return finish(p, np.array(qp.results.x), st == _SOLVED, str(st), it, fl, tol=DEFAULT_TOL,
+        return finish(p, sc.back(qp.results.x), st == _SOLVED, str(st), it, fl, tol=DEFAULT_TOL,
                       max_iter_hit=st == _MAX_ITER)

@@ -16,7 +16,7 @@ from numba import njit
 
 from .base import Allocator
 from .layout import unpack
-from .linalg import chol_solve_subset, form_hf, reduced_rhs
+from .linalg import all_finite, chol_solve_subset, form_hf, reduced_rhs
 from .problem import AllocationProblem, AllocationResult, Status
 from .registry import register
 
@@ -74,6 +74,8 @@ def cgi_full(data, u, max_cascades):
     f = np.empty(n)
     fl = form_hf(data, H, f)
     ok, it, fl2 = cgi_kernel(H, f, lb, ub, u, max_cascades)
+    if ok and not all_finite(u):
+        ok = False
     return ok, it, fl + fl2
 
 
@@ -89,7 +91,7 @@ class _CascadeBase(Allocator):
         ok, it, fl = cgi_full(p.data, u, self._cascades)
         if not ok:
             return AllocationResult(np.clip(p.ud, p.lb, p.ub), Status.FAILED, int(it), int(fl),
-                                    True, extras={"reason": "non-positive pivot"})
+                                    True, extras={"reason": "non-positive pivot or non-finite solution"})
         return AllocationResult(u, Status.OPTIMAL, int(it), int(fl), True)
 
 

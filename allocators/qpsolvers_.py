@@ -42,6 +42,7 @@ from .base import Allocator
 from .osqp_ import _Fd1Silencer, _StdoutSilencer
 from .problem import AllocationProblem, AllocationResult
 from .registry import register
+from .scaling import Scaler
 from .verify import DEFAULT_TOL, FlopModel, finish
 
 SETTINGS: dict[str, dict[str, Any]] = {
@@ -103,10 +104,14 @@ class QpsolversBackend(Allocator):
         self._silencer = (_Fd1Silencer() if self.solver == "highs" else
                           _StdoutSilencer() if self.solver == "osqp" else None)
         self._tol = CHECK_TOL.get(self.solver, DEFAULT_TOL)
+        self._scaler = Scaler()
 
     def _solve(self, p: AllocationProblem) -> AllocationResult:
-        P = sp.csc_matrix(p.H) if self._sparse else p.H
-        prob = qpsolvers.Problem(P, -p.f, lb=p.lb, ub=p.ub)
+        sc = self._scaler
+        if not sc(p.H, p.f, p.lb, p.ub):
+            return finish(p, None, False, "H has a non-positive diagonal", 0, 0)
+        P = sp.csc_matrix(sc.Hs) if self._sparse else sc.Hs
+        prob = qpsolvers.Problem(P, -sc.fs, lb=sc.lbs, ub=sc.ubs)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             if self._silencer is not None:
@@ -120,7 +125,7 @@ class QpsolversBackend(Allocator):
         if it is not None and self.solver in _FLOP_MODEL:
             k, per, setup = _FLOP_MODEL[self.solver]
             fl = self._flops(p.n, k * p.n, it, per, setup)
-        x = sol.x if sol.x is not None else None
+        x = sc.back(sol.x)
         return finish(p, x, bool(sol.found), "found" if sol.found else "not found", it or 0, fl,
                       tol=self._tol, extras=extras)
 

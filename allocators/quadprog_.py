@@ -22,6 +22,7 @@ import quadprog
 from .base import Allocator
 from .problem import AllocationProblem, AllocationResult
 from .registry import register
+from .scaling import Scaler
 from .verify import DEFAULT_TOL, FlopModel, finish
 
 
@@ -39,17 +40,22 @@ class Quadprog(Allocator):
         super().__init__()
         self._flops = FlopModel()
         self._n = -1
+        self._scaler = Scaler()
 
     def _solve(self, p: AllocationProblem) -> AllocationResult:
         n = p.n
         if self._n != n:
             self._C = np.hstack((np.eye(n), -np.eye(n)))
             self._n = n
-        b = np.concatenate((p.lb, -p.ub))
+        sc = self._scaler
+        if not sc(p.H, p.f, p.lb, p.ub):
+            return finish(p, None, False, "H has a non-positive diagonal", 0, 0)
+        b = np.concatenate((sc.lbs, -sc.ubs))
         try:
-            x, _, _, iters, _, _ = quadprog.solve_qp(p.H, p.f, self._C, b, 0)
+            x, _, _, iters, _, _ = quadprog.solve_qp(sc.Hs, sc.fs, self._C, b, 0)
         except ValueError as exc:  # "constraints are inconsistent" / "matrix G is not PD"
             return finish(p, None, False, str(exc), 0, 0)
+        x = sc.back(x)
         it = int(iters[0])
         fl = self._flops(n, 2 * n, it, "active_set")
         return finish(p, x, True, "solved", it, fl, tol=DEFAULT_TOL)

@@ -20,7 +20,7 @@ from numba import njit
 from .base import Allocator
 from .exact import exact_kernel
 from .layout import unpack
-from .linalg import form_hf
+from .linalg import all_finite, form_hf
 from .problem import AllocationError, AllocationProblem, AllocationResult, Status
 from .registry import register
 
@@ -67,8 +67,8 @@ class WheelSelect(Allocator):
         u = np.empty(4)
         found, faces, fl = wheel_select_kernel(p.data, _WHEEL_SETS[wheels], self.brake_only, u)
         if not found:
-            return AllocationResult(u, Status.FAILED, faces, fl, True,
-                                    extras={"reason": "no feasible face minimiser"})
+            return AllocationResult(np.clip(p.ud, p.lb, p.ub), Status.FAILED, faces, fl, True,
+                                    extras={"reason": "no finite feasible face minimiser"})
         return AllocationResult(u, Status.OPTIMAL, faces, fl, True, extras={"wheels": wheels})
 
 
@@ -112,4 +112,5 @@ def wheel_select_kernel(data, sel, brake_only, u):
     if found:
         for a in range(k):
             u[sel[a]] = us[a]
+        found = all_finite(u)
     return found, faces, fl + fl2

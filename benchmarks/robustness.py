@@ -9,7 +9,9 @@ the problems in order through ``allocators.get(name)().allocate(p)`` as a new us
 
 Per backend: the statuses, the worst relative objective gap to the ``exact`` reference over
 every answer, the worst over the answers called ``optimal``, and how many ``optimal`` answers
-are above 1e-6 (the issue's acceptance: none, and at least 99.5% optimal within 1e-6).
+are above 1e-6 (the issue's acceptance: none, and at least 99.5% optimal within 1e-6), and
+how many answers were returned polished by :mod:`allocators.verify` (the solver's active set
+right, its point not accurate enough) with the worst of the solvers' own gaps among them.
 """
 
 from __future__ import annotations
@@ -38,6 +40,7 @@ def measure(name: str, probs: list, refs: list) -> dict:
     alloc = A.get(name)()
     statuses: collections.Counter = collections.Counter()
     gap_all, gap_opt, bad_opt, good = 0.0, 0.0, 0, 0
+    polished, raw_max = 0, 0.0
     reasons: collections.Counter = collections.Counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -47,6 +50,9 @@ def measure(name: str, probs: list, refs: list) -> dict:
             statuses[st] += 1
             g = objective_gap(p, r.u, ref) if np.all(np.isfinite(r.u)) else np.inf
             gap_all = max(gap_all, g)
+            if r.extras.get("polished"):
+                polished += 1
+                raw_max = max(raw_max, float(r.extras["raw_gap"]))
             if st == "optimal":
                 gap_opt = max(gap_opt, g)
                 bad_opt += g > 1e-6
@@ -56,6 +62,7 @@ def measure(name: str, probs: list, refs: list) -> dict:
     return {"backend": name, "statuses": dict(statuses), "gap_max": gap_all,
             "gap_max_optimal": gap_opt, "optimal_above_1e-6": int(bad_opt),
             "optimal_within_1e-6_rate": good / len(probs),
+            "polished": polished, "raw_gap_max_polished": raw_max,
             "reasons": dict(reasons.most_common(3))}
 
 
@@ -81,12 +88,13 @@ def main() -> int:
         return 0
     print(f"{a.count} problems (physical units, cond <= 1e8; 1 in 5 well-scaled), seed {a.seed}\n")
     print("| backend | statuses | worst gap (all) | worst gap (optimal) | optimal > 1e-6 "
-          "| optimal within 1e-6 |")
-    print("|---|---|---|---|---|---|")
+          "| optimal within 1e-6 | polished (solver's own worst gap) |")
+    print("|---|---|---|---|---|---|---|")
     for r in rows:
         st = ", ".join(f"{v} {k}" for k, v in sorted(r["statuses"].items(), key=lambda kv: -kv[1]))
         print(f"| {r['backend']} | {st} | {r['gap_max']:.1e} | {r['gap_max_optimal']:.1e} "
-              f"| {r['optimal_above_1e-6']} | {r['optimal_within_1e-6_rate']:.1%} |")
+              f"| {r['optimal_above_1e-6']} | {r['optimal_within_1e-6_rate']:.1%} "
+              f"| {r['polished']} ({r['raw_gap_max_polished']:.1e}) |")
     for r in rows:
         if r["reasons"]:
             print(f"  {r['backend']}: " + "; ".join(f"{v}x {k}" for k, v in r["reasons"].items()))
