@@ -52,9 +52,10 @@ from .problem import AllocationProblem, AllocationResult, Status
 
 #: Acceptance tolerance of the raw bound violation, in units of ``u`` times ``max(1, box width)``.
 DEFAULT_TOL = 1e-7
-#: Largest relative objective gap to the certified KKT point for ``optimal`` (a tenth of the
-#: issue's 1e-6, a margin for the rounding of the reference itself on condition numbers to 1e8).
-GAP_TOL = 1e-7
+#: Largest relative objective gap to the certified KKT point for ``optimal``: the conformance
+#: suite's exactness on seed-like problems (1e-9), well inside the issue's 1e-6; answers
+#: further off with the right active set are polished (step 4), the rest fail.
+GAP_TOL = 1e-9
 #: Relative stationarity a KKT point must meet on its free components ("to rounding").
 KKT_RTOL = 1e-10
 #: Active-set iterations the certificate may take from the answer's active set.

@@ -14,7 +14,7 @@ from allocators.exact import solve_exact
 from allocators.osqp_ import Osqp
 from allocators.proxqp_ import ProxQp
 from allocators.testing import check_allocator, random_problems, seed_like_sequence
-from allocators.verify import finish, natural_residual
+from allocators.verify import GAP_TOL, certify, finish
 
 NATIVE = ["osqp", "clarabel", "proxqp", "daqp", "quadprog", "piqp"]
 WRAPPED = [f"qpsolvers:{s}" for s in sorted(qpsolvers.available_solvers)]
@@ -54,12 +54,12 @@ def test_gap_and_statuses_on_fresh_problems(name: str, seq, refs) -> None:
         if name == "qpsolvers:highs" and r.status is Status.FAILED:
             # HiGHS reports "found" on 2 of these 250 at a natural residual of 1.6e-4 (any
             # tolerance or regularisation setting): our check rejects those, with a reason
-            assert "natural residual" in r.extras["reason"]
+            assert "gap" in r.extras["reason"] or "certificate" in r.extras["reason"]
             failed += 1
             continue
         assert r.status is Status.OPTIMAL, r.extras.get("reason")
         assert objective_gap(p, r.u, uref) <= limit
-        assert r.extras["natural_residual"] <= 1e-6
+        assert r.extras["certified_gap"] <= GAP_TOL
     assert failed <= 5
 
 
@@ -82,23 +82,31 @@ def test_loose_osqp_is_caught_not_trusted(seq, refs) -> None:
     """OSQP at its default tolerances says "solved" on answers our check rejects."""
     alloc = Osqp(eps_abs=1e-3, eps_rel=1e-3, polishing=False, check_termination=25)
     res = [alloc.allocate(p) for p in seq]
-    failed = [r for r in res if r.status is Status.FAILED]
-    assert failed, "expected some loose OSQP answers to fail our residual check"
-    for r in failed:
+    caught = [r for r in res if r.status is Status.FAILED or r.extras.get("polished")]
+    assert caught, "expected some loose OSQP answers to fail the certificate or need a polish"
+    for r in caught:
         assert r.extras["solver_status"] == "solved"
-        assert "natural residual" in r.extras["reason"] or "bound violation" in r.extras["reason"]
+        if r.extras.get("polished"):
+            assert r.extras["raw_gap"] > GAP_TOL
+        else:
+            assert "gap" in r.extras["reason"] or "bound violation" in r.extras["reason"]
     # everything we call optimal is really close to the optimum
-    for p, r in zip(seq, res, strict=True):
+    for p, r, uref in zip(seq, res, refs, strict=True):
         if r.ok:
-            assert residuals(p, r.u).natural <= 1e-7 * max(1.0, float(np.max(p.ub - p.lb)))
+            assert objective_gap(p, r.u, uref) <= 1e-6
 
 
 def test_osqp_iteration_cap_is_max_iter(seq) -> None:
+    """Capped at 3 ADMM iterations: an answer is max_iter with a reason, or, when its active
+    set was already right, the polished optimum (the solver's own gap kept)."""
     alloc = Osqp(max_iter=3, polishing=False)
     res = [alloc.allocate(p) for p in seq[:20]]
     capped = [r for r in res if r.status is Status.MAX_ITER]
-    assert capped
+    polished = [r for r in res if r.extras.get("polished")]
+    assert capped or polished
     assert all(r.extras["reason"] for r in capped)
+    assert all(r.extras["raw_gap"] > GAP_TOL and "maximum" in r.extras["solver_status"]
+               for r in polished)
 
 
 def _wrong_point(monkeypatch: pytest.MonkeyPatch, shift: float) -> None:
@@ -113,9 +121,14 @@ def _wrong_point(monkeypatch: pytest.MonkeyPatch, shift: float) -> None:
 
 def test_wrong_interior_answer_rejected(monkeypatch, seq) -> None:
     _wrong_point(monkeypatch, 1e-3)
-    r = get("quadprog")().allocate(seq[3])
-    assert r.status is Status.FAILED
-    assert "natural residual" in r.extras["reason"] or "bound violation" in r.extras["reason"]
+    p = seq[3]
+    r = get("quadprog")().allocate(p)
+    # never returned as optimal: failed, or the certified optimum polished from its active set
+    if r.status is Status.OPTIMAL:
+        assert r.extras["polished"] and r.extras["raw_gap"] > GAP_TOL
+        assert objective_gap(p, r.u, solve_exact(p)) <= 1e-9
+    else:
+        assert "gap" in r.extras["reason"] or "bound violation" in r.extras["reason"]
 
 
 def test_out_of_box_answer_rejected(monkeypatch, seq) -> None:
@@ -149,21 +162,47 @@ def test_nan_answer_rejected(monkeypatch, seq) -> None:
 def test_solver_failure_status_kept_even_when_point_is_good(seq) -> None:
     p = seq[0]
     u = solve_exact(p)
+    # a certified point is optimal whatever the solver said; the solver's word is kept
     r = finish(p, u, False, "max iterations", 7, 0, max_iter_hit=True)
-    assert r.status is Status.MAX_ITER and "residual checks passed" in r.extras["reason"]
+    assert r.status is Status.OPTIMAL and r.extras["solver_status"] == "max iterations"
+    r = finish(p, u + 1e-3 * (p.ub - p.lb) * np.array([1, -1, 1, -1]), False, "max iterations",
+               7, 0, max_iter_hit=True)
+    assert r.status is not Status.OPTIMAL or r.extras.get("polished")
     r = finish(p, None, False, "crashed", 0, 0)
     assert r.status is Status.FAILED
 
 
-def test_verify_kernel_matches_checks(seq) -> None:
+def test_certificate_gap_matches_checks(seq, refs) -> None:
+    """certify's gap is objective_gap against the exact optimum; its KKT point is the optimum."""
     rng = np.random.default_rng(0)
-    for p in seq[:50]:
+    for p, uref in zip(seq[:50], refs[:50], strict=True):
         u = rng.uniform(p.lb - 0.01, p.ub + 0.01)
         uc = u.copy()
-        bv, nat, _ = natural_residual(p.H, p.f, p.lb, p.ub, uc)
+        us = np.empty(p.n)
+        code, bv, gap, _, _ = certify(p.data, p.H, p.f, uc, GAP_TOL, us)
         assert bv == pytest.approx(max(0.0, np.max(p.lb - u), np.max(u - p.ub)), abs=1e-15)
-        ref = residuals(p, np.clip(u, p.lb, p.ub)).natural
-        assert nat == pytest.approx(ref, rel=1e-12, abs=1e-15)
+        assert code in (0, 1)
+        assert objective_gap(p, us, uref) <= 1e-12
+        assert gap == pytest.approx(objective_gap(p, np.clip(u, p.lb, p.ub), uref), rel=1e-6, abs=1e-12)
+
+
+def test_certificate_catches_weak_direction_error() -> None:
+    """The issue's defect: on an ill-conditioned H an answer off along a weak direction has a
+    tiny Jacobi-scaled natural residual but a large gap; the certificate rejects it."""
+    from allocators.generators import physical_problems
+
+    caught = 0
+    for p in physical_problems(40, 3):
+        uref = solve_exact(p)
+        lam, Q = np.linalg.eigh(p.H)
+        w = Q[:, 0]  # the weakest direction
+        u = np.clip(uref + 0.02 * float(np.max(p.ub - p.lb)) * w, p.lb, p.ub)
+        if objective_gap(p, u, uref) <= 1e-4 or residuals(p, u).natural > 1e-7:
+            continue  # only the cases the old check passed
+        caught += 1
+        r = finish(p, u, True, "solved", 1, 0)
+        assert r.status is not Status.OPTIMAL or objective_gap(p, r.u, uref) <= 1e-9
+    assert caught > 0
 
 
 def test_proxqp_warm_start_is_safe_and_checked(seq, refs) -> None:
