@@ -7,7 +7,13 @@
   calls ``register`` (the CLI's ``--plugin``).
 
 A name registered twice is an error naming both sources. ``get("name@variant")`` passes
-``variant=...`` to the class (for example ``cvxpy_wls@clarabel``).
+``variant=...`` to the class (for example ``cvxpy_wls@clarabel``). Names become folder names
+of the outputs (``<maneuver>/proposed-<solver>/``), so a name with ``/``, ``.`` or ``..``, or
+with surrounding whitespace, is refused. The registered name lives in the registry entry (a
+class may be registered under two names); ``get(name)()`` gives an instance whose ``name``
+is the one it was got by. An installed entry point that fails to load is reported with a
+:class:`PluginWarning` and skipped; the others load, and it is retried (and warned about
+again) on every later look-up.
 """
 
 from __future__ import annotations
@@ -17,6 +23,7 @@ import importlib
 import importlib.util
 import inspect
 import sys
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from importlib.metadata import entry_points
@@ -30,6 +37,10 @@ ENTRY_POINT_GROUP = "alloc_bench.allocators"
 
 class RegistryError(ValueError):
     """Unknown allocator name, a name clash, or a plugin that cannot be loaded."""
+
+
+class PluginWarning(UserWarning):
+    """An installed entry-point plugin could not be loaded (it is skipped)."""
 
 
 @dataclass(frozen=True)
@@ -55,6 +66,7 @@ class _Registry:
         self._source_stack: list[str] = []
         self._entry_points_loaded = False
         self._builtins_loaded = False
+        self._broken: set[str] = set()  # entry points that failed: retried on every look-up
 
     def current_source(self) -> str:
         return self._source_stack[-1] if self._source_stack else "built-in"
@@ -62,6 +74,9 @@ class _Registry:
     def add(self, name: str, cls: type[Allocator], source: str | None = None) -> None:
         if not name or not isinstance(name, str) or "@" in name or "," in name:
             raise RegistryError(f"allocator name {name!r}: must be a non-empty string without '@' or ','")
+        if name != name.strip() or "/" in name or "\\" in name or name in (".", ".."):
+            raise RegistryError(f"allocator name {name!r}: no '/' or '\\', not '.' or '..', and no "
+                                "surrounding whitespace (it names output folders)")
         if not (isinstance(cls, type) and issubclass(cls, Allocator)):
             raise RegistryError(f"allocator {name!r}: {cls!r} is not an Allocator subclass")
         src = source or self.current_source()
@@ -74,27 +89,34 @@ class _Registry:
                 f"({old.cls.__module__}.{old.cls.__qualname__}) and by {src} "
                 f"({cls.__module__}.{cls.__qualname__})"
             )
-        cls.name = name
         self.entries[name] = Entry(name, cls, src)
 
     def ensure_loaded(self) -> None:
         if not self._builtins_loaded:
             self._builtins_loaded = True
             importlib.import_module("allocators.builtins")
-        if not self._entry_points_loaded:
+        if not self._entry_points_loaded or self._broken:
+            retry = self._entry_points_loaded
             self._entry_points_loaded = True
             for ep in entry_points(group=ENTRY_POINT_GROUP):
+                key = f"{ep.name}={ep.value}"
+                if retry and key not in self._broken:
+                    continue
                 dist = getattr(ep, "dist", None)
                 src = f"entry point {dist.name if dist else ep.value}"
                 self._source_stack.append(src)
                 try:
                     obj = ep.load()
-                except Exception as exc:
-                    raise RegistryError(f"plugin entry point {ep.name!r} ({ep.value}): {exc}") from None
+                    if isinstance(obj, type) and issubclass(obj, Allocator) and ep.name not in self.entries:
+                        self.add(ep.name, obj, src)
+                except Exception as exc:  # a broken plugin never hides the others
+                    self._broken.add(key)
+                    warnings.warn(f"plugin entry point {ep.name!r} ({ep.value}) skipped: "
+                                  f"{type(exc).__name__}: {exc}", PluginWarning, stacklevel=3)
+                else:
+                    self._broken.discard(key)
                 finally:
                     self._source_stack.pop()
-                if isinstance(obj, type) and issubclass(obj, Allocator) and ep.name not in self.entries:
-                    self.add(ep.name, obj, src)
 
 
 REGISTRY = _Registry()
@@ -117,6 +139,29 @@ def _split(name: str) -> tuple[str, str | None]:
     return name, None
 
 
+class Factory:
+    """What :func:`get` returns: calling it makes a fresh instance of the entry's class whose
+    ``name`` is the registered name; other attributes (``exact``, ``description``, ...) are
+    the class's."""
+
+    __slots__ = ("cls", "name")
+
+    def __init__(self, cls: type[Allocator], name: str) -> None:
+        self.cls = cls
+        self.name = name
+
+    def __call__(self, *args: Any, **kwargs: Any) -> Allocator:
+        inst = self.cls(*args, **kwargs)
+        inst.name = self.name
+        return inst
+
+    def __getattr__(self, attr: str) -> Any:
+        return getattr(self.cls, attr)
+
+    def __repr__(self) -> str:
+        return f"<allocator {self.name!r}: {self.cls.__module__}.{self.cls.__qualname__}>"
+
+
 def get(name: str) -> Callable[..., Allocator]:
     """The factory for ``name`` (``get(name)()`` is a fresh instance). Unknown names list the known."""
     REGISTRY.ensure_loaded()
@@ -124,12 +169,13 @@ def get(name: str) -> Callable[..., Allocator]:
     entry = REGISTRY.entries.get(base)
     if entry is None:
         raise RegistryError(f"unknown allocator {name!r}; available: {', '.join(available())}")
+    factory = Factory(entry.cls, base)
     if variant is None:
-        return entry.cls
+        return factory
     params = inspect.signature(entry.cls.__init__).parameters
     if "variant" not in params:
         raise RegistryError(f"allocator {base!r} takes no '@variant' (got {name!r})")
-    return functools.partial(entry.cls, variant=variant)
+    return functools.partial(factory, variant=variant)
 
 
 def available() -> list[str]:

@@ -104,3 +104,52 @@ def test_entry_point_example_package(tmp_path):
                          capture_output=True, text=True, timeout=300,
                          env={"PYTHONPATH": env_path, "PATH": "/usr/bin:/bin"})
     assert out.returncode == 0, out.stdout + out.stderr
+
+
+@pytest.mark.parametrize("bad", ["a/b", "..", ".", " padded", "padded ", "back\\slash"])
+def test_names_that_are_not_folder_names_refused(bad):
+    """Issue 12/13: a registered name becomes an output folder; '/' or '..' would escape it."""
+    with pytest.raises(RegistryError, match="surrounding whitespace"):
+        A.register(bad)(A.get("exact").cls)
+    assert bad not in A.available()
+
+
+def test_class_registered_under_two_names_keeps_each(scratch_names):
+    class Twice(A.Allocator):
+        def _solve(self, p):
+            return A.AllocationResult(p.lb.copy(), A.Status.OPTIMAL)
+
+    A.register("twice_a")(Twice)
+    A.register("twice_b")(Twice)
+    scratch_names += ["twice_a", "twice_b"]
+    assert A.get("twice_a")().name == "twice_a"
+    assert A.get("twice_b")().name == "twice_b"
+    assert A.describe("twice_a")["name"] == "twice_a"
+    assert not Twice.name  # nothing written onto the class
+
+
+def test_broken_entry_point_warns_every_time_and_others_load(tmp_path):
+    dist = tmp_path / "two_plugins-0.1.0.dist-info"
+    dist.mkdir()
+    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: two-plugins\nVersion: 0.1.0\n")
+    (dist / "entry_points.txt").write_text(
+        "[alloc_bench.allocators]\naaa_broken = no_such_module_xyz:Nope\n"
+        "scaled_gradient = my_allocator:ScaledGradient\n")
+    src = ROOT / "examples" / "my_allocator" / "src"
+    code = (
+        "import warnings\n"
+        "import allocators as A\n"
+        "from allocators.registry import PluginWarning\n"
+        "for _ in range(2):\n"
+        "    with warnings.catch_warnings(record=True) as w:\n"
+        "        warnings.simplefilter('always')\n"
+        "        names = A.available()\n"
+        "    assert 'scaled_gradient' in names and 'active_set' in names, names\n"
+        "    assert any(issubclass(x.category, PluginWarning) and 'aaa_broken' in str(x.message)\n"
+        "               for x in w), [str(x.message) for x in w]\n"
+        "print('ok')\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
+                         env={"PYTHONPATH": f"{tmp_path}:{src}", "PATH": "/usr/bin:/bin"})
+    assert out.returncode == 0, out.stderr
+    assert "ok" in out.stdout
