@@ -6,7 +6,7 @@ are declared dependencies, so this is for stripped-down installs) skips its back
 
 import importlib
 
-from . import active_set, exact, fixed_point, pseudo_inverse, wheel_select  # noqa: F401
+from . import active_set, exact, fixed_point, fixed_point_variants, pseudo_inverse, wheel_select  # noqa: F401
 
 #: backend module -> the solver package it needs
 OPTIONAL_BACKENDS = {

@@ -25,7 +25,8 @@ from allocators.checks import objective_gap  # noqa: E402
 from allocators.exact import solve_exact  # noqa: E402
 from allocators.testing import seed_like_sequence  # noqa: E402
 
-DEFAULT = ["exact", "active_set", "fixed_point", "fixed_point_seed", "pinv_clip", "cgi"]
+DEFAULT = ["exact", "active_set", "fixed_point", "fixed_point_seed", "fixed_point_jacobi",
+           "fixed_point_fista", "fixed_point_anderson", "fixed_point_newton", "pinv_clip", "cgi"]
 
 
 def time_allocator(name: str, probs, repeat: int) -> dict:

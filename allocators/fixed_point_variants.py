@@ -1,0 +1,458 @@
+"""Fixed-point variants that converge at the seed's conditioning (issue 13).
+
+``fixed_point`` (Appendix D corrected) contracts at ``1 - mu/L`` per iteration, about 0.9999
+at the seed's weights, so its 200-iteration cap is hit on most calls. The remedies a
+numerical-optimisation reader would try, each its own allocator, all warm-started from the
+previous call's ``u`` and all stopping on the same rule:
+
+- ``fixed_point_jacobi``: projected gradient with the diagonal (Jacobi) preconditioner
+  ``D = diag(H)``: ``u <- clip(u - w D^-1 (Hu - f))``, ``w = 1/||D^-1/2 H D^-1/2||_F`` (the box
+  projection commutes with a diagonal scaling). It removes bad column scaling, not the
+  rank structure of ``B'WvB``.
+- ``fixed_point_fista``: accelerated projected gradient (FISTA, Beck & Teboulle 2009) with
+  the gradient adaptive restart of O'Donoghue & Candes (2015): momentum is reset whenever
+  it points uphill. ``sqrt(L/mu)`` instead of ``L/mu`` iterations per decade.
+- ``fixed_point_anderson``: Anderson acceleration (type II, memory 4) of the projected
+  fixed-point map ``T(u) = clip(u - (Hu - f)/L)``, safeguarded: the extrapolated point
+  (clipped into the box) is kept only when its fixed-point residual is below the plain
+  step's; otherwise the plain step is taken and the memory cleared (Zhang, O'Donoghue &
+  Boyd 2020 safeguard, simplified).
+- ``fixed_point_newton``: projected Newton on the free set (Bertsekas 1982): components within
+  ``1e-3`` of their box side of a bound with the gradient pushing outward take a diagonally
+  scaled gradient step (projected: they land on the bound); the others take the Newton step of the
+  reduced Hessian (a Cholesky of ``H_FF``), projected back into the box, with Armijo
+  backtracking along the projection arc. Defence in a sentence: the fixed-point map is a
+  gradient step, and a Newton step on the face it identifies is where an active-set method
+  comes from; it keeps the fixed-point structure (a projected step from the previous iterate)
+  and needs no working-set bookkeeping.
+
+Stop rule (the same for all four, and what it guarantees): at the iterate ``u`` the
+projected gradient step ``x = clip(u - g/L)`` (``g = Hu - f``, ``L >= lambda_max(H)``) has
+gradient mapping ``G = L (u - x)``, and for a ``mu``-strongly convex cost
+``J(x) - J* <= |G|^2 / (2 mu)`` (Beck 2017, Thm 10.29 with ``y = u*``). With ``mu`` the
+least eigenvalue of ``Wu`` (a lower bound of ``lambda_min(H)``) or Gershgorin's bound,
+whichever is larger, the method stops and returns ``x`` when ``|G|^2/(2 mu) <= tol (J(x) -
+|G|^2/(2 mu))``: then ``(J(x) - J*)/J* <= tol``. So ``optimal`` means a *proved* relative
+objective gap of at most ``tol`` (default 1e-7), not a small step.
+
+Iterations: applications of the method's update (FISTA/Anderson/Newton steps). Flops:
+counted as they run, including ``H``, ``f`` and the stop tests.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from .base import Allocator
+from .fixed_point import _lambda_min_wu, result_of
+from .layout import unpack
+from .linalg import all_finite, chol_solve_subset, form_hf
+from .problem import AllocationProblem, AllocationResult
+from .registry import register
+
+MEMORY = 4  # Anderson memory (n = 4 wheels: a full Krylov space)
+
+
+@njit(cache=True)
+def _cost(data, x):
+    """Eq 91 in the residual form (no cancellation against the constant term)."""
+    m, n, B, v, Wv, Wu, ud, lb, ub = unpack(data)
+    return _cost_ws(data, x, np.empty(m))
+
+
+@njit(cache=True)
+def _cost_ws(data, x, r):
+    """:func:`_cost` with caller-supplied scratch ``r`` (m)."""
+    m, n, B, v, Wv, Wu, ud, lb, ub = unpack(data)
+    s = 0.0
+    for i in range(m):
+        t = -v[i]
+        for j in range(n):
+            t += B[i, j] * x[j]
+        r[i] = t
+    for i in range(m):
+        t = 0.0
+        for k in range(m):
+            t += Wv[i, k] * r[k]
+        s += r[i] * t
+    for i in range(n):
+        t = 0.0
+        for k in range(n):
+            t += Wu[i, k] * (x[k] - ud[k])
+        s += (x[i] - ud[i]) * t
+    return 0.5 * s, 2 * m * n + 2 * m * m + 3 * n * n + 2
+
+
+@njit(cache=True)
+def _grad(H, f, u, g):
+    n = u.shape[0]
+    for i in range(n):
+        t = -f[i]
+        for j in range(n):
+            t += H[i, j] * u[j]
+        g[i] = t
+    return 2 * n * n
+
+
+@njit(cache=True)
+def _stop(data, H, f, lb, ub, u, L, mu, floor, tol, g, x, c0, r):
+    """The guaranteed-gap stop test at ``u`` (module docstring); writes ``x = clip(u - g/L)``.
+
+    ``J(x)`` is first taken from the quadratic form plus the constant ``c0`` (cheap); only
+    when that passes is it recomputed in the residual form (exact, no cancellation), which
+    decides. Returns (stop, flops)."""
+    n = u.shape[0]
+    fl = _grad(H, f, u, g)
+    s = 0.0
+    for i in range(n):
+        x[i] = min(max(u[i] - g[i] / L, lb[i]), ub[i])
+        d = L * (u[i] - x[i])
+        s += d * d
+    fl += 6 * n
+    bound = s / (2.0 * mu)
+    q = 0.0
+    for i in range(n):
+        t = 0.5 * H[i, i] * x[i] - f[i]
+        for j in range(i + 1, n):
+            t += H[i, j] * x[j]
+        q += t * x[i]
+    fl += n * n + 3 * n + 4
+    if bound > tol * max(q + c0 - bound, floor) * (1.0 + 1e-6):
+        return False, fl
+    j, fj = _cost_ws(data, x, r)
+    fl += fj + 3
+    return bound <= tol * max(j - bound, floor), fl
+
+
+@njit(cache=True)
+def _setup(data, mu):
+    """H, f, L (>= lambda_max), mu (<= lambda_min), the cost floor; flops."""
+    m, n, B, v, Wv, Wu, ud, lb, ub = unpack(data)
+    H = np.empty((n, n))
+    f = np.empty(n)
+    fl = form_hf(data, H, f)
+    fro = 0.0
+    row = 0.0
+    g_lo = np.inf
+    for i in range(n):
+        r = 0.0
+        off = 0.0
+        for j in range(n):
+            fro += H[i, j] * H[i, j]
+            r += abs(H[i, j])
+            if j != i:
+                off += abs(H[i, j])
+        row = max(row, r)
+        g_lo = min(g_lo, H[i, i] - off)
+    L = min(np.sqrt(fro), row)  # both bound lambda_max from above
+    fl += 5 * n * n + 1
+    if mu < 0.0:  # diagonal Wu: its least diagonal entry
+        mu = Wu[0, 0]
+        for i in range(1, n):
+            mu = min(mu, Wu[i, i])
+    mu = max(mu, g_lo)
+    u0 = np.empty(n)
+    for i in range(n):
+        u0[i] = min(max(ud[i], lb[i]), ub[i])
+    j0, fj = _cost(data, u0)
+    fl += fj
+    # c0 = J(u) - (1/2 u'Hu - f'u) = J(0) = 1/2 v'Wv v + 1/2 ud'Wu ud
+    c0, fc = _cost(data, np.zeros(n))
+    fl += fc
+    return H, f, L, mu, max(1e-12 * j0, 1e-300), c0, fl
+
+
+@njit(cache=True)
+def jacobi_full(data, u, mu, tol, max_iter):
+    m, n, B, v, Wv, Wu, ud, lb, ub = unpack(data)
+    H, f, L, mu, floor, c0, fl = _setup(data, mu)
+    rs = np.empty(m)
+    g = np.empty(n)
+    x = np.empty(n)
+    s = 0.0
+    for i in range(n):
+        for j in range(n):
+            s += H[i, j] * H[i, j] / (H[i, i] * H[j, j])
+    w = 1.0 / np.sqrt(s)
+    fl += 4 * n * n + 2
+    for i in range(n):
+        u[i] = min(max(u[i], lb[i]), ub[i])
+    for k in range(max_iter):
+        ok, fs = _stop(data, H, f, lb, ub, u, L, mu, floor, tol, g, x, c0, rs)
+        fl += fs
+        if ok:
+            for i in range(n):
+                u[i] = x[i]
+            return _done(u, 0), k, fl
+        for i in range(n):  # g is the gradient at u (from the stop test)
+            u[i] = min(max(u[i] - w * g[i] / H[i, i], lb[i]), ub[i])
+        fl += 4 * n
+    return _done(u, 1), max_iter, fl
+
+
+@njit(cache=True)
+def _done(u, code):
+    return code if all_finite(u) else 2
+
+
+@njit(cache=True)
+def fista_full(data, u, mu, tol, max_iter):
+    m, n, B, v, Wv, Wu, ud, lb, ub = unpack(data)
+    H, f, L, mu, floor, c0, fl = _setup(data, mu)
+    rs = np.empty(m)
+    g = np.empty(n)
+    x = np.empty(n)
+    y = np.empty(n)
+    un = np.empty(n)
+    for i in range(n):
+        u[i] = min(max(u[i], lb[i]), ub[i])
+        y[i] = u[i]
+    t = 1.0
+    for k in range(max_iter):
+        ok, fs = _stop(data, H, f, lb, ub, u, L, mu, floor, tol, g, x, c0, rs)
+        fl += fs
+        if ok:
+            for i in range(n):
+                u[i] = x[i]
+            return _done(u, 0), k, fl
+        fl += _grad(H, f, y, g)
+        for i in range(n):
+            un[i] = min(max(y[i] - g[i] / L, lb[i]), ub[i])
+        fl += 3 * n
+        # gradient restart: momentum pointing uphill, (y - u+)'(u+ - u) > 0
+        r = 0.0
+        for i in range(n):
+            r += (y[i] - un[i]) * (un[i] - u[i])
+        fl += 4 * n
+        if r > 0.0:
+            t = 1.0
+        tn = 0.5 * (1.0 + np.sqrt(1.0 + 4.0 * t * t))
+        beta = (t - 1.0) / tn
+        fl += 7
+        for i in range(n):
+            y[i] = un[i] + beta * (un[i] - u[i])
+            u[i] = un[i]
+        fl += 3 * n
+        t = tn
+    return _done(u, 1), max_iter, fl
+
+
+@njit(cache=True)
+def anderson_full(data, u, mu, tol, max_iter):
+    m, n, B, v, Wv, Wu, ud, lb, ub = unpack(data)
+    H, f, L, mu, floor, c0, fl = _setup(data, mu)
+    rs = np.empty(m)
+    g = np.empty(n)
+    x = np.empty(n)
+    M = MEMORY
+    dX = np.zeros((M, n))  # differences of iterates
+    dR = np.zeros((M, n))  # differences of residuals r = T(u) - u
+    r_old = np.empty(n)
+    u_old = np.empty(n)
+    r = np.empty(n)
+    cand = np.empty(n)
+    tx = np.empty(n)
+    G = np.empty((M, M))
+    rhs = np.empty(M)
+    gam = np.empty(M)
+    Lc = np.empty((M, M))
+    idx = np.arange(M)
+    have = 0
+    head = 0
+    for i in range(n):
+        u[i] = min(max(u[i], lb[i]), ub[i])
+    for k in range(max_iter):
+        ok, fs = _stop(data, H, f, lb, ub, u, L, mu, floor, tol, g, x, c0, rs)
+        fl += fs
+        if ok:
+            for i in range(n):
+                u[i] = x[i]
+            return _done(u, 0), k, fl
+        rn = 0.0
+        for i in range(n):  # x = T(u) from the stop test
+            r[i] = x[i] - u[i]
+            rn += r[i] * r[i]
+        fl += 3 * n
+        if k > 0:
+            for i in range(n):
+                dX[head, i] = u[i] - u_old[i]
+                dR[head, i] = r[i] - r_old[i]
+            fl += 2 * n
+            head = (head + 1) % M
+            have = min(have + 1, M)
+        for i in range(n):
+            u_old[i] = u[i]
+            r_old[i] = r[i]
+        accepted = False
+        if have > 0:
+            # gamma = argmin |r - dR' gamma|: normal equations, regularised (Tikhonov 1e-12)
+            for a in range(have):
+                s = 0.0
+                for i in range(n):
+                    s += dR[a, i] * r[i]
+                rhs[a] = s
+                for b in range(have):
+                    s = 0.0
+                    for i in range(n):
+                        s += dR[a, i] * dR[b, i]
+                    G[a, b] = s
+            fl += 2 * n * have * (have + 1)
+            tr = 0.0
+            for a in range(have):
+                tr += G[a, a]
+            for a in range(have):
+                G[a, a] += 1e-12 * tr + 1e-300
+            solved, cf = chol_solve_subset(G, rhs, idx, have, Lc, gam)
+            fl += cf + 2 * have
+            if solved:
+                for i in range(n):
+                    c = x[i]  # u + r
+                    for a in range(have):
+                        c -= gam[a] * (dX[a, i] + dR[a, i])
+                    cand[i] = min(max(c, lb[i]), ub[i])
+                fl += 4 * n * have + 2 * n
+                # safeguard: keep the candidate only if its fixed-point residual is smaller
+                fl += _grad(H, f, cand, g)
+                cn = 0.0
+                for i in range(n):
+                    tx[i] = min(max(cand[i] - g[i] / L, lb[i]), ub[i])
+                    d = tx[i] - cand[i]
+                    cn += d * d
+                fl += 6 * n
+                if cn < rn:
+                    accepted = True
+                    for i in range(n):
+                        u[i] = cand[i]
+        if not accepted:
+            have = 0
+            head = 0
+            for i in range(n):
+                u[i] = x[i]
+    return _done(u, 1), max_iter, fl
+
+
+@njit(cache=True)
+def newton_full(data, u, mu, tol, max_iter):
+    m, n, B, v, Wv, Wu, ud, lb, ub = unpack(data)
+    H, f, L, mu, floor, c0, fl = _setup(data, mu)
+    rs = np.empty(m)
+    g = np.empty(n)
+    x = np.empty(n)
+    p = np.zeros(n)
+    trial = np.empty(n)
+    rhs = np.empty(n)
+    sol = np.empty(n)
+    Lc = np.empty((n, n))
+    idx = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        u[i] = min(max(u[i], lb[i]), ub[i])
+    for k in range(max_iter):
+        ok, fs = _stop(data, H, f, lb, ub, u, L, mu, floor, tol, g, x, c0, rs)
+        fl += fs
+        if ok:
+            for i in range(n):
+                u[i] = x[i]
+            return _done(u, 0), k, fl
+        # binding set (Bertsekas): within eps of a bound with the gradient outward
+        nf = 0
+        for i in range(n):
+            eps = 1e-3 * (ub[i] - lb[i])  # Bertsekas' eps0, per component (chosen)
+            binding = (u[i] <= lb[i] + eps and g[i] > 0.0) or (u[i] >= ub[i] - eps and g[i] < 0.0)
+            p[i] = -g[i] / H[i, i]  # binding: a diagonally scaled gradient step (Bertsekas)
+            if not binding:
+                idx[nf] = i
+                rhs[nf] = -g[i]
+                nf += 1
+        if nf == 0:  # everything held: the projected gradient step
+            for i in range(n):
+                u[i] = x[i]
+            continue
+        solved, cf = chol_solve_subset(H, rhs, idx, nf, Lc, sol)
+        fl += cf
+        if not solved:
+            return 2, k + 1, fl
+        for a in range(nf):
+            p[idx[a]] = sol[a]
+        # Armijo along the projection arc: J(u(a)) <= J(u) + 1e-4 g'(u(a) - u)
+        j0, fj = _cost_ws(data, u, rs)
+        fl += fj
+        alpha = 1.0
+        accepted = False
+        for _ in range(20):
+            dec = 0.0
+            for i in range(n):
+                trial[i] = min(max(u[i] + alpha * p[i], lb[i]), ub[i])
+                dec += g[i] * (trial[i] - u[i])
+            jt, fj = _cost_ws(data, trial, rs)
+            fl += fj + 6 * n
+            if jt <= j0 + 1e-4 * dec:
+                accepted = True
+                break
+            alpha *= 0.5
+        for i in range(n):  # no Armijo point: the projected gradient step (always descends)
+            u[i] = trial[i] if accepted else x[i]
+    return _done(u, 1), max_iter, fl
+
+
+class _Variant(Allocator):
+    exact = False
+    bound_tol = 0.0
+    solution_tol = 1e-6
+    finite_by_construction = True  # the kernels check it (code 2: failed)
+    _kernel = staticmethod(jacobi_full)
+
+    def __init__(self, tol: float = 1e-7, max_iter: int = 200, warm_start: bool = True) -> None:
+        # tol: relative objective gap the stop rule proves (a tenth of the issue's 1e-6;
+        # chosen). max_iter: the same real-time budget as fixed_point (200; chosen).
+        super().__init__()
+        if not 0 < tol < 1 or max_iter < 1:
+            raise ValueError(f"{self.name or type(self).__name__}: need 0 < tol < 1 and max_iter >= 1")
+        self.tol = float(tol)
+        self.max_iter = int(max_iter)
+        self.warm_start = bool(warm_start)
+        self._u: np.ndarray | None = None
+
+    def reset(self) -> None:
+        self._u = None
+
+    def _solve(self, p: AllocationProblem) -> AllocationResult:
+        u = self._u
+        if not self.warm_start or u is None or u.shape[0] != p.n:
+            u = p.ud.copy()  # the kernel clips it into the box
+            if self.warm_start:
+                self._u = u
+        code, it, fl = self._kernel(p.data, u, _lambda_min_wu(p), self.tol, self.max_iter)
+        return result_of(p, u.copy(), code, it, fl)
+
+
+@register("fixed_point_jacobi")
+class FixedPointJacobi(_Variant):
+    """Jacobi-preconditioned projected gradient, warm start, proved-gap stop."""
+
+    description = "Jacobi-preconditioned projected gradient, warm start, stop proves gap <= tol"
+    _kernel = staticmethod(jacobi_full)
+
+
+@register("fixed_point_fista")
+class FixedPointFista(_Variant):
+    """FISTA with gradient adaptive restart, warm start, proved-gap stop."""
+
+    description = "accelerated projected gradient (FISTA, adaptive restart), stop proves gap <= tol"
+    _kernel = staticmethod(fista_full)
+
+
+@register("fixed_point_anderson")
+class FixedPointAnderson(_Variant):
+    """Safeguarded Anderson acceleration (memory 4) of the projected fixed point."""
+
+    description = "safeguarded Anderson acceleration (memory 4) of the projected fixed point"
+    _kernel = staticmethod(anderson_full)
+
+
+@register("fixed_point_newton")
+class FixedPointNewton(_Variant):
+    """Projected Newton on the free set (Bertsekas), Armijo arc search, proved-gap stop."""
+
+    description = "projected Newton step on the free set (Bertsekas), stop proves gap <= tol"
+    _kernel = staticmethod(newton_full)
