@@ -76,8 +76,9 @@ class Daqp(Allocator):
             model = daqp.Model()
             self._A = np.zeros((0, n))
             self._sense = np.zeros(n, dtype=np.int32)
-            flag = model.setup(sc.Hs, sc.fs, self._A, sc.ubs, sc.lbs)
-            if isinstance(flag, int | np.integer) and flag < 0:
+            out = model.setup(sc.Hs, sc.fs, self._A, sc.ubs, sc.lbs)  # (exitflag, setup time)
+            flag = out[0] if isinstance(out, tuple) else out
+            if flag is not None and flag < 0:  # not kept: the next call sets up afresh
                 return finish(p, None, False, f"setup exitflag {flag}", 0, 0)
             self._model, self._n = model, n
         elif self.warm_start:

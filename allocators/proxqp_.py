@@ -34,7 +34,6 @@ backend refactorises only when the proximal parameters change.
 
 from __future__ import annotations
 
-import numpy as np
 from proxsuite import proxqp
 
 from .base import Allocator

@@ -3,8 +3,21 @@
 
 A plugin author runs::
 
-    from allocators.testing import check_allocator
-    check_allocator(MyAllocator)          # raises AssertionError naming the failed check
+    from allocators.testing import check_allocator, parametrize_with_checks
+    check_allocator(MyAllocator)          # runs every check; one AssertionError lists all failures
+
+    @parametrize_with_checks([MyAllocator])   # or: one pytest test per (allocator, check)
+    def test_my_allocator(allocator, check):
+        check(allocator)
+
+Tolerances are the suite's (:data:`BOUND_TOL`, :data:`EXACT_GAP_SEED`, :data:`EXACT_GAP_RANGE`,
+:data:`CLOSED_FORM_TOL`), not declared by the allocator under test; what an allocator
+declares is only what it claims to be (``exact``, ``converges``, ``needs_context``). Besides
+the seed-like problems below, the property-based checks (hypothesis; a small, derandomised
+example count so CI stays fast) draw problems over the whole well-posed range of
+:mod:`allocators.generators` (physical units to condition 1e8, and well-scaled ones), and
+extreme but valid problems (H near overflow, a weight near the definiteness limit, a box of
+zero width) probe what the allocator does with bad results of its own.
 
 The problems are shaped like the seed's (Section 5.3.3): two virtual controls (net
 longitudinal force, yaw moment), four wheel slips, ``B`` built from per-wheel force-slip
@@ -18,13 +31,23 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from .base import Allocator
 from .checks import bound_violation, objective_gap
 from .exact import solve_exact
-from .problem import AllocationContext, AllocationError, AllocationProblem, AllocationResult
+from .generators import physical_problems, well_scaled_problems
+from .problem import AllocationContext, AllocationError, AllocationProblem, AllocationResult, Status
+
+#: the suite's tolerances (the same for every allocator)
+BOUND_TOL = 1e-9  # bound violation, times max(1, box width)
+EXACT_GAP_SEED = 1e-9  # relative objective gap of an exact allocator on seed-like problems
+EXACT_GAP_RANGE = 1e-6  # ... of any `optimal` answer of an exact allocator over the whole range
+CLOSED_FORM_TOL = {True: 1e-7, False: 1e-3}  # |u - H^-1 f| relative, exact / other convergent
+#: hypothesis examples per property (small: the suite runs in CI for every built-in)
+EXAMPLES = 15
 
 # Synthetic geometry and weights (orders of magnitude of the seed's SUV; chosen)
 _A, _B, _HALF_T = 1.3, 1.4, 0.785  # CG to axles, half track [m]
@@ -138,6 +161,7 @@ def well_conditioned_unconstrained(seed: int = 0) -> list[AllocationProblem]:
     return probs
 
 
+
 @dataclass
 class CheckReport:
     """What ``check_allocator`` measured (returned when every check passes)."""
@@ -154,8 +178,56 @@ class CheckReport:
                 f"max {self.gap_max:.2e}")
 
 
+class _Ctx:
+    """Shared state of one suite run on one allocator (problem sets and warm results cached)."""
+
+    def __init__(self, cls: Callable[[], Allocator], count: int, seed: int) -> None:
+        self.cls = cls
+        self.count = count
+        self.seed = seed
+        self.inst = cls()
+        self.name = getattr(self.inst, "name", "") or type(self.inst).__name__
+        self.exact = bool(getattr(self.inst, "exact", False))
+        self.converges = bool(getattr(self.inst, "converges", True))
+        self.report = CheckReport(self.name)
+        self._seq: list[AllocationProblem] | None = None
+        self._res: list[AllocationResult] | None = None
+
+    @property
+    def seq(self) -> list[AllocationProblem]:
+        if self._seq is None:
+            self._seq = seed_like_sequence(self.count, self.seed)
+        return self._seq
+
+    @property
+    def results(self) -> list[AllocationResult]:
+        if self._res is None:
+            inst = self.cls()
+            self._res = [inst.allocate(p) for p in self.seq]
+        return self._res
+
+
 def _fail(name: str, check: str, msg: str) -> AssertionError:
     return AssertionError(f"check_allocator({name}) failed [{check}]: {msg}")
+
+
+def _sane(ctx: _Ctx, check: str, where: str, p: AllocationProblem, r: object) -> AllocationResult:
+    """Every result, whatever the problem: an AllocationResult with a status of the enum,
+    a finite u of shape (n,) inside the box (suite tolerance)."""
+    if not isinstance(r, AllocationResult):
+        raise _fail(ctx.name, check, f"{where}: returned {type(r).__name__}, not an AllocationResult")
+    if r.status not in tuple(Status):
+        raise _fail(ctx.name, check, f"{where}: status {r.status!r} is not one of {list(map(str, Status))}")
+    u = np.asarray(r.u)
+    if u.shape != (p.n,):
+        raise _fail(ctx.name, check, f"{where}: u has shape {u.shape}, expected ({p.n},)")
+    if not np.all(np.isfinite(u)):
+        raise _fail(ctx.name, check, f"{where}: non-finite u returned as {r.status}")
+    bv = bound_violation(p, u)
+    lim = BOUND_TOL * max(1.0, float(np.max(p.ub - p.lb)))
+    if bv > lim:
+        raise _fail(ctx.name, check, f"{where}: bound violation {bv:.3e} > {lim:.1e} (status {r.status})")
+    return r
 
 
 def _bad_problems(base: AllocationProblem) -> list[tuple[str, Callable[[], AllocationProblem]]]:
@@ -172,7 +244,264 @@ def _bad_problems(base: AllocationProblem) -> list[tuple[str, Callable[[], Alloc
         ("Wu", lambda: AllocationProblem(B, v, Wv, np.eye(4) + 2.0 * np.eye(4, k=1) + 2.0 * np.eye(4, k=-1), lb, ub)),
         ("Wu", lambda: AllocationProblem(B, v, Wv, np.eye(4) + np.eye(4, k=1), lb, ub)),
         ("ud", lambda: AllocationProblem(B, v, Wv, Wu, lb, ub, np.zeros(5))),
+        ("B", lambda: AllocationProblem(B.astype(complex) * (1 + 1e-3j), v, Wv, Wu, lb, ub)),
+        ("H", lambda: AllocationProblem(B * 1e160, v, Wv, Wu, lb, ub)),
+        ("f", lambda: AllocationProblem(B * 1e100, v * 1e300, Wv, Wu, lb, ub)),
     ]
+
+
+# --- the checks: each takes (factory, ctx) and raises AssertionError -------------------------
+
+def check_interface(cls: Callable[[], Allocator], ctx: _Ctx) -> None:
+    if not isinstance(ctx.inst, Allocator):
+        raise _fail(ctx.name, "interface", "not an allocators.Allocator instance")
+    try:
+        ctx.inst.allocate("not a problem")  # type: ignore[arg-type]
+    except AllocationError:
+        pass
+    else:
+        raise _fail(ctx.name, "interface", "allocate() accepted a non-problem")
+
+
+def check_bad_input(cls: Callable[[], Allocator], ctx: _Ctx) -> None:
+    """Bad problems raise AllocationError naming the field before any allocator runs."""
+    for fieldname, make in _bad_problems(ctx.seq[0]):
+        try:
+            make()
+        except AllocationError as exc:
+            if fieldname not in str(exc):
+                raise _fail(ctx.name, "bad input", f"message {exc!s} does not name {fieldname}") from None
+        else:
+            raise _fail(ctx.name, "bad input", f"a bad {fieldname} was accepted")
+
+
+def check_bounds(cls: Callable[[], Allocator], ctx: _Ctx) -> None:
+    """Bounds, shape, finiteness and status on the smooth sequence (warm, as in a loop)."""
+    worst = 0.0
+    for i, (p, r) in enumerate(zip(ctx.seq, ctx.results, strict=True)):
+        _sane(ctx, "bounds", f"problem {i}", p, r)
+        worst = max(worst, bound_violation(p, r.u))
+    ctx.report.max_bound_violation = worst
+
+
+def check_determinism(cls: Callable[[], Allocator], ctx: _Ctx) -> None:
+    again = cls()
+    for i, (p, r) in enumerate(zip(ctx.seq, ctx.results, strict=True)):
+        r2 = again.allocate(p)
+        if not np.array_equal(r.u, r2.u):
+            raise _fail(ctx.name, "determinism", f"problem {i}: two runs differ by {np.max(np.abs(r.u - r2.u)):.3e}")
+
+
+def check_zero_demand(cls: Callable[[], Allocator], ctx: _Ctx) -> None:
+    tol = CLOSED_FORM_TOL[ctx.exact]
+    for i, p in enumerate(ctx.seq[:20]):
+        q = AllocationProblem(p.B, np.zeros(p.m), p.Wv, p.Wu, p.lb, p.ub, None, p.context)
+        r = cls().allocate(q)
+        if np.max(np.abs(r.u)) > max(tol, 1e-12):
+            raise _fail(ctx.name, "zero demand", f"problem {i}: v = 0, ud = 0 gave |u| = {np.max(np.abs(r.u)):.3e}")
+    if ctx.converges:
+        for i, p in enumerate(well_conditioned_unconstrained(ctx.seed + 1)):
+            q = AllocationProblem(p.B, p.B @ p.ud, p.Wv, p.Wu, p.lb, p.ub, p.ud, p.context)
+            r = cls().allocate(q)
+            err = float(np.max(np.abs(r.u - p.ud)))
+            if err > tol:
+                raise _fail(ctx.name, "zero demand", f"problem {i}: v = B ud gave |u - ud| = {err:.3e} > {tol:.1e}")
+
+
+def check_closed_form(cls: Callable[[], Allocator], ctx: _Ctx) -> None:
+    if not ctx.converges:
+        return
+    tol = CLOSED_FORM_TOL[ctx.exact]
+    for i, p in enumerate(well_conditioned_unconstrained(ctx.seed)):
+        u_cf = np.linalg.solve(p.H, p.f)
+        r = cls().allocate(p)
+        err = float(np.max(np.abs(r.u - u_cf)))
+        if err > tol * max(1.0, float(np.max(np.abs(u_cf)))):
+            raise _fail(ctx.name, "unconstrained closed form", f"problem {i}: |u - H^-1 f| = {err:.3e} > {tol:.1e}")
+
+
+def check_degenerate(cls: Callable[[], Allocator], ctx: _Ctx) -> None:
+    for i, p in enumerate(degenerate_problems()):
+        r = _sane(ctx, "degenerate B", f"case {i}", p, cls().allocate(p))
+        if ctx.exact:
+            g = objective_gap(p, r.u, solve_exact(p))
+            if g > EXACT_GAP_SEED:
+                raise _fail(ctx.name, "degenerate B", f"case {i}: objective gap {g:.3e} > {EXACT_GAP_SEED:.0e}")
+
+
+def check_exact_agreement(cls: Callable[[], Allocator], ctx: _Ctx) -> None:
+    """Exact allocators: within 1e-9 of ``exact`` on the sequence, i.i.d. and non-zero ud."""
+    if not ctx.exact:
+        gaps = [objective_gap(p, r.u, solve_exact(p)) for p, r in zip(ctx.seq, ctx.results, strict=True)]
+        ctx.report.gap_median, ctx.report.gap_max = float(np.median(gaps)), float(np.max(gaps))
+        return
+    inst = cls()
+    iid = random_problems(ctx.count, ctx.seed + 2)
+    udseq = seed_like_sequence(ctx.count // 2, ctx.seed + 3, ud_nonzero=True)
+    sets = [("smooth sequence", ctx.seq, ctx.results), ("i.i.d. problems", iid, [inst.allocate(p) for p in iid]),
+            ("non-zero ud", udseq, [cls().allocate(p) for p in udseq])]
+    gaps = []
+    for label, probs, res in sets:
+        for i, (p, r) in enumerate(zip(probs, res, strict=True)):
+            g = objective_gap(p, r.u, solve_exact(p))
+            gaps.append(g)
+            if g > EXACT_GAP_SEED:
+                raise _fail(ctx.name, "agreement with exact",
+                            f"{label} problem {i}: relative gap {g:.3e} > {EXACT_GAP_SEED:.0e} (status {r.status})")
+    ctx.report.gap_median, ctx.report.gap_max = float(np.median(gaps)), float(np.max(gaps))
+
+
+def check_warm_start(cls: Callable[[], Allocator], ctx: _Ctx) -> None:
+    """Exact allocators: a warm instance agrees with a fresh one on every problem."""
+    if not ctx.exact:
+        return
+    for i, (p, r) in enumerate(zip(ctx.seq, ctx.results, strict=True)):
+        cold = cls().allocate(p)
+        g = abs(objective_gap(p, r.u, cold.u))
+        if g > EXACT_GAP_SEED:
+            raise _fail(ctx.name, "warm start", f"problem {i}: warm and cold differ, gap {g:.3e}")
+
+
+def _range_problem(kind: str, seed: int) -> AllocationProblem:
+    return (physical_problems(1, seed) if kind == "physical" else well_scaled_problems(1, seed))[0]
+
+
+def check_whole_range(cls: Callable[[], Allocator], ctx: _Ctx) -> None:
+    """Property (hypothesis): over the whole well-posed range every result is sane, and an
+    exact allocator's ``optimal`` is within 1e-6 of the optimum."""
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+
+    inst = cls()
+
+    @settings(max_examples=EXAMPLES, deadline=None, derandomize=True, database=None)
+    @given(kind=st.sampled_from(["physical", "well_scaled"]), seed=st.integers(0, 2**31 - 1))
+    def prop(kind: str, seed: int) -> None:
+        p = _range_problem(kind, seed)
+        if inst.needs_context and p.context is None:
+            p = AllocationProblem(p.B, p.v, p.Wv, p.Wu, p.lb, p.ub, p.ud, AllocationContext(1, True, 0.0))
+        r = _sane(ctx, "whole range", f"{kind} problem (seed {seed})", p, inst.allocate(p))
+        if ctx.exact and r.status is Status.OPTIMAL:
+            g = objective_gap(p, r.u, solve_exact(p))
+            if g > EXACT_GAP_RANGE:
+                raise _fail(ctx.name, "whole range",
+                            f"{kind} problem (seed {seed}): optimal at relative gap {g:.3e} > {EXACT_GAP_RANGE:.0e}")
+
+    prop()
+
+
+def extreme_problems(base: AllocationProblem) -> list[tuple[str, AllocationProblem]]:
+    """Valid problems at the edge of double precision (what may make a solver fail)."""
+    B, v, Wv, Wu, lb, ub = base.B, base.v, base.Wv, base.Wu, base.lb, base.ub
+    big = 1e150
+    wu_tiny = np.diag(np.diag(Wu)) * 1e-11
+    wu_tiny[0, 0] = Wu[0, 0]  # ratio 1e-11: just inside the definiteness limit (1e-12)
+    return [
+        ("H near overflow", AllocationProblem(B * big, v * big, Wv, Wu, lb, ub, None, base.context)),
+        ("weight near the definiteness limit", AllocationProblem(B, v, Wv, wu_tiny, lb, ub, None, base.context)),
+        ("box of zero width", AllocationProblem(B, v, Wv, Wu, 0.5 * (lb + ub), 0.5 * (lb + ub), None, base.context)),
+        ("tiny B", AllocationProblem(B * 1e-150, v * 1e-150, Wv, Wu, lb, ub, None, base.context)),
+    ]
+
+
+def _same_as_first(ctx: _Ctx, check: str, label: str, p: AllocationProblem, r: AllocationResult,
+                   fresh: AllocationResult) -> None:
+    """After a failure the state is reset: the next result equals a fresh instance's; after
+    a success it must still be sane (and exact when exact)."""
+    _sane(ctx, check, label, p, r)
+    if ctx.exact:
+        g = abs(objective_gap(p, r.u, fresh.u))
+        if g > EXACT_GAP_SEED or r.status is not Status.OPTIMAL:
+            raise _fail(ctx.name, check, f"{label}: status {r.status}, gap {g:.3e} to a fresh instance")
+
+
+def check_bad_then_good(cls: Callable[[], Allocator], ctx: _Ctx) -> None:
+    """A warm instance meets an extreme problem, then good ones: it is not broken by it; if
+    the extreme problem failed, the next answer is exactly a fresh instance's."""
+    good = ctx.seq[:6]
+    for label, bad in extreme_problems(ctx.seq[0]):
+        inst = cls()
+        for p in good[:3]:
+            inst.allocate(p)
+        rb = _sane(ctx, "bad then good", f"after {label}", bad, inst.allocate(bad))
+        after = [inst.allocate(p) for p in good[3:]]
+        fresh_inst = cls()
+        fresh = [fresh_inst.allocate(p) for p in good[3:]]
+        if rb.status in (Status.FAILED, Status.INFEASIBLE) and not np.array_equal(after[0].u, fresh[0].u):
+            raise _fail(ctx.name, "bad then good",
+                        f"{label} ended {rb.status} but the next answer differs from a fresh "
+                        f"instance's by {np.max(np.abs(after[0].u - fresh[0].u)):.3e} (state not reset)")
+        for k, (p, r, fr) in enumerate(zip(good[3:], after, fresh, strict=True)):
+            _same_as_first(ctx, "bad then good", f"good problem {k} after {label}", p, r, fr)
+
+
+def check_first_problem_failure(cls: Callable[[], Allocator], ctx: _Ctx) -> None:
+    """A fresh instance whose *first* problem is extreme still solves the next ones."""
+    good = ctx.seq[:3]
+    for label, bad in extreme_problems(ctx.seq[0]):
+        inst = cls()
+        rb = _sane(ctx, "first-problem failure", f"{label} first", bad, inst.allocate(bad))
+        after = [inst.allocate(p) for p in good]
+        fresh_inst = cls()
+        fresh = [fresh_inst.allocate(p) for p in good]
+        if rb.status in (Status.FAILED, Status.INFEASIBLE) and not np.array_equal(after[0].u, fresh[0].u):
+            raise _fail(ctx.name, "first-problem failure",
+                        f"{label} first ended {rb.status}; the next answer differs from a fresh instance's")
+        for k, (p, r, fr) in enumerate(zip(good, after, fresh, strict=True)):
+            _same_as_first(ctx, "first-problem failure", f"good problem {k} after {label} first", p, r, fr)
+
+
+#: (label, check) in the order check_allocator runs them; the labels go into CheckReport.checks
+CHECKS: list[tuple[str, Callable[[Callable[[], Allocator], _Ctx], None]]] = [
+    ("interface", check_interface),
+    ("bad input raises AllocationError", check_bad_input),
+    ("bounds held on the smooth sequence", check_bounds),
+    ("deterministic", check_determinism),
+    ("zero demand gives ud", check_zero_demand),
+    ("unconstrained case matches H^-1 f", check_closed_form),
+    ("degenerate B handled", check_degenerate),
+    ("agrees with exact to 1e-9", check_exact_agreement),
+    ("warm start does not change the optimum", check_warm_start),
+    ("sane over the whole range (property-based)", check_whole_range),
+    ("one bad problem does not break it", check_bad_then_good),
+    ("a failing first problem does not break it", check_first_problem_failure),
+]
+
+
+class _BoundCheck:
+    """One check bound to a name, callable on an allocator factory (pytest's parameter)."""
+
+    def __init__(self, label: str, fn: Callable[[Callable[[], Allocator], _Ctx], None],
+                 count: int, seed: int) -> None:
+        self.label, self.fn, self.count, self.seed = label, fn, count, seed
+        self.__name__ = fn.__name__
+
+    def __call__(self, cls: Callable[[], Allocator]) -> None:
+        self.fn(cls, _Ctx(cls, self.count, self.seed))
+
+    def __repr__(self) -> str:
+        return self.fn.__name__
+
+
+def _label_of(cls: object) -> str:
+    name = getattr(cls, "name", "") or getattr(cls, "__name__", "") or repr(cls)
+    return str(name)
+
+
+def parametrize_with_checks(classes: list[Callable[[], Allocator]], count: int = 60,
+                            seed: int = 0) -> Any:
+    """A pytest ``parametrize`` decorator over every (allocator, check) pair, in the manner of
+    scikit-learn's ``parametrize_with_checks``: each check is its own test, so every failure
+    shows, not the first. The test function takes ``allocator`` and ``check`` and calls
+    ``check(allocator)``."""
+    import pytest
+
+    params, ids = [], []
+    for cls in classes:
+        for label, fn in CHECKS:
+            params.append((cls, _BoundCheck(label, fn, count, seed)))
+            ids.append(f"{_label_of(cls)}-{fn.__name__}")
+    return pytest.mark.parametrize("allocator,check", params, ids=ids)
 
 
 def check_allocator(
@@ -181,132 +510,36 @@ def check_allocator(
     count: int = 300,
     seed: int = 0,
 ) -> CheckReport:
-    """Run the conformance suite on an allocator class (or a zero-argument factory).
+    """Run every check of the conformance suite on an allocator class (or a zero-argument
+    factory) and report every failure at once.
 
-    Checks, in order: it is an Allocator; bad problems raise AllocationError (naming the
-    field) before any solver runs; bounds hold within ``cls.bound_tol`` on a smooth seed-like
-    sequence; the same input gives bit-identical output from a fresh instance; zero demand
-    gives ``ud``; the unconstrained case matches the closed form ``u = H^-1 f`` within
-    ``cls.solution_tol`` (for allocators with ``converges``); degenerate ``B`` (zero column,
-    rank 1) gives finite, feasible answers (and the optimum when exact); for exact allocators
-    (``exact`` argument, else the class's flag) agreement with the ``exact`` reference to a
-    relative objective gap of 1e-9 on the sequence, on i.i.d. problems and with a non-zero
-    ``ud``; and warm start never changes the optimum (a warm instance agrees with a fresh one
-    per problem). Returns a :class:`CheckReport`; raises AssertionError naming the check.
+    Checks: the interface; bad problems raise AllocationError naming the field before any
+    solver runs; bounds, shape, finiteness and status on a smooth seed-like sequence; the
+    same input gives bit-identical output from a fresh instance; zero demand gives ``ud``;
+    the unconstrained case matches ``u = H^-1 f`` (for allocators with ``converges``);
+    degenerate ``B`` (zero column, rank 1); for exact allocators (``exact`` argument, else
+    the class's flag) agreement with ``exact`` to a relative gap of 1e-9 on the sequence,
+    on i.i.d. problems and with a non-zero ``ud``, and warm start never changing the
+    optimum; property-based, over the whole well-posed range, every result sane and every
+    exact ``optimal`` within 1e-6; and extreme problems (near overflow, near the
+    definiteness limit, a zero-width box) met warm or first do not break the allocator (a
+    failure resets its state). Tolerances are the suite's. Returns a :class:`CheckReport`;
+    raises one AssertionError listing every failed check.
     """
-    inst = cls()
-    name = getattr(inst, "name", "") or type(inst).__name__
-    report = CheckReport(name)
-    if not isinstance(inst, Allocator):
-        raise _fail(name, "interface", "not an allocators.Allocator instance")
-    is_exact = bool(inst.exact if exact is None else exact)
-    seq = seed_like_sequence(count, seed)
-
-    # bad problems: construction raises AllocationError naming the field
-    for fieldname, make in _bad_problems(seq[0]):
+    ctx = _Ctx(cls, count, seed)
+    if exact is not None:
+        ctx.exact = bool(exact)
+    failures: list[str] = []
+    for label, fn in CHECKS:
         try:
-            make()
-        except AllocationError as exc:
-            if fieldname not in str(exc):
-                raise _fail(name, "bad input", f"message {exc!s} does not name {fieldname}") from None
+            fn(cls, ctx)
+        except AssertionError as exc:
+            failures.append(str(exc))
+        except Exception as exc:  # a crash in one check is that check's failure
+            failures.append(f"check_allocator({ctx.name}) failed [{label}]: raised "
+                            f"{type(exc).__name__}: {exc}")
         else:
-            raise _fail(name, "bad input", f"a bad {fieldname} was accepted")
-    try:
-        inst.allocate("not a problem")  # type: ignore[arg-type]
-    except AllocationError:
-        pass
-    else:
-        raise _fail(name, "bad input", "allocate() accepted a non-problem")
-    report.checks.append("bad input raises AllocationError")
-
-    # bounds on the smooth sequence (warm instance, as in a closed loop)
-    results: list[AllocationResult] = [inst.allocate(p) for p in seq]
-    worst = 0.0
-    for i, (p, r) in enumerate(zip(seq, results, strict=True)):
-        if not isinstance(r, AllocationResult):
-            raise _fail(name, "result type", f"problem {i}: returned {type(r).__name__}")
-        if r.u.shape != (p.n,) or not np.all(np.isfinite(r.u)):
-            raise _fail(name, "result shape", f"problem {i}: u has shape {r.u.shape} or non-finite")
-        bv = bound_violation(p, r.u)
-        worst = max(worst, bv)
-        if bv > inst.bound_tol + 1e-12:
-            raise _fail(name, "bounds", f"problem {i}: violation {bv:.3e} > bound_tol {inst.bound_tol:.1e}")
-    report.max_bound_violation = worst
-    report.checks.append("bounds held on the smooth sequence")
-
-    # determinism: a fresh instance on the same sequence gives identical output
-    again = cls()
-    for i, (p, r) in enumerate(zip(seq, results, strict=True)):
-        r2 = again.allocate(p)
-        if not np.array_equal(r.u, r2.u):
-            raise _fail(name, "determinism", f"problem {i}: two runs differ by {np.max(np.abs(r.u - r2.u)):.3e}")
-    report.checks.append("deterministic")
-
-    # zero demand gives ud: v = 0 with ud = 0 gives 0 at the seed's weights; and v = B ud
-    # (nothing to correct) gives ud on well-conditioned problems (box inactive)
-    for i, p in enumerate(seq[:20]):
-        q = AllocationProblem(p.B, np.zeros(p.m), p.Wv, p.Wu, p.lb, p.ub, None, p.context)
-        r = cls().allocate(q)
-        if np.max(np.abs(r.u)) > max(inst.solution_tol, 1e-12):
-            raise _fail(name, "zero demand", f"problem {i}: v = 0, ud = 0 gave |u| = {np.max(np.abs(r.u)):.3e}")
-    if inst.converges:
-        for i, p in enumerate(well_conditioned_unconstrained(seed + 1)):
-            q = AllocationProblem(p.B, p.B @ p.ud, p.Wv, p.Wu, p.lb, p.ub, p.ud, p.context)
-            r = cls().allocate(q)
-            err = float(np.max(np.abs(r.u - p.ud)))
-            if err > inst.solution_tol:
-                raise _fail(name, "zero demand",
-                            f"problem {i}: v = B ud gave |u - ud| = {err:.3e} > {inst.solution_tol:.1e}")
-    report.checks.append("zero demand gives ud")
-
-    # unconstrained closed form
-    if inst.converges:
-        for i, p in enumerate(well_conditioned_unconstrained(seed)):
-            u_cf = np.linalg.solve(p.H, p.f)
-            r = cls().allocate(p)
-            err = float(np.max(np.abs(r.u - u_cf)))
-            if err > inst.solution_tol * max(1.0, float(np.max(np.abs(u_cf)))):
-                raise _fail(name, "unconstrained closed form",
-                            f"problem {i}: |u - H^-1 f| = {err:.3e} > {inst.solution_tol:.1e}")
-        report.checks.append("unconstrained case matches H^-1 f")
-
-    # degenerate B
-    for i, p in enumerate(degenerate_problems()):
-        r = cls().allocate(p)
-        if not np.all(np.isfinite(r.u)) or bound_violation(p, r.u) > inst.bound_tol + 1e-12:
-            raise _fail(name, "degenerate B", f"case {i}: infeasible or non-finite answer")
-        if is_exact:
-            g = objective_gap(p, r.u, solve_exact(p))
-            if g > 1e-9:
-                raise _fail(name, "degenerate B", f"case {i}: objective gap {g:.3e} > 1e-9")
-    report.checks.append("degenerate B handled")
-
-    if is_exact:
-        gaps = []
-        sets = [("smooth sequence", seq, results), ]
-        iid = random_problems(count, seed + 2)
-        sets.append(("i.i.d. problems", iid, [inst.allocate(p) for p in iid]))
-        udseq = seed_like_sequence(count // 2, seed + 3, ud_nonzero=True)
-        sets.append(("non-zero ud", udseq, [inst.allocate(p) for p in udseq]))
-        for label, probs, res in sets:
-            for i, (p, r) in enumerate(zip(probs, res, strict=True)):
-                g = objective_gap(p, r.u, solve_exact(p))
-                gaps.append(g)
-                if g > 1e-9:
-                    raise _fail(name, "agreement with exact",
-                                f"{label} problem {i}: relative gap {g:.3e} > 1e-9 (status {r.status})")
-        report.gap_median = float(np.median(gaps))
-        report.gap_max = float(np.max(gaps))
-        report.checks.append("agrees with exact to 1e-9")
-        # warm start never changes the optimum: the warm results above vs a fresh instance each
-        for i, (p, r) in enumerate(zip(seq, results, strict=True)):
-            cold = cls().allocate(p)
-            g = abs(objective_gap(p, r.u, cold.u))
-            if g > 1e-9:
-                raise _fail(name, "warm start", f"problem {i}: warm and cold differ, gap {g:.3e}")
-        report.checks.append("warm start does not change the optimum")
-    else:
-        gaps = [objective_gap(p, r.u, solve_exact(p)) for p, r in zip(seq, results, strict=True)]
-        report.gap_median = float(np.median(gaps))
-        report.gap_max = float(np.max(gaps))
-    return report
+            ctx.report.checks.append(label)
+    if failures:
+        raise AssertionError(f"{len(failures)} of {len(CHECKS)} checks failed:\n" + "\n".join(failures))
+    return ctx.report
