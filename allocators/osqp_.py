@@ -11,9 +11,9 @@ Settings, and why:
 
 - ``eps_abs = eps_rel = 1e-9``: the defaults (1e-3) leave errors up to 2.5e-2 against a
   bound of 0.1 and bound violations of 3e-4 (SPEC hazards);
-- ``polishing = True``: after ADMM, OSQP guesses the active set and solves the reduced KKT
-  system, which gives the optimum to rounding when the guess is right (our residual check
-  says when it was not);
+- ``polishing = False``: OSQP's own polish (guess the active set, solve the reduced KKT
+  system) is replaced by the certificate's (:mod:`allocators.verify`), which does the same
+  from the unscaled answer and runs for every backend; OSQP's polish also prints (below);
 - ``check_termination = 1``: OSQP checks convergence every 25 iterations by default, so a
   solve that has converged runs up to 24 iterations too many and iteration counts come in
   steps of 25; at n = 4 the check is cheaper than an iteration;
@@ -23,13 +23,10 @@ Settings, and why:
   ``scaling = 10`` (default Ruiz scaling).
 
 Output: OSQP's C code prints "Polishing not needed - no active set detected at optimal
-point" even with ``verbose = False`` (SPEC hazards): on 435 of 600 seed-like solves
-(every solve whose optimum has no active bound); ``polish_refine_iter = 0`` does not
-silence it, and no setting does short of turning polishing off, which costs accuracy. The
-Python build of OSQP prints through ``PySys_WriteStdout``, i.e. ``sys.stdout`` (redirecting
-fd 1 does not catch it: the text sits in Python's buffer and appears later), so with
-``quiet=True`` (the default) ``sys.stdout`` is swapped for a null writer around ``solve()``
-only: under a microsecond per call (measured in ``benchmarks/backend_overhead.py``).
+point" even with ``verbose = False`` whenever polishing is on (SPEC hazards). With polishing
+off (above) nothing is printed, so nothing is silenced: no swap of ``sys.stdout`` or file
+descriptor 1 around a solve (that was not safe beside the compiled loop's metrics thread or
+the MIL threads). ``quiet`` is kept for compatibility and does nothing.
 
 Iterations: ADMM iterations from ``info.iter`` (polish is not counted).
 Flops (estimate, ``flops_exact=False``): ``flops.qp_estimate(n, n, iter, "solve",
@@ -58,7 +55,7 @@ from .verify import DEFAULT_TOL, FlopModel, finish
 SETTINGS = dict(
     eps_abs=1e-9,
     eps_rel=1e-9,
-    polishing=True,
+    polishing=False,
     check_termination=1,
     warm_starting=True,
     max_iter=4000,
@@ -142,7 +139,7 @@ class Osqp(Allocator):
     """OSQP 1.x ADMM, set up once, updated each call, eps 1e-9 + polish, residuals checked."""
 
     finite_by_construction = True  # verify.finish returns a finite u
-    description = "OSQP 1.x ADMM (eps 1e-9, polish, check every iteration), update API, warm start"
+    description = "OSQP 1.x ADMM (eps 1e-9, check every iteration), update API, warm start, scaled"
     exact = True
     bound_tol = 0.0
     solution_tol = 1e-7
@@ -151,8 +148,7 @@ class Osqp(Allocator):
         super().__init__()
         self._flops = FlopModel()
         self.settings = {**SETTINGS, **settings, "warm_starting": bool(warm_start)}
-        self.quiet = bool(quiet)
-        self._silencer = _StdoutSilencer() if self.quiet else None
+        self.quiet = bool(quiet)  # nothing prints with polishing off (module docstring)
         self._solver: osqp.OSQP | None = None
         self._n = -1
         self._scaler = Scaler()
@@ -180,11 +176,7 @@ class Osqp(Allocator):
             self._setup(p)
         else:
             self._solver.update(Px=sc.Hs[self._r, self._c], q=-sc.fs, l=sc.lbs, u=sc.ubs)
-        if self._silencer is not None:
-            with self._silencer:
-                res = self._solver.solve(raise_error=False)
-        else:
-            res = self._solver.solve(raise_error=False)
+        res = self._solver.solve(raise_error=False)
         info = res.info
         it = int(info.iter)
         n = p.n

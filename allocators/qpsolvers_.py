@@ -13,9 +13,10 @@ Settings: the same tolerances as our native backends where qpsolvers forwards th
 layer; solvers not in the table run at qpsolvers' defaults. Warm-start values are not
 passed (qpsolvers ignores them for several solvers, DAQP included; SPEC hazards).
 
-Output: OSQP's "Polishing not needed" (through ``sys.stdout``) is silenced by swapping
-``sys.stdout`` around the call, and HiGHS's start-up banner (C ``printf`` on fd 1) by
-redirecting fd 1 as well (a few microseconds, small next to the 0.4 ms of that call).
+Output: OSQP runs with polishing off (the certificate polishes), so it prints nothing;
+HiGHS's banner (C ``printf`` on fd 1, once per process, when the first ``Highs`` is made) is
+absorbed once, when the first ``qpsolvers:highs`` instance is made. Nothing is redirected
+around a solve.
 Warnings raised inside the call (OSQP's ``raise_error`` deprecation notice) are suppressed
 for the call only.
 
@@ -39,14 +40,14 @@ import qpsolvers
 import scipy.sparse as sp
 
 from .base import Allocator
-from .osqp_ import _Fd1Silencer, _StdoutSilencer
+from .osqp_ import _Fd1Silencer
 from .problem import AllocationProblem, AllocationResult
 from .registry import register
 from .scaling import Scaler
 from .verify import DEFAULT_TOL, FlopModel, finish
 
 SETTINGS: dict[str, dict[str, Any]] = {
-    "osqp": dict(eps_abs=1e-9, eps_rel=1e-9, polishing=True, check_termination=1, max_iter=4000),
+    "osqp": dict(eps_abs=1e-9, eps_rel=1e-9, polishing=False, check_termination=1, max_iter=4000),
     "clarabel": dict(tol_gap_abs=1e-12, tol_gap_rel=1e-12, tol_feas=1e-12, tol_ktratio=1e-10,
                      max_step_fraction=0.999, presolve_enable=False),
     "proxqp": dict(eps_abs=1e-11, eps_rel=0.0, check_duality_gap=True,
@@ -86,6 +87,24 @@ def _iterations(name: str, extras: dict[str, Any]) -> int | None:
     return None
 
 
+_BANNER_DONE = False
+
+
+def _highs_banner_once() -> None:
+    """HiGHS prints its banner (C ``printf``) when the first ``Highs`` object of the process
+    is made; make that one here, once, with fd 1 redirected, so no solve ever needs it."""
+    global _BANNER_DONE
+    if _BANNER_DONE:
+        return
+    _BANNER_DONE = True
+    try:
+        import highspy
+    except ImportError:
+        return
+    with _Fd1Silencer():
+        highspy.Highs()
+
+
 class QpsolversBackend(Allocator):
     """Base of the generated ``qpsolvers:<name>`` classes."""
 
@@ -101,8 +120,8 @@ class QpsolversBackend(Allocator):
         self._settings = SETTINGS.get(self.solver, {})
         self._sparse = self.solver in qpsolvers.sparse_solvers and \
             self.solver not in qpsolvers.dense_solvers
-        self._silencer = (_Fd1Silencer() if self.solver == "highs" else
-                          _StdoutSilencer() if self.solver == "osqp" else None)
+        if self.solver == "highs":
+            _highs_banner_once()
         self._tol = CHECK_TOL.get(self.solver, DEFAULT_TOL)
         self._scaler = Scaler()
 
@@ -114,11 +133,7 @@ class QpsolversBackend(Allocator):
         prob = qpsolvers.Problem(P, -sc.fs, lb=sc.lbs, ub=sc.ubs)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            if self._silencer is not None:
-                with self._silencer:
-                    sol = qpsolvers.solve_problem(prob, solver=self.solver, **self._settings)
-            else:
-                sol = qpsolvers.solve_problem(prob, solver=self.solver, **self._settings)
+            sol = qpsolvers.solve_problem(prob, solver=self.solver, **self._settings)
         it = _iterations(self.solver, sol.extras)
         extras: dict[str, Any] = {"iterations_known": it is not None}
         fl = 0

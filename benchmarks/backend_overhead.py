@@ -18,9 +18,8 @@ side by side in one run, per solver:
 
 Per-call wall time, median over the sequence, best of ``--repeat`` passes (the machine is
 shared). The ratio ``ours/direct`` is the target (<= 1.3); ``wrapped/direct`` is the cost of
-the unified layer. OSQP's stdout-silencing is reported apart (``osqp quiet=False``): both
-direct and unsilenced paths run with ``sys.stdout`` swapped once around the whole pass so
-OSQP's "Polishing not needed" lines do not flood the terminal.
+the unified layer. ``ours`` includes the scaling and the certificate of issue 13; the direct
+path runs OSQP with the same settings (polishing off, so it prints nothing).
 """
 
 from __future__ import annotations
@@ -42,7 +41,7 @@ from proxsuite import proxqp
 
 from allocators import AllocationProblem, get
 from allocators.clarabel_ import make_settings
-from allocators.osqp_ import _NULL_WRITER, Osqp, triu_pattern
+from allocators.osqp_ import _NULL_WRITER, triu_pattern
 from allocators.osqp_ import SETTINGS as OSQP_SETTINGS
 from allocators.piqp_ import configure as piqp_configure
 from allocators.proxqp_ import configure as proxqp_configure
@@ -278,13 +277,6 @@ def main() -> None:
             du = max(du, float(np.max(np.abs(np.clip(xd, [r[4] for r in raws],
                                                       [r[5] for r in raws]) - xo))))
         print(f"{name:<18} {d:8.1f} {o:8.1f} {o / d:8.2f} {w:10.1f} {w / d:8.1f} {du:18.1e}")
-    # the cost of keeping OSQP quiet
-    q = nq = np.inf
-    for _ in range(args.repeat):
-        q = min(q, time_ours(lambda: Osqp(quiet=True), probs)[0])
-        nq = min(nq, time_ours(lambda: Osqp(quiet=False), probs, swap_stdout=True)[0])
-    print(f"osqp quiet=True {q:.1f} us vs quiet=False {nq:.1f} us: silencing costs "
-          f"{q - nq:+.1f} us per call")
 
 
 if __name__ == "__main__":

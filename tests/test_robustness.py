@@ -202,7 +202,8 @@ def test_definiteness_verdict_does_not_depend_on_scale():
     for scale in (1.0, 1e-13, 1e13):
         AllocationProblem(p.B, p.v, p.Wv, scale * W, p.lb, p.ub)  # non-diagonal: eigenvalue path
         AllocationProblem(p.B, p.v, p.Wv, scale * np.eye(4), p.lb, p.ub)  # diagonal path
-    for W_bad in (np.diag([1.0, 1.0, 1.0, 1e-14]), np.diag([1.0, 1.0, 1.0, 1e-14]) + 1e-20 * np.eye(4, k=1) + 1e-20 * np.eye(4, k=-1)):
+    tiny = np.diag([1.0, 1.0, 1.0, 1e-14])
+    for W_bad in (tiny, tiny + 1e-20 * (np.eye(4, k=1) + np.eye(4, k=-1))):
         for scale in (1.0, 1e-13):
             with pytest.raises(A.AllocationError, match="Wu"):
                 AllocationProblem(p.B, p.v, p.Wv, scale * W_bad, p.lb, p.ub)
