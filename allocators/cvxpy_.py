@@ -127,6 +127,10 @@ class _CvxpyAllocator(Allocator):
         self.compile_ns_first: int | None = None
         self._scaler = Scaler()
 
+    def reset(self) -> None:
+        """Forget the compiled problem and the solver's warm state (rebuilt on the next call)."""
+        self._shape = None
+
     # -- parameters shared by every formulation --------------------------------------
     def _make_params(self, m: int, n: int) -> None:
         cp = self._cp

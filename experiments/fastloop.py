@@ -208,6 +208,19 @@ def _speed_driver(sd: np.ndarray, xs: np.ndarray, v_des: float, v: float,
     return min(max(u, 0.0), 1.0), min(max(-u, 0.0), 1.0)
 
 
+
+@njit(cache=True)
+def _fixed_point_status(fc, res_u, ud, lb, ub, cold):
+    """allocators.fixed_point.result_of, compiled: code 0 optimal, 1 max_iter, 2 failed (a
+    non-finite iterate: clip(ud), and the warm start is dropped as the base class's reset)."""
+    if fc == 2:
+        for i in range(res_u.shape[0]):
+            res_u[i] = min(max(ud[i], lb[i]), ub[i])
+        cold[0] = 1
+        return ST_FAILED
+    return ST_OPTIMAL if fc == 0 else ST_MAX_ITER
+
+
 @njit(cache=True)
 def _allocate(code: int, data: np.ndarray, ua: np.ndarray, W: np.ndarray, ws: np.ndarray,
               ai: np.ndarray, af: np.ndarray, cold: np.ndarray, res_u: np.ndarray
@@ -230,7 +243,9 @@ def _allocate(code: int, data: np.ndarray, ua: np.ndarray, W: np.ndarray, ws: np
         st, it, fl = active_set_full(data, ua, W, ws, ai[0])
         for i in range(n):
             res_u[i] = ua[i]
-        if st == 2:
+        if st >= 2:  # non-positive pivot (2) or non-finite answer (3): clip(ud), cold restart
+            for i in range(n):
+                res_u[i] = min(max(ud[i], lb[i]), ub[i])
             cold[0] = 1
             return ST_FAILED, it, fl
         return ST_OPTIMAL if st == 0 else ST_MAX_ITER, it, fl
@@ -239,13 +254,13 @@ def _allocate(code: int, data: np.ndarray, ua: np.ndarray, W: np.ndarray, ws: np
             for i in range(n):
                 ua[i] = ud[i]
             cold[0] = 0
-        ok, it, fl = projected_full(data, ua, -1.0, af[0], ai[0])
+        fc, it, fl = projected_full(data, ua, -1.0, af[0], ai[0])
         for i in range(n):
             res_u[i] = ua[i]
-        return ST_OPTIMAL if ok else ST_MAX_ITER, it, fl
+        return _fixed_point_status(fc, res_u, ud, lb, ub, cold), it, fl
     if code == 2:  # fixed_point_seed
-        ok, it, fl = seed_full(data, res_u, af[0], ai[0])
-        return ST_OPTIMAL if ok else ST_MAX_ITER, it, fl
+        fc, it, fl = seed_full(data, res_u, af[0], ai[0])
+        return _fixed_point_status(fc, res_u, ud, lb, ub, cold), it, fl
     if code == 3 or code == 4:  # pinv_clip (1 cascade), cgi
         ok, it, fl = cgi_full(data, res_u, ai[0])
         if not ok:

@@ -427,6 +427,37 @@ def _finding_fixed_point(rows: list[dict[str, Any]]) -> list[str]:
         if parts:
             out.append(f"{m}: printed Appendix D (`fixed_point_seed`) vs corrected "
                        f"(`fixed_point`): " + "; ".join(parts) + ".")
+    return out + _finding_fixed_point_variants(rows)
+
+
+#: the fixed-point family (issue 13): Appendix D as printed, corrected, and the variants
+FIXED_POINT_FAMILY = ("fixed_point_seed", "fixed_point", "fixed_point_jacobi", "fixed_point_fista",
+                      "fixed_point_anderson", "fixed_point_newton")
+
+
+def _finding_fixed_point_variants(rows: list[dict[str, Any]]) -> list[str]:
+    """Which fixed-point-family allocator wins on flops, on time and on gap, per maneuver
+    (medians of the per-call figures; gap: the worst call), where two or more ran."""
+    out = []
+    for m, rs in _by_maneuver(rows).items():
+        fam = {str(r["solver"]): r for r in rs if r.get("controller") == "proposed"
+               and r.get("solver") in FIXED_POINT_FAMILY}
+        if len(fam) < 2:
+            continue
+        parts = []
+        for key, what, fmt in (("alloc_flops_median", "flops", lambda x: f"{x:.0f} median"),
+                               ("alloc_ns_median", "time", lambda x: f"{x / 1e3:.1f} us median"),
+                               ("alloc_gap_max", "gap", lambda x: f"{x:.2g} max")):
+            vals = [(x, s) for s, r in fam.items() if (x := _num(r.get(key))) is not None]
+            if vals:
+                x, s = min(vals)
+                parts.append(f"on {what} **{s}** ({fmt(x)})")
+        it = [(x, s) for s, r in fam.items() if (x := _num(r.get("alloc_iter_median"))) is not None]
+        if it:
+            parts.append("median iterations " + ", ".join(f"{s} {x:.0f}" for x, s in sorted(it)))
+        if parts:
+            out.append(f"{m}: of the fixed-point family ({len(fam)} ran) the winner " +
+                       "; ".join(parts) + ".")
     return out
 
 
