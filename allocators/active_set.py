@@ -16,13 +16,15 @@ loop most calls take one or two iterations. Flops are counted as it runs.
 
 from __future__ import annotations
 
+from time import perf_counter_ns
+
 import numpy as np
 from numba import njit
 
 from .base import Allocator
 from .layout import unpack
 from .linalg import all_finite, chol_solve_subset, form_hf_ws, reduced_rhs
-from .problem import AllocationProblem, AllocationResult, Status
+from .problem import AllocationError, AllocationProblem, AllocationResult, Status
 from .registry import register
 
 
@@ -38,7 +40,7 @@ def active_set_kernel(H, f, lb, ub, u, W, max_iter):
                          np.empty(n, dtype=np.int64))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def active_set_ws(H, f, lb, ub, u, W, max_iter, ws, idx):
     """:func:`active_set_kernel` with caller-supplied workspace (3n + n^2 floats, n ints)."""
     n = H.shape[0]
@@ -149,6 +151,30 @@ def workspace_size(m: int, n: int) -> int:
     return n * n + n + m * n + m + 3 * n + n * n
 
 
+@njit(cache=True, error_model="numpy")
+def active_set_packed(data, W, ws):
+    """:func:`active_set_full` with three arguments (each costs dispatch time): ``W`` holds
+    the working set (n), index scratch (n) and ``max_iter`` (1); ``ws`` holds the warm-start
+    ``u`` (n, in/out) then the scratch of :func:`workspace_size`. ``lb``/``ub`` are read by
+    offset (no views of the other fields). Same status codes."""
+    m = int(data[0])
+    n = int(data[1])
+    o = 4 + m * n + m + m * m + n * n + n  # layout: header, B, v, Wv, Wu, ud, then lb, ub
+    lb = data[o:o + n]
+    ub = data[o + n:o + 2 * n]
+    u = ws[:n]
+    H = ws[n:n + n * n].reshape((n, n))
+    k = n + n * n
+    f = ws[k:k + n]
+    k += n
+    fl = form_hf_ws(data, H, f, ws[k:k + m * n + m])
+    k += m * n + m
+    st, it, fl2 = active_set_ws(H, f, lb, ub, u, W[:n], W[2 * n], ws[k:], W[n:2 * n])
+    if not all_finite(u):
+        st = 3
+    return st, it, fl + fl2
+
+
 _STATUS = (Status.OPTIMAL, Status.MAX_ITER, Status.FAILED)
 
 
@@ -168,30 +194,47 @@ class ActiveSet(Allocator):
             raise ValueError("active_set: max_iter must be >= 1")
         self.max_iter = int(max_iter)
         self.warm_start = bool(warm_start)
-        self._u: np.ndarray | None = None
         self._W: np.ndarray | None = None
         self._ws: np.ndarray = np.empty(0)
+        self._u: np.ndarray = np.empty(0)  # a view of the warm-start u in the workspace
         self._shape: tuple[int, ...] = ()
 
     def reset(self) -> None:
-        self._u = None
         self._W = None
         self._shape = ()
 
-    def _solve(self, p: AllocationProblem) -> AllocationResult:
-        u, W, ws = self._u, self._W, self._ws
-        if u is None or not self.warm_start or self._shape != p.B.shape:
-            m, n = p.B.shape
-            u = p.ud.copy()  # the kernel clips it into the box
-            W = np.zeros(2 * n, dtype=np.int64)
-            ws = np.empty(workspace_size(m, n))
-            if self.warm_start:
-                self._u, self._W, self._ws, self._shape = u, W, ws, p.B.shape
-        # the kernel updates u and W in place: they are the warm start of the next call
-        st, it, fl = active_set_full(p.data, u, W, ws, self.max_iter)
-        if st >= 2:
-            self.reset()
-            reason = "non-positive pivot" if st == 2 else "non-finite solution"
-            return AllocationResult(np.clip(p.ud, p.lb, p.ub), Status.FAILED, it, fl, True,
-                                    extras={"reason": reason})
-        return AllocationResult(u.copy(), _STATUS[st], it, fl, True)
+    def _start(self, p: AllocationProblem) -> tuple[np.ndarray, np.ndarray]:
+        """Fresh working set and workspace (u = ud: the kernel clips it into the box)."""
+        m, n = p.B.shape
+        W = np.zeros(2 * n + 1, dtype=np.int64)
+        W[2 * n] = self.max_iter
+        ws = np.empty(n + workspace_size(m, n))
+        ws[:n] = p.ud
+        if self.warm_start:
+            self._W, self._ws, self._shape, self._u = W, ws, p.B.shape, ws[:n]
+        else:
+            self._u = ws[:n]
+        return W, ws
+
+    def allocate(self, problem: AllocationProblem) -> AllocationResult:
+        """:meth:`Allocator.allocate` in fewer steps (this is the per-call cost the closed
+        loop pays most often): the same checks, timing, reset on failure and result."""
+        if type(problem) is not AllocationProblem and not isinstance(problem, AllocationProblem):
+            raise AllocationError("problem: expected an AllocationProblem")
+        t0 = perf_counter_ns()
+        W = self._W
+        if W is None or not self.warm_start or self._shape != problem.B.shape:
+            W, ws = self._start(problem)
+        else:
+            ws = self._ws
+        # the kernel updates u (in ws) and W in place: the warm start of the next call
+        st, it, fl = active_set_packed(problem.data, W, ws)
+        if st < 2:
+            return AllocationResult(self._u.copy(), _STATUS[st], it, fl, True, perf_counter_ns() - t0)
+        self.reset()
+        reason = "non-positive pivot" if st == 2 else "non-finite solution"
+        return AllocationResult(np.clip(problem.ud, problem.lb, problem.ub), Status.FAILED, it, fl,
+                                True, perf_counter_ns() - t0, {"reason": reason})
+
+    def _solve(self, p: AllocationProblem) -> AllocationResult:  # pragma: no cover - via allocate
+        return self.allocate(p)

@@ -19,7 +19,7 @@ def form_hf(data, H, f):
     return form_hf_ws(data, H, f, np.empty(m * n + m))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def form_hf_ws(data, H, f, scratch):
     """:func:`form_hf` with caller-supplied scratch of at least m*n + m (no allocation).
 
@@ -100,7 +100,7 @@ def form_hf_ws(data, H, f, scratch):
     return fl
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def reduced_rhs(H, f, u, fixed, idx, k, rhs):
     """rhs[a] = f_i - sum_{j fixed} H_ij u_j for the k free variables i = idx[a] (``fixed[j]``
     nonzero marks a variable held at a bound). Returns flops."""
@@ -117,7 +117,7 @@ def reduced_rhs(H, f, u, fixed, idx, k, rhs):
     return fl
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def chol_solve_subset(H, rhs, idx, k, L, x):
     """Solve H[idx,idx] x[:k] = rhs[:k] by Cholesky (L is k x k scratch, at least).
 
@@ -170,7 +170,7 @@ def quad_value(H, f, u):
     return s, n * (2 * n + 4)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def all_finite(u):
     """True when every entry of ``u`` is finite (the in-house kernels' own check: an answer
     that is not finite is never returned as anything but ``failed``)."""

@@ -53,7 +53,7 @@ def _boom(p):
 
 
 @pytest.mark.parametrize("name", WARM)
-def test_a_failure_resets_the_state(name):
+def test_a_failure_resets_the_state(name, monkeypatch):
     """After a failed call the next problem is solved as if it came first (bit-identical to a
     fresh instance); on today's code warm-start state survives the failure."""
     _need(name)
@@ -61,10 +61,18 @@ def test_a_failure_resets_the_state(name):
     alloc = A.get(name)()
     for p in seq[:6]:
         alloc.allocate(p)
-    alloc._solve = _boom  # one call fails inside the solver
-    r = alloc.allocate(seq[6])
-    assert r.status is Status.FAILED and "exploded" in r.extras["reason"]
-    del alloc._solve
+    if name == "active_set":  # its allocate calls the kernel directly: the kernel fails once
+        import allocators.active_set as mod
+
+        with monkeypatch.context() as mp:
+            mp.setattr(mod, "active_set_packed", lambda data, W, ws: (2, 1, 0))
+            r = alloc.allocate(seq[6])
+        assert r.status is Status.FAILED and "pivot" in r.extras["reason"]
+    else:
+        alloc._solve = _boom  # one call fails inside the solver
+        r = alloc.allocate(seq[6])
+        assert r.status is Status.FAILED and "exploded" in r.extras["reason"]
+        del alloc._solve
     after = alloc.allocate(seq[7])
     fresh = A.get(name)().allocate(seq[7])
     np.testing.assert_array_equal(after.u, fresh.u)
