@@ -41,7 +41,7 @@ from .osqp_ import triu_pattern
 from .problem import AllocationProblem, AllocationResult
 from .registry import register
 from .scaling import Scaler
-from .verify import DEFAULT_TOL, FlopModel, finish
+from .verify import DEFAULT_TOL, FlopModel, finish, finish_scaled
 
 SETTINGS = dict(
     verbose=False,
@@ -90,7 +90,7 @@ class Clarabel(Allocator):
     def _solve(self, p: AllocationProblem) -> AllocationResult:
         n = p.n
         sc = self._scaler
-        if not sc(p.H, p.f, p.lb, p.ub):
+        if not sc(p):
             return finish(p, None, False, "H has a non-positive diagonal", 0, 0)
         b = np.concatenate((sc.ubs, -sc.lbs))
         if self._solver is None or self._n != n:
@@ -98,14 +98,14 @@ class Clarabel(Allocator):
             self._r, self._c = r, c
             P.data[:] = sc.Hs[r, c]
             A = sp.vstack([sp.identity(n), -sp.identity(n)], format="csc")
-            self._solver = clarabel.DefaultSolver(P, -sc.fs, A, b,
+            self._solver = clarabel.DefaultSolver(P, sc.mfs, A, b,
                                                   [clarabel.NonnegativeConeT(2 * n)], self.settings)
             self._n = n
         else:
-            self._solver.update(P=sc.Hs[self._r, self._c], q=-sc.fs, b=b)
+            self._solver.update(P=sc.Hs[self._r, self._c], q=sc.mfs, b=b)
         res = self._solver.solve()
         it = int(res.iterations)
         fl = self._flops(n, 2 * n, it, "refactor", setup="kkt")
-        x = sc.back(res.x)
-        return finish(p, x, res.status == _SOLVED, str(res.status), it, fl, tol=DEFAULT_TOL,
+        x = np.asarray(res.x) if res.x is not None else None
+        return finish_scaled(p, sc, x, res.status == _SOLVED, str(res.status), it, fl, tol=DEFAULT_TOL,
                       max_iter_hit=res.status == _MAX_ITER)

@@ -68,7 +68,7 @@ from .base import Allocator
 from .problem import AllocationProblem, AllocationResult, Status
 from .registry import RegistryError, register
 from .scaling import Scaler
-from .verify import DEFAULT_TOL, FlopModel, finish
+from .verify import DEFAULT_TOL, FlopModel, finish, finish_scaled
 
 if importlib.util.find_spec("cvxpy") is None:  # the builtins guard skips this module
     raise ModuleNotFoundError("No module named 'cvxpy'", name="cvxpy")
@@ -237,7 +237,7 @@ class CvxpyWls(_CvxpyAllocator):
         # scaled as every external backend (allocators.scaling): u = d x, the objective times
         # c = 1/s^2 (the factors times sqrt(c)); the minimiser is unchanged
         sc = self._scaler
-        if not sc(p.H, p.f, p.lb, p.ub):
+        if not sc(p):
             return finish(p, None, False, "H has a non-positive diagonal", 0, 0)
         d = sc.d
         rc = 1.0 / (d[0] * np.sqrt(p.H[0, 0]))  # sqrt(c) = 1/s, since d_0 = s / sqrt(H_00)
@@ -253,8 +253,7 @@ class CvxpyWls(_CvxpyAllocator):
         ex = self._timing_extras(comp, sol)
         fl = self._flop_estimate(self.prob, it)
         ok = status == "optimal"
-        x = sc.back(self.u.value)
-        return finish(p, x, ok, status, it, fl, tol=DEFAULT_TOL,
+        return finish_scaled(p, sc, self.u.value, ok, status, it, fl, tol=DEFAULT_TOL,
                       max_iter_hit=status == "user_limit", extras=ex)
 
 

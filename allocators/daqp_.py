@@ -34,7 +34,7 @@ from .base import Allocator
 from .problem import AllocationProblem, AllocationResult
 from .registry import register
 from .scaling import Scaler
-from .verify import DEFAULT_TOL, FlopModel, finish
+from .verify import DEFAULT_TOL, FlopModel, finish, finish_scaled
 
 #: DAQP exit flags: 1 optimal, 2 soft optimal, -1 infeasible, -2 cycling, -3 unbounded,
 #: -4 iteration limit, -5 non-convex, -6 initial working set overdetermined.
@@ -68,26 +68,24 @@ class Daqp(Allocator):
         n = p.n
         sc = self._scaler
         # the scaled problem lives in writable buffers kept by the instance (DAQP's bindings
-        # need writable arrays; the problem's are read-only views); fs is negated in place
-        if not sc(p.H, p.f, p.lb, p.ub):
+        # need writable arrays; the problem's are read-only views); the linear term is sc.mfs = -fs
+        if not sc(p):
             return finish(p, None, False, "H has a non-positive diagonal", 0, 0)
-        np.negative(sc.fs, out=sc.fs)
         if self._model is None or self._n != n:
             model = daqp.Model()
             self._A = np.zeros((0, n))
             self._sense = np.zeros(n, dtype=np.int32)
-            out = model.setup(sc.Hs, sc.fs, self._A, sc.ubs, sc.lbs)  # (exitflag, setup time)
+            out = model.setup(sc.Hs, sc.mfs, self._A, sc.ubs, sc.lbs)  # (exitflag, setup time)
             flag = out[0] if isinstance(out, tuple) else out
             if flag is not None and flag < 0:  # not kept: the next call sets up afresh
                 return finish(p, None, False, f"setup exitflag {flag}", 0, 0)
             self._model, self._n = model, n
         elif self.warm_start:
-            self._model.update(H=sc.Hs, f=sc.fs, bupper=sc.ubs, blower=sc.lbs)
+            self._model.update(H=sc.Hs, f=sc.mfs, bupper=sc.ubs, blower=sc.lbs)
         else:
-            self._model.update(H=sc.Hs, f=sc.fs, bupper=sc.ubs, blower=sc.lbs, sense=self._sense)
+            self._model.update(H=sc.Hs, f=sc.mfs, bupper=sc.ubs, blower=sc.lbs, sense=self._sense)
         x, _, flag, info = self._model.solve()
-        x = sc.back(x)
         it = int(info["iterations"])
         fl = self._flops(n, n, it, "active_set")
-        return finish(p, x, flag in _OK, f"exitflag {flag}", it, fl, tol=DEFAULT_TOL,
+        return finish_scaled(p, sc, x, flag in _OK, f"exitflag {flag}", it, fl, tol=DEFAULT_TOL,
                       max_iter_hit=flag == _ITER_LIMIT)

@@ -50,7 +50,7 @@ from .flops import cholesky_flops
 from .problem import AllocationProblem, AllocationResult
 from .registry import register
 from .scaling import Scaler
-from .verify import DEFAULT_TOL, FlopModel, finish
+from .verify import DEFAULT_TOL, FlopModel, finish, finish_scaled
 
 SETTINGS = dict(
     eps_abs=1e-9,
@@ -164,24 +164,23 @@ class Osqp(Allocator):
         self._r, self._c = r, c
         P.data[:] = sc.Hs[r, c]
         s = osqp.OSQP()
-        s.setup(P, -sc.fs, sp.identity(n, format="csc"), sc.lbs, sc.ubs, **self.settings)
+        s.setup(P, sc.mfs, sp.identity(n, format="csc"), sc.lbs, sc.ubs, **self.settings)
         self._solver, self._n = s, n
         self._polish_flops = cholesky_flops(2 * n)
 
     def _solve(self, p: AllocationProblem) -> AllocationResult:
         sc = self._scaler
-        if not sc(p.H, p.f, p.lb, p.ub):
+        if not sc(p):
             return finish(p, None, False, "H has a non-positive diagonal", 0, 0)
         if self._solver is None or self._n != p.n:
             self._setup(p)
         else:
-            self._solver.update(Px=sc.Hs[self._r, self._c], q=-sc.fs, l=sc.lbs, u=sc.ubs)
+            self._solver.update(Px=sc.Hs[self._r, self._c], q=sc.mfs, l=sc.lbs, u=sc.ubs)
         res = self._solver.solve(raise_error=False)
         info = res.info
         it = int(info.iter)
         n = p.n
         fl = self._flops(n, n, it, "solve", setup="kkt", extra=self._polish_flops)
-        x = sc.back(res.x)
-        return finish(p, x, info.status_val == _SOLVED, str(info.status), it, fl,
+        return finish_scaled(p, sc, res.x, info.status_val == _SOLVED, str(info.status), it, fl,
                       tol=DEFAULT_TOL, max_iter_hit=info.status_val == _MAX_ITER,
                       extras={"polish_status": int(info.status_polish)})

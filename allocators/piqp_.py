@@ -30,7 +30,7 @@ from .base import Allocator
 from .problem import AllocationProblem, AllocationResult
 from .registry import register
 from .scaling import Scaler
-from .verify import DEFAULT_TOL, FlopModel, finish
+from .verify import DEFAULT_TOL, FlopModel, finish, finish_scaled
 
 SETTINGS = dict(
     eps_abs=1e-12,
@@ -77,18 +77,18 @@ class Piqp(Allocator):
     def _solve(self, p: AllocationProblem) -> AllocationResult:
         n = p.n
         sc = self._scaler
-        if not sc(p.H, p.f, p.lb, p.ub):
+        if not sc(p):
             return finish(p, None, False, "H has a non-positive diagonal", 0, 0)
         if self._solver is None or self._n != n:
             s = piqp.DenseSolver()
             configure(s, **self.settings)
-            s.setup(sc.Hs.T, -sc.fs, None, None, None, None, None, sc.lbs, sc.ubs)
+            s.setup(sc.Hs.T, sc.mfs, None, None, None, None, None, sc.lbs, sc.ubs)
             self._solver, self._n = s, n
         else:
-            self._solver.update(P=sc.Hs.T, c=-sc.fs, x_l=sc.lbs, x_u=sc.ubs)
+            self._solver.update(P=sc.Hs.T, c=sc.mfs, x_l=sc.lbs, x_u=sc.ubs)
         st = self._solver.solve()
         res = self._solver.result
         it = int(res.info.iter)
         fl = self._flops(n, 2 * n, it, "refactor", setup="kkt")
-        return finish(p, sc.back(res.x), st == _SOLVED, str(st), it, fl, tol=DEFAULT_TOL,
+        return finish_scaled(p, sc, res.x, st == _SOLVED, str(st), it, fl, tol=DEFAULT_TOL,
                       max_iter_hit=st == _MAX_ITER)

@@ -41,7 +41,7 @@ from .flops import cholesky_flops
 from .problem import AllocationProblem, AllocationResult
 from .registry import register
 from .scaling import Scaler
-from .verify import DEFAULT_TOL, FlopModel, finish
+from .verify import DEFAULT_TOL, FlopModel, finish, finish_scaled
 
 EPS = 1e-11
 _SOLVED = proxqp.PROXQP_SOLVED
@@ -86,7 +86,7 @@ class ProxQp(Allocator):
     def _solve(self, p: AllocationProblem) -> AllocationResult:
         n = p.n
         sc = self._scaler
-        if not sc(p.H, p.f, p.lb, p.ub):
+        if not sc(p):
             return finish(p, None, False, "H has a non-positive diagonal", 0, 0)
         if self._qp is None or self._n != n:
             qp = proxqp.dense.QP(n, 0, 0, True)
@@ -95,7 +95,7 @@ class ProxQp(Allocator):
             guess = proxqp.InitialGuess
             qp.settings.initial_guess = (guess.NO_INITIAL_GUESS if self.warm_start
                                          else guess.EQUALITY_CONSTRAINED_INITIAL_GUESS)
-            qp.init(sc.Hs, -sc.fs, None, None, None, None, None, sc.lbs, sc.ubs)
+            qp.init(sc.Hs, sc.mfs, None, None, None, None, None, sc.lbs, sc.ubs)
             qp.solve()
             if self.warm_start:
                 qp.settings.initial_guess = proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
@@ -103,12 +103,12 @@ class ProxQp(Allocator):
             self._refactor = cholesky_flops(2 * n)
         else:
             qp = self._qp
-            qp.update(H=sc.Hs, g=-sc.fs, l_box=sc.lbs, u_box=sc.ubs)
+            qp.update(H=sc.Hs, g=sc.mfs, l_box=sc.lbs, u_box=sc.ubs)
             qp.solve()
         info = qp.results.info
         it = int(info.iter)
         fl = self._flops(n, n, it, "solve", setup="kkt",
                          extra=int(info.mu_updates) * self._refactor)
         st = info.status
-        return finish(p, sc.back(qp.results.x), st == _SOLVED, str(st), it, fl, tol=DEFAULT_TOL,
+        return finish_scaled(p, sc, qp.results.x, st == _SOLVED, str(st), it, fl, tol=DEFAULT_TOL,
                       max_iter_hit=st == _MAX_ITER)

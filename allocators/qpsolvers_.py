@@ -44,7 +44,7 @@ from .osqp_ import _Fd1Silencer
 from .problem import AllocationProblem, AllocationResult
 from .registry import register
 from .scaling import Scaler
-from .verify import DEFAULT_TOL, FlopModel, finish
+from .verify import DEFAULT_TOL, FlopModel, finish, finish_scaled
 
 SETTINGS: dict[str, dict[str, Any]] = {
     "osqp": dict(eps_abs=1e-9, eps_rel=1e-9, polishing=False, check_termination=1, max_iter=4000),
@@ -127,10 +127,10 @@ class QpsolversBackend(Allocator):
 
     def _solve(self, p: AllocationProblem) -> AllocationResult:
         sc = self._scaler
-        if not sc(p.H, p.f, p.lb, p.ub):
+        if not sc(p):
             return finish(p, None, False, "H has a non-positive diagonal", 0, 0)
         P = sp.csc_matrix(sc.Hs) if self._sparse else sc.Hs
-        prob = qpsolvers.Problem(P, -sc.fs, lb=sc.lbs, ub=sc.ubs)
+        prob = qpsolvers.Problem(P, sc.mfs, lb=sc.lbs, ub=sc.ubs)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             sol = qpsolvers.solve_problem(prob, solver=self.solver, **self._settings)
@@ -140,8 +140,7 @@ class QpsolversBackend(Allocator):
         if it is not None and self.solver in _FLOP_MODEL:
             k, per, setup = _FLOP_MODEL[self.solver]
             fl = self._flops(p.n, k * p.n, it, per, setup)
-        x = sc.back(sol.x)
-        return finish(p, x, bool(sol.found), "found" if sol.found else "not found", it or 0, fl,
+        return finish_scaled(p, sc, sol.x, bool(sol.found), "found" if sol.found else "not found", it or 0, fl,
                       tol=self._tol, extras=extras)
 
 

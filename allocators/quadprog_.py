@@ -23,7 +23,7 @@ from .base import Allocator
 from .problem import AllocationProblem, AllocationResult
 from .registry import register
 from .scaling import Scaler
-from .verify import DEFAULT_TOL, FlopModel, finish
+from .verify import DEFAULT_TOL, FlopModel, finish, finish_scaled
 
 
 @register("quadprog")
@@ -48,14 +48,13 @@ class Quadprog(Allocator):
             self._C = np.hstack((np.eye(n), -np.eye(n)))
             self._n = n
         sc = self._scaler
-        if not sc(p.H, p.f, p.lb, p.ub):
+        if not sc(p):
             return finish(p, None, False, "H has a non-positive diagonal", 0, 0)
         b = np.concatenate((sc.lbs, -sc.ubs))
         try:
             x, _, _, iters, _, _ = quadprog.solve_qp(sc.Hs, sc.fs, self._C, b, 0)
         except ValueError as exc:  # "constraints are inconsistent" / "matrix G is not PD"
             return finish(p, None, False, str(exc), 0, 0)
-        x = sc.back(x)
         it = int(iters[0])
         fl = self._flops(n, 2 * n, it, "active_set")
-        return finish(p, x, True, "solved", it, fl, tol=DEFAULT_TOL)
+        return finish_scaled(p, sc, x, True, "solved", it, fl, tol=DEFAULT_TOL)

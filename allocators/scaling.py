@@ -22,6 +22,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from .linalg import form_hf_ws
+
 
 @njit(cache=True)
 def scale_qp(H, f, lb, ub, Hs, fs, lbs, ubs, d):  # noqa: N803
@@ -54,39 +56,68 @@ def scale_qp(H, f, lb, ub, Hs, fs, lbs, ubs, d):  # noqa: N803
 
 
 @njit(cache=True)
-def unscale(x, d, u):
-    """``u = d * x`` (``u`` written in place)."""
-    for i in range(x.shape[0]):
-        u[i] = d[i] * x[i]
+def scale_packed(data, buf):
+    """Form H and f from the packed problem and scale them, all into ``buf`` (layout of
+    :class:`Scaler`): [Hs (n*n), fs, -fs, lbs, ubs, d, H (n*n), f, scratch (m*n + m)].
+    One compiled call with two arguments (dispatch costs about 0.1 us per argument)."""
+    m = int(data[0])
+    n = int(data[1])
+    nn = n * n
+    Hs = buf[:nn].reshape((n, n))
+    k = nn
+    fs = buf[k:k + n]
+    mfs = buf[k + n:k + 2 * n]
+    lbs = buf[k + 2 * n:k + 3 * n]
+    ubs = buf[k + 3 * n:k + 4 * n]
+    d = buf[k + 4 * n:k + 5 * n]
+    k += 5 * n
+    H = buf[k:k + nn].reshape((n, n))
+    f = buf[k + nn:k + nn + n]
+    k += nn + n
+    form_hf_ws(data, H, f, buf[k:k + m * n + m])
+    if data[2] == 0.0:  # a full Wv: symmetrise, as AllocationProblem.H does
+        for i in range(n):
+            for j in range(i + 1, n):
+                a = 0.5 * (H[i, j] + H[j, i])
+                H[i, j] = a
+                H[j, i] = a
+    o = 4 + m * n + m + m * m + nn + n
+    ok = scale_qp(H, f, data[o:o + n], data[o + n:o + 2 * n], Hs, fs, lbs, ubs, d)
+    for i in range(n):
+        mfs[i] = -fs[i]
+    return ok
+
+
+def buffer_size(m: int, n: int) -> int:
+    return 2 * n * n + 6 * n + m * n + m
 
 
 class Scaler:
     """Buffers for one backend instance (reused call to call; solvers that keep pointers to
-    their input, DAQP's model, see the same arrays every call)."""
+    their input, DAQP's model, see the same arrays every call): ``Hs``, ``fs``, ``mfs``
+    (``-fs``, the solvers' linear term), ``lbs``, ``ubs``, ``d``, and the unscaled ``H``,
+    ``f`` (for the certificate), all views of one array ``buf``."""
 
-    __slots__ = ("n", "Hs", "fs", "lbs", "ubs", "d", "u")
+    __slots__ = ("n", "shape", "buf", "Hs", "fs", "mfs", "lbs", "ubs", "d", "H", "f")
 
     def __init__(self) -> None:
         self.n = -1
+        self.shape: tuple[int, ...] = ()
 
-    def __call__(self, H: np.ndarray, f: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> bool:
-        n = H.shape[0]
-        if n != self.n:
-            self.n = n
-            self.Hs = np.empty((n, n))
-            self.fs = np.empty(n)
-            self.lbs = np.empty(n)
-            self.ubs = np.empty(n)
-            self.d = np.empty(n)
-        return bool(scale_qp(H, f, lb, ub, self.Hs, self.fs, self.lbs, self.ubs, self.d))
-
-    def back(self, x: object) -> np.ndarray | None:
-        """The answer in the caller's units (a new array), or None when there is none."""
-        if x is None:
-            return None
-        xa = np.asarray(x, dtype=np.float64)
-        if xa.shape != (self.n,):
-            return None
-        u = np.empty(self.n)
-        unscale(xa, self.d, u)
-        return u
+    def __call__(self, p: object) -> bool:
+        """Scale problem ``p`` (an AllocationProblem) into the buffers; False when H has a
+        non-positive diagonal entry."""
+        shape = p.B.shape  # type: ignore[attr-defined]
+        if shape != self.shape:
+            m, n = shape
+            self.shape, self.n = shape, n
+            self.buf = b = np.empty(buffer_size(m, n))
+            nn = n * n
+            self.Hs = b[:nn].reshape(n, n)
+            self.fs, self.mfs = b[nn:nn + n], b[nn + n:nn + 2 * n]
+            self.lbs, self.ubs = b[nn + 2 * n:nn + 3 * n], b[nn + 3 * n:nn + 4 * n]
+            self.d = b[nn + 4 * n:nn + 5 * n]
+            k = nn + 5 * n
+            self.H = b[k:k + nn].reshape(n, n)
+            self.f = b[k + nn:k + nn + n]
+        return bool(scale_packed(p.data, self.buf))  # type: ignore[attr-defined]

@@ -169,6 +169,23 @@ def certify(data, H, f, u, gap_tol, u_star):  # noqa: N803
     return (CERTIFIED if gap <= gap_tol else GAP_TOO_LARGE), bv, gap, width, it
 
 
+@njit(cache=True)
+def certify_scaled(data, buf, x, out, gap_tol):
+    """Unscale a solver's answer ``x`` (``u = d x``, ``d`` and the unscaled ``H``, ``f`` from a
+    :class:`allocators.scaling.Scaler` buffer) into ``out[:n]`` and :func:`certify` it, with
+    the KKT point in ``out[n:2n]``. One compiled call."""
+    n = int(data[1])
+    nn = n * n
+    d = buf[nn + 4 * n:nn + 5 * n]
+    k = nn + 5 * n
+    H = buf[k:k + nn].reshape((n, n))
+    f = buf[k + nn:k + nn + n]
+    u = out[:n]
+    for i in range(n):
+        u[i] = d[i] * x[i]
+    return certify(data, H, f, u, gap_tol, out[n:2 * n])
+
+
 def finish(
     p: AllocationProblem,
     u_raw: Any,
@@ -193,28 +210,72 @@ def finish(
     u = np.array(u_raw, dtype=np.float64)  # a copy: solvers may hand out their workspace
     u_star = np.empty(n)
     code, bv, gap, width, cert_it = certify(p.data, p.H, p.f, u, gap_tol, u_star)
+    return _result(p, u, u_star, code, bv, gap, width, cert_it, solver_status, iterations, flops,
+                   tol, max_iter_hit, ex, gap_tol)
+
+
+def finish_scaled(
+    p: AllocationProblem,
+    sc: Any,
+    x: Any,
+    solver_ok: bool,
+    solver_status: str,
+    iterations: int,
+    flops: int,
+    tol: float = DEFAULT_TOL,
+    max_iter_hit: bool = False,
+    extras: dict[str, Any] | None = None,
+    gap_tol: float = GAP_TOL,
+) -> AllocationResult:
+    """:func:`finish` for an answer ``x`` in the scaled variables of the
+    :class:`~allocators.scaling.Scaler` ``sc`` (unscaled and certified in one compiled call)."""
+    ex: dict[str, Any] = {} if extras is None else extras
+    ex["solver_status"] = solver_status
+    n = p.n
+    if x is None:
+        xa = None
+    else:
+        xa = x if type(x) is np.ndarray and x.dtype == np.float64 else np.asarray(x, dtype=np.float64)
+        if xa.shape != (n,):
+            xa = None
+    if xa is None:
+        ex["reason"] = f"solver returned no solution (status {solver_status})"
+        status = Status.MAX_ITER if max_iter_hit else Status.FAILED
+        return AllocationResult(np.clip(p.ud, p.lb, p.ub), status, iterations, flops, False,
+                                extras=ex)
+    out = np.empty(2 * n)
+    code, bv, gap, width, cert_it = certify_scaled(p.data, sc.buf, xa, out, gap_tol)
+    return _result(p, out[:n], out[n:], code, bv, gap, width, cert_it, solver_status, iterations,
+                   flops, tol, max_iter_hit, ex, gap_tol)
+
+
+def _result(p: AllocationProblem, u: np.ndarray, u_star: np.ndarray, code: int, bv: float,
+            gap: float, width: float, cert_it: int, solver_status: str, iterations: int,
+            flops: int, tol: float, max_iter_hit: bool, ex: dict[str, Any],
+            gap_tol: float) -> AllocationResult:
     if code == NOT_FINITE:
         ex["reason"] = f"solver returned a non-finite solution (status {solver_status})"
         return AllocationResult(np.clip(p.ud, p.lb, p.ub), Status.FAILED, iterations, flops,
                                 False, extras=ex)
     ex["raw_bound_violation"] = bv
     ex["certified_gap"] = gap
-    scale = tol * max(1.0, width)
+    scale = tol if width <= 1.0 else tol * width
     if bv > scale:
         ex["reason"] = f"bound violation {bv:.3e} > {scale:.1e} (solver status {solver_status})"
         return AllocationResult(u, Status.FAILED, iterations, flops, False, extras=ex)
     if code == CERTIFIED:
         return AllocationResult(u, Status.OPTIMAL, iterations, flops, False, extras=ex)
-    r = residuals(p, u)
-    detail = (f"stationarity {r.stationarity:.2e}, complementarity {r.complementarity:.2e}, "
-              f"solver status {solver_status!r}")
     if code == GAP_TOO_LARGE and cert_it <= POLISH_MAX_ITER:
-        # the answer's active set was right (one reduced KKT solve reached a KKT point): the
-        # polished point is the optimum, certified; the solver's own gap is kept
+        # the answer's active set was right or one change from it (a reduced KKT solve or
+        # two reached a KKT point): the polished point is the optimum, certified; the
+        # solver's own gap is kept
         ex["polished"] = True
         ex["raw_gap"] = gap
         ex["certified_gap"] = 0.0
         return AllocationResult(u_star, Status.OPTIMAL, iterations, flops, False, extras=ex)
+    r = residuals(p, u)
+    detail = (f"stationarity {r.stationarity:.2e}, complementarity {r.complementarity:.2e}, "
+              f"solver status {solver_status!r}")
     if code == NO_KKT_POINT:
         ex["reason"] = f"certificate failed: no KKT point to rounding near the answer ({detail})"
         return AllocationResult(u, Status.FAILED, iterations, flops, False, extras=ex)
