@@ -47,7 +47,6 @@ from numba import njit
 from .active_set import active_set_ws
 from .checks import residuals
 from .flops import qp_estimate
-from .layout import unpack
 from .problem import AllocationProblem, AllocationResult, Status
 
 #: Acceptance tolerance of the raw bound violation, in units of ``u`` times ``max(1, box width)``.
@@ -69,34 +68,54 @@ POLISH_MAX_ITER = 2
 CERTIFIED, GAP_TOO_LARGE, NOT_FINITE, NO_KKT_POINT = 0, 1, 2, 3
 
 
-@njit(cache=True)
-def _cost(data, u):
-    """Eq 91 (generalised) from the packed problem, in the residual form (no cancellation)."""
-    m, n, B, v, Wv, Wu, ud, lb, ub = unpack(data)
-    r = np.empty(m)
-    for i in range(m):
-        t = -v[i]
+@njit(cache=True, error_model="numpy")
+def _cost(data, u, at_ud):
+    """Eq 91 (generalised) from the packed problem, in the residual form (no cancellation),
+    read by offset with no allocation. ``at_ud``: evaluate at ``clip(ud)`` instead of ``u``."""
+    m = int(data[0])
+    n = int(data[1])
+    ob = 4
+    ov = ob + m * n
+    owv = ov + m
+    owu = owv + m * m
+    oud = owu + n * n
+    olb = oud + n
+    oub = olb + n
+
+    def x(j):
+        if at_ud:
+            return min(max(data[oud + j], data[olb + j]), data[oub + j])
+        return u[j]
+
+    def r(i):
+        t = -data[ov + i]
         for j in range(n):
-            t += B[i, j] * u[j]
-        r[i] = t
-    e = np.empty(n)
-    for i in range(n):
-        e[i] = u[i] - ud[i]
+            t += data[ob + i * n + j] * x(j)
+        return t
+
     s = 0.0
-    for i in range(m):
-        t = 0.0
-        for k in range(m):
-            t += Wv[i, k] * r[k]
-        s += r[i] * t
-    for i in range(n):
-        t = 0.0
-        for k in range(n):
-            t += Wu[i, k] * e[k]
-        s += e[i] * t
+    if data[2] != 0.0:
+        for i in range(m):
+            ri = r(i)
+            s += data[owv + i * m + i] * ri * ri
+    else:
+        for i in range(m):
+            ri = r(i)
+            for k in range(m):
+                s += ri * data[owv + i * m + k] * r(k)
+    if data[3] != 0.0:
+        for i in range(n):
+            e = x(i) - data[oud + i]
+            s += data[owu + i * n + i] * e * e
+    else:
+        for i in range(n):
+            ei = x(i) - data[oud + i]
+            for k in range(n):
+                s += ei * data[owu + i * n + k] * (x(k) - data[oud + k])
     return 0.5 * s
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def certify(data, H, f, u, gap_tol, u_star):  # noqa: N803
     """Clip ``u`` into the box in place and certify it (module docstring, step 3).
 
@@ -104,7 +123,11 @@ def certify(data, H, f, u, gap_tol, u_star):  # noqa: N803
     ``u_star`` receives the KKT point. Codes: 0 certified, 1 gap above ``gap_tol``, 2 ``u``
     not finite, 3 no KKT point found to rounding (the certificate itself failed).
     """
-    m, n, B, v, Wv, Wu, ud, lb, ub = unpack(data)
+    m = int(data[0])
+    n = int(data[1])
+    o = 4 + m * n + m + m * m + n * n + n  # layout: header, B, v, Wv, Wu, ud, then lb, ub
+    lb = data[o:o + n]
+    ub = data[o + n:o + 2 * n]
     for i in range(n):
         if not np.isfinite(u[i]):
             return NOT_FINITE, np.nan, np.nan, 0.0, 0
@@ -120,6 +143,7 @@ def certify(data, H, f, u, gap_tol, u_star):  # noqa: N803
             width = ub[i] - lb[i]
     # the answer's active set
     W = np.zeros(2 * n, dtype=np.int64)
+    ws = np.empty(3 * n + n * n)
     for i in range(n):
         g = -f[i]
         for j in range(n):
@@ -133,7 +157,6 @@ def certify(data, H, f, u, gap_tol, u_star):  # noqa: N803
         elif (ub[i] - u[i] <= at and g <= 0.0) or (step >= ub[i] and g < 0.0):
             W[i] = 1
         u_star[i] = u[i]
-    ws = np.empty(3 * n + n * n)
     st, it, _ = active_set_ws(H, f, lb, ub, u_star, W[:n], CERT_MAX_ITER, ws, W[n:])
     if st != 0:
         return NO_KKT_POINT, bv, np.nan, width, it
@@ -158,18 +181,15 @@ def certify(data, H, f, u, gap_tol, u_star):  # noqa: N803
             he += H[i, j] * (u[j] - u_star[j])
         e = u[i] - u_star[i]
         diff += e * (g + 0.5 * he)
-    j_star = _cost(data, u_star)
-    u0 = np.empty(n)
-    for i in range(n):
-        u0[i] = min(max(ud[i], lb[i]), ub[i])
-    floor = max(1e-12 * _cost(data, u0), 1e-300)
+    j_star = _cost(data, u_star, False)
+    floor = max(1e-12 * _cost(data, u_star, True), 1e-300)
     gap = diff / max(j_star, floor)
     if not np.isfinite(gap):
         return NO_KKT_POINT, bv, gap, width, it
     return (CERTIFIED if gap <= gap_tol else GAP_TOO_LARGE), bv, gap, width, it
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def certify_scaled(data, buf, x, out, gap_tol):
     """Unscale a solver's answer ``x`` (``u = d x``, ``d`` and the unscaled ``H``, ``f`` from a
     :class:`allocators.scaling.Scaler` buffer) into ``out[:n]`` and :func:`certify` it, with
@@ -229,22 +249,29 @@ def finish_scaled(
 ) -> AllocationResult:
     """:func:`finish` for an answer ``x`` in the scaled variables of the
     :class:`~allocators.scaling.Scaler` ``sc`` (unscaled and certified in one compiled call)."""
-    ex: dict[str, Any] = {} if extras is None else extras
-    ex["solver_status"] = solver_status
-    n = p.n
+    n = sc.n
     if x is None:
         xa = None
     else:
         xa = x if type(x) is np.ndarray and x.dtype == np.float64 else np.asarray(x, dtype=np.float64)
-        if xa.shape != (n,):
+        if xa.ndim != 1 or xa.shape[0] != n:
             xa = None
     if xa is None:
+        ex: dict[str, Any] = {} if extras is None else extras
+        ex["solver_status"] = solver_status
         ex["reason"] = f"solver returned no solution (status {solver_status})"
         status = Status.MAX_ITER if max_iter_hit else Status.FAILED
         return AllocationResult(np.clip(p.ud, p.lb, p.ub), status, iterations, flops, False,
                                 extras=ex)
     out = np.empty(2 * n)
     code, bv, gap, width, cert_it = certify_scaled(p.data, sc.buf, xa, out, gap_tol)
+    if code == CERTIFIED and extras is None and bv <= tol * (width if width > 1.0 else 1.0):
+        # the common case, in as few Python steps as possible
+        return AllocationResult(out[:n], Status.OPTIMAL, iterations, flops, False, 0,
+                                {"solver_status": solver_status, "raw_bound_violation": bv,
+                                 "certified_gap": gap})
+    ex = {} if extras is None else extras
+    ex["solver_status"] = solver_status
     return _result(p, out[:n], out[n:], code, bv, gap, width, cert_it, solver_status, iterations,
                    flops, tol, max_iter_hit, ex, gap_tol)
 
