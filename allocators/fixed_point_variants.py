@@ -46,8 +46,7 @@ from numba import njit
 
 from .base import Allocator
 from .fixed_point import _lambda_min_wu, result_of
-from .layout import unpack
-from .linalg import all_finite, chol_solve_subset, form_hf
+from .linalg import all_finite, chol_solve_subset, cost_packed, form_hf
 from .problem import AllocationProblem, AllocationResult
 from .registry import register
 
@@ -55,33 +54,12 @@ MEMORY = 4  # Anderson memory (n = 4 wheels: a full Krylov space)
 
 
 @njit(cache=True)
-def _cost(data, x):
-    """Eq 91 in the residual form (no cancellation against the constant term)."""
-    m, n, B, v, Wv, Wu, ud, lb, ub = unpack(data)
-    return _cost_ws(data, x, np.empty(m))
-
-
-@njit(cache=True)
 def _cost_ws(data, x, r):
-    """:func:`_cost` with caller-supplied scratch ``r`` (m)."""
-    m, n, B, v, Wv, Wu, ud, lb, ub = unpack(data)
-    s = 0.0
-    for i in range(m):
-        t = -v[i]
-        for j in range(n):
-            t += B[i, j] * x[j]
-        r[i] = t
-    for i in range(m):
-        t = 0.0
-        for k in range(m):
-            t += Wv[i, k] * r[k]
-        s += r[i] * t
-    for i in range(n):
-        t = 0.0
-        for k in range(n):
-            t += Wu[i, k] * (x[k] - ud[k])
-        s += (x[i] - ud[i]) * t
-    return 0.5 * s, 2 * m * n + 2 * m * m + 3 * n * n + 2
+    """Eq 91 in the residual form (no cancellation, no allocation); ``r`` is unused scratch
+    kept for the call sites' shape. Returns (cost, flops)."""
+    m = int(data[0])
+    n = int(data[1])
+    return cost_packed(data, x, 0), 2 * m * n + 2 * m * m + 3 * n * n + 2
 
 
 @njit(cache=True)
@@ -126,9 +104,19 @@ def _stop(data, H, f, lb, ub, u, L, mu, floor, tol, g, x, c0, r):
 
 
 @njit(cache=True)
+def _box(data):
+    """(m, n, ud, lb, ub) of a packed problem: three views, not the nine of ``unpack``."""
+    m = int(data[0])
+    n = int(data[1])
+    o = 4 + m * n + m + m * m + n * n
+    return m, n, data[o:o + n], data[o + n:o + 2 * n], data[o + 2 * n:o + 3 * n]
+
+
+@njit(cache=True)
 def _setup(data, mu):
     """H, f, L (>= lambda_max), mu (<= lambda_min), the cost floor; flops."""
-    m, n, B, v, Wv, Wu, ud, lb, ub = unpack(data)
+    m, n, ud, lb, ub = _box(data)
+    owu = 4 + m * n + m + m * m
     H = np.empty((n, n))
     f = np.empty(n)
     fl = form_hf(data, H, f)
@@ -148,24 +136,20 @@ def _setup(data, mu):
     L = min(np.sqrt(fro), row)  # both bound lambda_max from above
     fl += 5 * n * n + 1
     if mu < 0.0:  # diagonal Wu: its least diagonal entry
-        mu = Wu[0, 0]
+        mu = data[owu]
         for i in range(1, n):
-            mu = min(mu, Wu[i, i])
+            mu = min(mu, data[owu + i * n + i])
     mu = max(mu, g_lo)
-    u0 = np.empty(n)
-    for i in range(n):
-        u0[i] = min(max(ud[i], lb[i]), ub[i])
-    j0, fj = _cost(data, u0)
-    fl += fj
+    j0 = cost_packed(data, ud, 1)  # at clip(ud)
     # c0 = J(u) - (1/2 u'Hu - f'u) = J(0) = 1/2 v'Wv v + 1/2 ud'Wu ud
-    c0, fc = _cost(data, np.zeros(n))
-    fl += fc
+    c0 = cost_packed(data, ud, 2)
+    fl += 2 * (2 * m * n + 2 * m * m + 3 * n * n + 2)
     return H, f, L, mu, max(1e-12 * j0, 1e-300), c0, fl
 
 
 @njit(cache=True)
 def jacobi_full(data, u, mu, tol, max_iter):
-    m, n, B, v, Wv, Wu, ud, lb, ub = unpack(data)
+    m, n, ud, lb, ub = _box(data)
     H, f, L, mu, floor, c0, fl = _setup(data, mu)
     rs = np.empty(m)
     g = np.empty(n)
@@ -198,7 +182,7 @@ def _done(u, code):
 
 @njit(cache=True)
 def fista_full(data, u, mu, tol, max_iter):
-    m, n, B, v, Wv, Wu, ud, lb, ub = unpack(data)
+    m, n, ud, lb, ub = _box(data)
     H, f, L, mu, floor, c0, fl = _setup(data, mu)
     rs = np.empty(m)
     g = np.empty(n)
@@ -240,7 +224,7 @@ def fista_full(data, u, mu, tol, max_iter):
 
 @njit(cache=True)
 def anderson_full(data, u, mu, tol, max_iter):
-    m, n, B, v, Wv, Wu, ud, lb, ub = unpack(data)
+    m, n, ud, lb, ub = _box(data)
     H, f, L, mu, floor, c0, fl = _setup(data, mu)
     rs = np.empty(m)
     g = np.empty(n)
@@ -334,7 +318,7 @@ def anderson_full(data, u, mu, tol, max_iter):
 
 @njit(cache=True)
 def newton_full(data, u, mu, tol, max_iter):
-    m, n, B, v, Wv, Wu, ud, lb, ub = unpack(data)
+    m, n, ud, lb, ub = _box(data)
     H, f, L, mu, floor, c0, fl = _setup(data, mu)
     rs = np.empty(m)
     g = np.empty(n)

@@ -178,3 +178,52 @@ def all_finite(u):
         if not np.isfinite(u[i]):
             return False
     return True
+
+
+@njit(cache=True, error_model="numpy")
+def cost_packed(data, u, at):
+    """Eq 91 (generalised) from the packed problem, in the residual form (no cancellation),
+    read by offset with no allocation. ``at``: 0 evaluate at ``u``, 1 at ``clip(ud)``, 2 at 0."""
+    m = int(data[0])
+    n = int(data[1])
+    ob = 4
+    ov = ob + m * n
+    owv = ov + m
+    owu = owv + m * m
+    oud = owu + n * n
+    olb = oud + n
+    oub = olb + n
+
+    def x(j):
+        if at == 1:
+            return min(max(data[oud + j], data[olb + j]), data[oub + j])
+        if at == 2:
+            return 0.0
+        return u[j]
+
+    def r(i):
+        t = -data[ov + i]
+        for j in range(n):
+            t += data[ob + i * n + j] * x(j)
+        return t
+
+    s = 0.0
+    if data[2] != 0.0:
+        for i in range(m):
+            ri = r(i)
+            s += data[owv + i * m + i] * ri * ri
+    else:
+        for i in range(m):
+            ri = r(i)
+            for k in range(m):
+                s += ri * data[owv + i * m + k] * r(k)
+    if data[3] != 0.0:
+        for i in range(n):
+            e = x(i) - data[oud + i]
+            s += data[owu + i * n + i] * e * e
+    else:
+        for i in range(n):
+            ei = x(i) - data[oud + i]
+            for k in range(n):
+                s += ei * data[owu + i * n + k] * (x(k) - data[oud + k])
+    return 0.5 * s

@@ -47,6 +47,7 @@ from numba import njit
 from .active_set import active_set_ws
 from .checks import residuals
 from .flops import qp_estimate
+from .linalg import cost_packed
 from .problem import AllocationProblem, AllocationResult, Status
 
 #: Acceptance tolerance of the raw bound violation, in units of ``u`` times ``max(1, box width)``.
@@ -66,53 +67,6 @@ POLISH_MAX_ITER = 2
 
 # certify codes
 CERTIFIED, GAP_TOO_LARGE, NOT_FINITE, NO_KKT_POINT = 0, 1, 2, 3
-
-
-@njit(cache=True, error_model="numpy")
-def _cost(data, u, at_ud):
-    """Eq 91 (generalised) from the packed problem, in the residual form (no cancellation),
-    read by offset with no allocation. ``at_ud``: evaluate at ``clip(ud)`` instead of ``u``."""
-    m = int(data[0])
-    n = int(data[1])
-    ob = 4
-    ov = ob + m * n
-    owv = ov + m
-    owu = owv + m * m
-    oud = owu + n * n
-    olb = oud + n
-    oub = olb + n
-
-    def x(j):
-        if at_ud:
-            return min(max(data[oud + j], data[olb + j]), data[oub + j])
-        return u[j]
-
-    def r(i):
-        t = -data[ov + i]
-        for j in range(n):
-            t += data[ob + i * n + j] * x(j)
-        return t
-
-    s = 0.0
-    if data[2] != 0.0:
-        for i in range(m):
-            ri = r(i)
-            s += data[owv + i * m + i] * ri * ri
-    else:
-        for i in range(m):
-            ri = r(i)
-            for k in range(m):
-                s += ri * data[owv + i * m + k] * r(k)
-    if data[3] != 0.0:
-        for i in range(n):
-            e = x(i) - data[oud + i]
-            s += data[owu + i * n + i] * e * e
-    else:
-        for i in range(n):
-            ei = x(i) - data[oud + i]
-            for k in range(n):
-                s += ei * data[owu + i * n + k] * (x(k) - data[oud + k])
-    return 0.5 * s
 
 
 @njit(cache=True, error_model="numpy")
@@ -181,8 +135,8 @@ def certify(data, H, f, u, gap_tol, u_star):  # noqa: N803
             he += H[i, j] * (u[j] - u_star[j])
         e = u[i] - u_star[i]
         diff += e * (g + 0.5 * he)
-    j_star = _cost(data, u_star, False)
-    floor = max(1e-12 * _cost(data, u_star, True), 1e-300)
+    j_star = cost_packed(data, u_star, 0)
+    floor = max(1e-12 * cost_packed(data, u_star, 1), 1e-300)
     gap = diff / max(j_star, floor)
     if not np.isfinite(gap):
         return NO_KKT_POINT, bv, gap, width, it
