@@ -1,5 +1,7 @@
-"""Allocator speed on the smooth seed-like sequence (issue 2): median/p99 solve time,
-iterations, flops, and the gap to ``exact``; DAQP's native API measured in the same run.
+"""Allocator speed on the smooth seed-like sequence (issues 2, 13): median/p99 solve time,
+iterations, flops, and the gap to ``exact``; DAQP's native API measured in the same run; the
+fixed-point variants against issue 13's goal (median iterations <= 30, gap <= 1e-6 on every
+call, median time within 2x of ``active_set``).
 
     python benchmarks/alloc_speed.py [--count 2000] [--repeat 5] [--json]
 
@@ -114,7 +116,14 @@ def main() -> int:
         act = next((r for r in rows if r["allocator"] == "active_set"), None)
         if act:
             print(f"\nactive_set / daqp native median time: {act['median_us'] / d['median_us']:.2f} "
-                  f"(target < 1; and active_set <= 2 us)")
+                  f"(issue 13 targets: <= 0.5, and active_set <= 1.5 us)")
+            for r in rows:
+                if r["allocator"].startswith("fixed_point_") and r["allocator"] != "fixed_point_seed":
+                    goal = (r["iter_median"] <= 30 and r["gap_max"] <= 1e-6
+                            and r["median_us"] <= 2 * act["median_us"])
+                    print(f"{r['allocator']}: {r['median_us'] / act['median_us']:.2f}x active_set's "
+                          f"median time, {r['iter_median']:.0f} iterations median, gap max "
+                          f"{r['gap_max']:.1e}: issue 13 goal {'met' if goal else 'not met'}")
     return 0
 
 
