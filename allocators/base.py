@@ -18,12 +18,12 @@ class Allocator:
     - ``description``: one line for ``alloc-bench list``;
     - ``exact``: True when the result is the optimum to solver precision (checked against
       ``exact`` to a relative objective gap of 1e-9 by ``check_allocator``);
-    - ``bound_tol``: the largest bound violation it may return;
     - ``converges``: True when it reaches the optimum of an unconstrained problem (False for
       heuristics and for methods that stop early by design);
-    - ``solution_tol``: accuracy of ``u`` on a well-conditioned unconstrained problem;
     - ``needs_context``: True when it needs ``problem.context`` (it raises AllocationError
-      when the context is missing).
+      when the context is missing);
+    - ``bound_tol``, ``solution_tol``: documentation of what the allocator achieves (the
+      conformance suite applies its own tolerances, the same for every allocator).
 
     Instances may keep warm-start state between calls; :meth:`reset` clears it. Any call that
     ends ``failed`` or ``infeasible`` (or raises inside the solver) resets it, so that the next
