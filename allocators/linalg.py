@@ -19,7 +19,7 @@ def form_hf(data, H, f):
     return form_hf_ws(data, H, f, np.empty(m * n + m))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def form_hf_ws(data, H, f, scratch):
     """:func:`form_hf` with caller-supplied scratch of at least m*n + m (no allocation).
 
@@ -100,7 +100,7 @@ def form_hf_ws(data, H, f, scratch):
     return fl
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def reduced_rhs(H, f, u, fixed, idx, k, rhs):
     """rhs[a] = f_i - sum_{j fixed} H_ij u_j for the k free variables i = idx[a] (``fixed[j]``
     nonzero marks a variable held at a bound). Returns flops."""
@@ -117,7 +117,7 @@ def reduced_rhs(H, f, u, fixed, idx, k, rhs):
     return fl
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def chol_solve_subset(H, rhs, idx, k, L, x):
     """Solve H[idx,idx] x[:k] = rhs[:k] by Cholesky (L is k x k scratch, at least).
 
@@ -168,3 +168,62 @@ def quad_value(H, f, u):
             t += H[i, j] * u[j]
         s += u[i] * (0.5 * t - f[i])
     return s, n * (2 * n + 4)
+
+
+@njit(cache=True, error_model="numpy")
+def all_finite(u):
+    """True when every entry of ``u`` is finite (the in-house kernels' own check: an answer
+    that is not finite is never returned as anything but ``failed``)."""
+    for i in range(u.shape[0]):
+        if not np.isfinite(u[i]):
+            return False
+    return True
+
+
+@njit(cache=True, error_model="numpy")
+def cost_packed(data, u, at):
+    """Eq 91 (generalised) from the packed problem, in the residual form (no cancellation),
+    read by offset with no allocation. ``at``: 0 evaluate at ``u``, 1 at ``clip(ud)``, 2 at 0."""
+    m = int(data[0])
+    n = int(data[1])
+    ob = 4
+    ov = ob + m * n
+    owv = ov + m
+    owu = owv + m * m
+    oud = owu + n * n
+    olb = oud + n
+    oub = olb + n
+
+    def x(j):
+        if at == 1:
+            return min(max(data[oud + j], data[olb + j]), data[oub + j])
+        if at == 2:
+            return 0.0
+        return u[j]
+
+    def r(i):
+        t = -data[ov + i]
+        for j in range(n):
+            t += data[ob + i * n + j] * x(j)
+        return t
+
+    s = 0.0
+    if data[2] != 0.0:
+        for i in range(m):
+            ri = r(i)
+            s += data[owv + i * m + i] * ri * ri
+    else:
+        for i in range(m):
+            ri = r(i)
+            for k in range(m):
+                s += ri * data[owv + i * m + k] * r(k)
+    if data[3] != 0.0:
+        for i in range(n):
+            e = x(i) - data[oud + i]
+            s += data[owu + i * n + i] * e * e
+    else:
+        for i in range(n):
+            ei = x(i) - data[oud + i]
+            for k in range(n):
+                s += ei * data[owu + i * n + k] * (x(k) - data[oud + k])
+    return 0.5 * s

@@ -11,9 +11,9 @@ Settings, and why:
 
 - ``eps_abs = eps_rel = 1e-9``: the defaults (1e-3) leave errors up to 2.5e-2 against a
   bound of 0.1 and bound violations of 3e-4 (SPEC hazards);
-- ``polishing = True``: after ADMM, OSQP guesses the active set and solves the reduced KKT
-  system, which gives the optimum to rounding when the guess is right (our residual check
-  says when it was not);
+- ``polishing = False``: OSQP's own polish (guess the active set, solve the reduced KKT
+  system) is replaced by the certificate's (:mod:`allocators.verify`), which does the same
+  from the unscaled answer and runs for every backend; OSQP's polish also prints (below);
 - ``check_termination = 1``: OSQP checks convergence every 25 iterations by default, so a
   solve that has converged runs up to 24 iterations too many and iteration counts come in
   steps of 25; at n = 4 the check is cheaper than an iteration;
@@ -23,13 +23,10 @@ Settings, and why:
   ``scaling = 10`` (default Ruiz scaling).
 
 Output: OSQP's C code prints "Polishing not needed - no active set detected at optimal
-point" even with ``verbose = False`` (SPEC hazards): on 435 of 600 seed-like solves
-(every solve whose optimum has no active bound); ``polish_refine_iter = 0`` does not
-silence it, and no setting does short of turning polishing off, which costs accuracy. The
-Python build of OSQP prints through ``PySys_WriteStdout``, i.e. ``sys.stdout`` (redirecting
-fd 1 does not catch it: the text sits in Python's buffer and appears later), so with
-``quiet=True`` (the default) ``sys.stdout`` is swapped for a null writer around ``solve()``
-only: under a microsecond per call (measured in ``benchmarks/backend_overhead.py``).
+point" even with ``verbose = False`` whenever polishing is on (SPEC hazards). With polishing
+off (above) nothing is printed, so nothing is silenced: no swap of ``sys.stdout`` or file
+descriptor 1 around a solve (that was not safe beside the compiled loop's metrics thread or
+the MIL threads). ``quiet`` is kept for compatibility and does nothing.
 
 Iterations: ADMM iterations from ``info.iter`` (polish is not counted).
 Flops (estimate, ``flops_exact=False``): ``flops.qp_estimate(n, n, iter, "solve",
@@ -52,12 +49,13 @@ from .base import Allocator
 from .flops import cholesky_flops
 from .problem import AllocationProblem, AllocationResult
 from .registry import register
-from .verify import DEFAULT_TOL, FlopModel, finish
+from .scaling import Scaler
+from .verify import DEFAULT_TOL, FlopModel, finish, finish_scaled
 
 SETTINGS = dict(
     eps_abs=1e-9,
     eps_rel=1e-9,
-    polishing=True,
+    polishing=False,
     check_termination=1,
     warm_starting=True,
     max_iter=4000,
@@ -141,7 +139,7 @@ class Osqp(Allocator):
     """OSQP 1.x ADMM, set up once, updated each call, eps 1e-9 + polish, residuals checked."""
 
     finite_by_construction = True  # verify.finish returns a finite u
-    description = "OSQP 1.x ADMM (eps 1e-9, polish, check every iteration), update API, warm start"
+    description = "OSQP 1.x ADMM (eps 1e-9, check every iteration), update API, warm start, scaled"
     exact = True
     bound_tol = 0.0
     solution_tol = 1e-7
@@ -150,10 +148,10 @@ class Osqp(Allocator):
         super().__init__()
         self._flops = FlopModel()
         self.settings = {**SETTINGS, **settings, "warm_starting": bool(warm_start)}
-        self.quiet = bool(quiet)
-        self._silencer = _StdoutSilencer() if self.quiet else None
+        self.quiet = bool(quiet)  # nothing prints with polishing off (module docstring)
         self._solver: osqp.OSQP | None = None
         self._n = -1
+        self._scaler = Scaler()
 
     def reset(self) -> None:
         self._solver = None
@@ -161,29 +159,28 @@ class Osqp(Allocator):
 
     def _setup(self, p: AllocationProblem) -> None:
         n = p.n
+        sc = self._scaler
         P, r, c = triu_pattern(n)
         self._r, self._c = r, c
-        P.data[:] = p.H[r, c]
+        P.data[:] = sc.Hs[r, c]
         s = osqp.OSQP()
-        s.setup(P, -p.f, sp.identity(n, format="csc"), p.lb, p.ub, **self.settings)
+        s.setup(P, sc.mfs, sp.identity(n, format="csc"), sc.lbs, sc.ubs, **self.settings)
         self._solver, self._n = s, n
         self._polish_flops = cholesky_flops(2 * n)
 
     def _solve(self, p: AllocationProblem) -> AllocationResult:
+        sc = self._scaler
+        if not sc(p):
+            return finish(p, None, False, "H has a non-positive diagonal", 0, 0)
         if self._solver is None or self._n != p.n:
             self._setup(p)
         else:
-            self._solver.update(Px=p.H[self._r, self._c], q=-p.f, l=p.lb, u=p.ub)
-        if self._silencer is not None:
-            with self._silencer:
-                res = self._solver.solve(raise_error=False)
-        else:
-            res = self._solver.solve(raise_error=False)
+            self._solver.update(Px=sc.Hs[self._r, self._c], q=sc.mfs, l=sc.lbs, u=sc.ubs)
+        res = self._solver.solve(raise_error=False)
         info = res.info
         it = int(info.iter)
         n = p.n
         fl = self._flops(n, n, it, "solve", setup="kkt", extra=self._polish_flops)
-        x = res.x if res.x is not None and res.x.size == n else None
-        return finish(p, x, info.status_val == _SOLVED, str(info.status), it, fl,
+        return finish_scaled(p, sc, res.x, info.status_val == _SOLVED, str(info.status), it, fl,
                       tol=DEFAULT_TOL, max_iter_hit=info.status_val == _MAX_ITER,
                       extras={"polish_status": int(info.status_polish)})
