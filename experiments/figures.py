@@ -15,7 +15,8 @@ the Agg/PDF canvases) in one style, in the seed's units (kph, deg, deg/s):
 * ``fig59_twist``, ``fig60_battery``, ``fig70_roll``: half-shaft twist, battery current and SOC,
   roll angle of the proposed VSC on every maneuver found.
 * ``fig50_slip_bound``: the allocation slip bound u_thr against mu and |alpha|
-  (``vsc.allocation_step.slip_bound_table`` unless a callable is given).
+  (``vsc.allocation_step.slip_bound_table`` with the rule of ``vsc/data/vsc.toml`` unless a
+  callable is given), and every selectable rule at 0 and 5 deg beside the seed's 1 % on snow.
 * ``solvers_<maneuver>``: allocators of the proposed VSC: solve-time distribution (log),
   iterations along the maneuver, objective gap against solve time (log-log Pareto view); and
   ``solvers_pareto``: median solve time vs max gap per allocator and maneuver (from kpis.json).
@@ -438,14 +439,20 @@ def _pareto_all(runs: Sequence[Run]):
 
 
 def _slip_bound_figure(slip_bound: Callable[[np.ndarray, np.ndarray], np.ndarray],
-                       rule: str = "Eq 92 rule"):
+                       rule: str = "Eq 92 rule",
+                       others: Sequence[tuple[str, Callable[[np.ndarray, np.ndarray],
+                                                             np.ndarray]]] = ()):
+    """Fig 50 analogue: u_thr against |alpha| per surface and over (mu, |alpha|) for the rule in
+    use; with ``others`` (label, callable) a third panel compares the rules at 0 and 5 deg."""
     mu_lines = np.array([0.1, 0.2, 0.5, 1.0])
     alpha = np.radians(np.linspace(0.0, 12.0, 49))
     mu_grid = np.linspace(0.1, 1.0, 19)
     lines = np.asarray(slip_bound(mu_lines, alpha), dtype=float)
     grid = np.asarray(slip_bound(mu_grid, alpha), dtype=float)
-    fig = _new_figure(9.0, 3.5)
-    a1, a2 = fig.subplots(1, 2, squeeze=False)[0]
+    ncol = 3 if others else 2
+    fig = _new_figure(4.5 * ncol, 3.5)
+    axs = fig.subplots(1, ncol, squeeze=False)[0]
+    a1, a2 = axs[0], axs[1]
     for i, (mu, lab) in enumerate(zip(mu_lines, ("ice", "snow", "wet", "dry"), strict=True)):
         a1.plot(np.degrees(alpha), lines[i], color=f"C{i}", label=f"mu = {mu:g} ({lab})")
     a1.set(xlabel="|alpha| [deg]", ylabel="u_thr [-]", title=f"slip bound u_thr ({rule})")
@@ -454,14 +461,43 @@ def _slip_bound_figure(slip_bound: Callable[[np.ndarray, np.ndarray], np.ndarray
     fig.colorbar(im, ax=a2, label="u_thr [-]")
     a2.set(xlabel="|alpha| [deg]", ylabel="mu [-]", title="u_thr(mu, alpha)")
     a2.grid(False)
+    if others:
+        a3 = axs[2]
+        x = np.arange(mu_lines.size)
+        width = 0.8 / len(others)
+        two = np.radians([0.0, 5.0])
+        for k, (lab, fn) in enumerate(others):
+            v = np.asarray(fn(mu_lines, two), dtype=float)
+            a3.bar(x + k * width, v[:, 0], width, color=f"C{k}", label=lab)
+            a3.scatter(x + k * width, v[:, 1], color="k", marker="_", s=120, zorder=3)
+        a3.set_xticks(x + 0.4 - width / 2, ["ice", "snow", "wet", "dry"])
+        a3.set_yscale("log")
+        a3.axhline(0.01, color="0.4", ls=":", lw=1.0)
+        a3.set(ylabel="u_thr [-] (bar: 0 deg, dash: 5 deg)",
+               title="rules (dotted: the seed's 1 % on snow)")
+        a3.legend(loc="best", fontsize="small")
     return fig
 
 
-def _default_slip_bound(fraction: float) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+def _default_slip_bound(fraction: float, rule: str | None = None
+                        ) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
     from vsc.allocation_step import slip_bound_table  # lazy: numba compile
 
+    kw = {} if rule is None else {"rule": rule}
     return lambda mu, alpha: slip_bound_table(np.asarray(mu, float), np.asarray(alpha, float),
-                                              fraction)
+                                              fraction, **kw)
+
+
+def _slip_bound_rules() -> tuple[str, float, list[tuple[str, Callable]]]:
+    """The rule of ``vsc/data/vsc.toml`` and every selectable rule, for Fig 50."""
+    from vsc.allocation_step import BOUND_RULES, load_allocation_params
+
+    ap = load_allocation_params()
+    others = []
+    for r in BOUND_RULES:
+        f = ap.bound_fraction if r != "linear_range" else 0.9
+        others.append((f"{r} ({f:g})", _default_slip_bound(f, r)))
+    return ap.bound_rule, ap.bound_fraction, others
 
 
 # --------------------------------------------------------------------------- entry point
@@ -549,11 +585,13 @@ def make_figures(results_dir: str | Path, out_dir: str | Path = "paper_figs", *,
             skip("fig50_slip_bound", "disabled")
         else:
             try:
-                fn = slip_bound if callable(slip_bound) else _default_slip_bound(
-                    slip_bound_fraction)
-                rule = ("given rule" if callable(slip_bound) else
-                        f"first s with Fx = {slip_bound_fraction:g} sup Fx")
-                emit("fig50_slip_bound", lambda: _slip_bound_figure(fn, rule))
+                if callable(slip_bound):
+                    fn, rule, others = slip_bound, "given rule", []
+                else:
+                    rname, _frac, others = _slip_bound_rules()
+                    fn = _default_slip_bound(slip_bound_fraction, rname)
+                    rule = f"{rname}, {slip_bound_fraction:g}"
+                emit("fig50_slip_bound", lambda: _slip_bound_figure(fn, rule, others))
             except Exception as exc:  # noqa: BLE001 - a figure must not stop the others
                 skip("fig50_slip_bound", f"slip bound unavailable: {exc}")
 

@@ -1,11 +1,18 @@
 """The proposed VSC's allocation step: Eq 93 in ISO axes, the slip bound, the split rows."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from plant import tire
 from plant.params import ParameterError
-from vsc.allocation_step import AllocationStep, allocation_terms, load_allocation_params
+from vsc.allocation_step import (
+    AllocationStep,
+    allocation_terms,
+    load_allocation_params,
+    slip_bound_table,
+)
 
 A, B_, T = 1.25, 1.458, 1.57
 
@@ -51,17 +58,72 @@ def test_iso_signs_of_b(step):
 
 
 def test_slip_bound_rule_on_every_surface(step):
+    """Default rule: the first slip where the resultant force hypot(Fx, Fy) reaches 95 % of its
+    supremum over [0, 1] at that mu and alpha."""
+    assert step.params.bound_rule == "resultant_fraction"
     s_grid = np.linspace(0, 1, 20001)
     for mu in (1.0, 0.5, 0.2, 0.1):
         c = tire.coefficients(mu)[0]
         for alpha in (0.0, 0.05):
             u = step.bounds(np.full(4, mu), np.full(4, alpha))[0]
-            fx = tire.fx_curve(s_grid, alpha, 1000.0, c)
-            # the first slip where Fx reaches 95% of its supremum on [0, 1]
-            first = s_grid[np.argmax(fx >= 0.95 * fx.max())]
-            assert u == pytest.approx(first, abs=0.02), (mu, alpha)
+            fx, fy = tire.forces(s_grid, np.full(s_grid.size, alpha), np.full(s_grid.size, 1e3),
+                                 np.repeat(c[None], s_grid.size, axis=0))
+            fr = np.hypot(fx, fy)
+            first = s_grid[np.argmax(fr >= 0.95 * fr.max())]
+            assert u == pytest.approx(max(first, step.params.s_floor), abs=0.02), (mu, alpha)
     dry = step.bounds(np.ones(4), np.zeros(4))[0]
     assert 0.05 < dry < 0.2  # before the dry peak near s = 0.18
+
+
+def test_sup_fraction_rule_is_kept_as_an_option():
+    """The first session's rule, selectable: first slip where Fx reaches 95 % of sup Fx."""
+    s_grid = np.linspace(0, 1, 20001)
+    mu_g, al_g = np.array([1.0, 0.5, 0.2, 0.1]), np.array([0.0, 0.05])
+    tab = slip_bound_table(mu_g, al_g, 0.95, rule="sup_fraction")
+    for i, mu in enumerate(mu_g):
+        c = tire.coefficients(mu)[0]
+        for j, alpha in enumerate(al_g):
+            fx = tire.fx_curve(s_grid, alpha, 1000.0, c)
+            assert tab[i, j] == pytest.approx(s_grid[np.argmax(fx >= 0.95 * fx.max())], abs=0.002)
+    # its defect (issue 11 item 8): on snow the bound runs out with the slip angle
+    snow = slip_bound_table(np.array([0.2]), np.radians([0.0, 5.0]), 0.95, rule="sup_fraction")[0]
+    assert snow[0] == pytest.approx(0.065, abs=0.002) and snow[1] > 0.19
+
+
+def test_default_bound_keeps_the_lateral_force_under_combined_slip(step):
+    """Section 5.3.3 / Fig 50a: the bound moves with the slip angle so that the allocated slip
+    does not buy longitudinal force with the lateral force. At 5 deg the bound does not grow
+    with alpha and Fy(u_thr) keeps at least 85 % of Fy(0) on every surface (89 % dry, 98 %
+    snow). The sup_fraction rule gives 20 % slip on snow there, where 67 % of Fy is left."""
+    for mu in (1.0, 0.5, 0.2, 0.1):
+        c = tire.coefficients(mu)[0]
+        u0 = step.bounds(np.full(4, mu), np.zeros(4))[0]
+        a = np.radians(5.0)
+        u5 = step.bounds(np.full(4, mu), np.full(4, a))[0]
+        assert u5 <= u0 + 1e-9, mu
+        fy0 = tire.fx_fy(0.0, a, 1e3, c)[1]
+        fyu = tire.fx_fy(u5, a, 1e3, c)[1]
+        assert fyu >= 0.85 * fy0, (mu, u5, fyu / fy0)
+
+
+def test_peak_and_linear_range_rules():
+    s_grid = np.linspace(0, 1, 2001)
+    tab = slip_bound_table(np.array([1.0, 0.5, 0.2]), np.array([0.0]), 0.95, rule="peak")[:, 0]
+    for u, mu in zip(tab, (1.0, 0.5, 0.2), strict=True):
+        fx = tire.fx_curve(s_grid, 0.0, 1e3, tire.coefficients(mu)[0])
+        assert u == pytest.approx(s_grid[np.argmax(fx)], abs=1e-9)
+    assert tab[0] == pytest.approx(0.179, abs=0.002) and tab[2] == 1.0  # no peak on snow
+    lin = slip_bound_table(np.array([1.0, 0.2]), np.array([0.0]), 0.9, rule="linear_range")[:, 0]
+    assert lin[1] == pytest.approx(0.01, abs=0.001)  # snow: 1 %, the seed's Fig 67-68 figure
+    assert lin[0] == pytest.approx(0.034, abs=0.002)  # dry: far below the peak (Eq 92, Fig 48)
+
+
+def test_unknown_bound_rule_is_one_clear_error(tmp_path):
+    src = (Path(__file__).parents[1] / "vsc" / "data" / "vsc.toml").read_text()
+    bad = tmp_path / "vsc.toml"
+    bad.write_text(src.replace('bound_rule = "resultant_fraction"', 'bound_rule = "nope"'))
+    with pytest.raises(ParameterError, match="bound_rule: unknown 'nope'"):
+        load_allocation_params(bad)
 
 
 def test_split_rows_ask_equal_axle_forces(step):

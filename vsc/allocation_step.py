@@ -21,16 +21,38 @@ fit the first-order Taylor model about the current slips ``s0``:
 which is the seed's form with a corrected right-hand side (it reduces to it at s0 = 0 when
 the forces at zero slip are negligible).
 
-Slip bound (Eq 92, SPEC "The slip bound"): ``u_thr(mu, alpha)`` is the smallest slip at which
-Fx reaches ``fraction`` (default 0.95) of its supremum over s in [0, 1] at that mu and alpha.
-Fz drops out (Eq 30 is linear in Fz), and Fx is odd in s, so the bound is symmetric. Unlike
-"the slip at the peak" this exists on every surface: on snow and ice (Cx = 1) Fx has no
-interior peak, and on wet asphalt the peak sits at s ~ 0.43, far into the flat part.
+Slip bound (Eq 92, SPEC "The slip bound"): ``u_thr(mu, alpha)``, by one of four rules
+(``bound_rule`` in ``vsc/data/vsc.toml`` [allocation], each with ``bound_fraction`` f):
+
+* ``resultant_fraction`` (default): the smallest slip at which the resultant tire force
+  ``hypot(Fx, Fy)`` at that mu and alpha reaches f of its supremum over s in [0, 1]. At
+  alpha = 0 this is ``sup_fraction``; under combined slip it shrinks with |alpha| (Fig 50a:
+  the threshold moves with the slip angle), because past it extra slip only trades lateral
+  for longitudinal force (Eq 30-31's weights) without adding grip: "the system stays in the
+  stable region" of Section 5.3.3 for the whole force, not for Fx alone.
+* ``sup_fraction``: the smallest slip at which Fx reaches f of its supremum over [0, 1] (the
+  rule of the first session). Under combined slip Eq 30's weight ``cos(atan(rBx1
+  cos(atan(rBx2 s)) alpha))`` grows with s, so Fx keeps rising and the bound runs out with
+  |alpha|: 6.5 % at 0 deg and 20 % at 5 deg on snow (where 20 % slip leaves 67 % of Fy).
+* ``peak``: the slip of the maximum of Fx over [0, 1] (Eq 92's text literally, "the peak
+  point"): 0.18 dry, 0.43 wet, and 1.0 (no bound) on snow and ice, where Cx = 1 gives no peak.
+* ``linear_range``: the smallest slip at which the local slip stiffness dFx/ds falls to f of
+  its value at s = 0 (at that alpha): with f = 0.9, 1.0 % on snow, 0.7 % ice, 2.2 % wet,
+  3.4 % dry.
+
+No one rule gives both the seed's bounds: Eq 92 and Fig 48 put the dry bound at the peak
+(0.11-0.33 slip straddle it), and Section 5.5 says "below 1 %, as required by the inequality
+constraint" on snow. A fraction of the supremum (any rule above with f near 1) gives 4.5-12 %
+on the four surfaces; 1 % on snow needs f = 0.34 of sup Fx (then dry 2.2 %) or the linear-range
+rule (then dry 3.4 %, far below the peak). docs/reproduction.md has the table.
+Fz drops out (Eq 30-31 are linear in Fz; with the plant's optional load sensitivity Fz only
+scales mu, which no rule sees), and Fx is odd in s, so the bound is symmetric.
 It is tabulated once over (mu, |alpha|) and interpolated bilinearly per wheel.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -39,6 +61,7 @@ from numba import njit
 from plant import tire
 
 WHEELS = ("fl", "fr", "rl", "rr")
+BOUND_RULES = ("resultant_fraction", "sup_fraction", "peak", "linear_range")
 
 
 @dataclass(frozen=True)
@@ -51,9 +74,10 @@ class AllocationParams:
     w_mz: float  # Eq 94 w_v2 >> w_v1: yaw first
     w_u: float  # Eq 95 effort weight on slips (normalised by s_ref)
     s_ref: float  # slip normalisation
-    bound_fraction: float  # u_thr: fraction of sup Fx
+    bound_fraction: float  # u_thr: the fraction f of the rule
     s_floor: float  # smallest bound [-] (keeps the box non-empty near standstill)
     w_split: float = 0.0  # extra rows: equal Fx on the wheels of an axle (0: the seed's 2 rows)
+    bound_rule: str = "resultant_fraction"  # one of BOUND_RULES (module docstring)
 
 
 def load_allocation_params(path=None) -> AllocationParams:
@@ -71,21 +95,19 @@ def load_allocation_params(path=None) -> AllocationParams:
                     nonnegative=("w_fx", "w_mz", "w_split"))
     if not ap.bound_fraction < 1.0:
         raise ParameterError(f"{p} [allocation].bound_fraction: must be < 1")
+    if ap.bound_rule not in BOUND_RULES:
+        raise ParameterError(f"{p} [allocation].bound_rule: unknown {ap.bound_rule!r}; known: "
+                             f"{', '.join(BOUND_RULES)}")
     return ap
 
 
 @njit(cache=True)
-def _bound_one(alpha: float, c: np.ndarray, s_grid: np.ndarray, fraction: float) -> float:
-    fx = tire.fx_curve(s_grid, alpha, 1.0, c)
-    sup = 0.0
-    for k in range(fx.shape[0]):
-        if fx[k] > sup:
-            sup = fx[k]
-    target = fraction * sup
-    for k in range(1, fx.shape[0]):
-        if fx[k] >= target:
-            # linear interpolation between grid points
-            f0, f1 = fx[k - 1], fx[k]
+def _first_reach(f: np.ndarray, s_grid: np.ndarray, target: float) -> float:
+    """Smallest s where ``f`` (increasing from its first value) reaches ``target``, linearly
+    interpolated between grid points (the last grid point if never)."""
+    for k in range(1, f.shape[0]):
+        if f[k] >= target:
+            f0, f1 = f[k - 1], f[k]
             s0, s1 = s_grid[k - 1], s_grid[k]
             if f1 > f0:
                 return s0 + (target - f0) * (s1 - s0) / (f1 - f0)
@@ -93,15 +115,57 @@ def _bound_one(alpha: float, c: np.ndarray, s_grid: np.ndarray, fraction: float)
     return s_grid[-1]
 
 
+@njit(cache=True)
+def _bound_one(alpha: float, c: np.ndarray, s_grid: np.ndarray, fraction: float,
+               rule: int) -> float:
+    """u_thr at one (mu, alpha) by rule ``rule`` (index into BOUND_RULES)."""
+    n = s_grid.shape[0]
+    fx = np.empty(n)
+    fr = np.empty(n)
+    for k in range(n):
+        a, b = tire.fx_fy(s_grid[k], alpha, 1.0, c)
+        fx[k] = a
+        fr[k] = math.sqrt(a * a + b * b)
+    if rule == 0:  # resultant_fraction
+        sup = 0.0
+        for k in range(n):
+            sup = max(sup, fr[k])
+        if fr[0] >= fraction * sup:
+            return s_grid[0]
+        return _first_reach(fr, s_grid, fraction * sup)
+    if rule == 1:  # sup_fraction
+        sup = 0.0
+        for k in range(n):
+            sup = max(sup, fx[k])
+        return _first_reach(fx, s_grid, fraction * sup)
+    if rule == 2:  # peak
+        kmax = 0
+        for k in range(n):
+            if fx[k] > fx[kmax]:
+                kmax = k
+        return s_grid[kmax]
+    # linear_range: first slip where the local slope falls to fraction of the slope at s = 0
+    d0 = (fx[1] - fx[0]) / (s_grid[1] - s_grid[0])
+    for k in range(1, n - 1):
+        d = (fx[k + 1] - fx[k]) / (s_grid[k + 1] - s_grid[k])
+        if d <= fraction * d0:
+            return s_grid[k]
+    return s_grid[-1]
+
+
 def slip_bound_table(mu_grid: np.ndarray, alpha_grid: np.ndarray, fraction: float,
-                     n_s: int = 2001) -> np.ndarray:
-    """``u_thr`` on a (mu, |alpha|) grid: shape (len(mu_grid), len(alpha_grid))."""
+                     n_s: int = 2001, rule: str = "resultant_fraction") -> np.ndarray:
+    """``u_thr`` on a (mu, |alpha|) grid by ``rule`` (``BOUND_RULES``): shape
+    (len(mu_grid), len(alpha_grid))."""
+    if rule not in BOUND_RULES:
+        raise ValueError(f"slip bound: unknown rule {rule!r}; known: {', '.join(BOUND_RULES)}")
+    ri = BOUND_RULES.index(rule)
     s_grid = np.linspace(0.0, 1.0, n_s)
     coefs = tire.coefficients(mu_grid)
     out = np.empty((mu_grid.size, alpha_grid.size))
     for i in range(mu_grid.size):
         for j in range(alpha_grid.size):
-            out[i, j] = _bound_one(float(alpha_grid[j]), coefs[i], s_grid, fraction)
+            out[i, j] = _bound_one(float(alpha_grid[j]), coefs[i], s_grid, fraction, ri)
     return out
 
 
@@ -169,7 +233,8 @@ class AllocationStep:
         self.mu_grid = np.array([0.05, 0.1, 0.15, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0,
                                  1.1, 1.2])
         self.alpha_grid = np.linspace(0.0, 0.35, 36)
-        self.table = slip_bound_table(self.mu_grid, self.alpha_grid, params.bound_fraction)
+        self.table = slip_bound_table(self.mu_grid, self.alpha_grid, params.bound_fraction,
+                                       rule=params.bound_rule)
         p = params
         self.Wv = np.diag([p.w_fx / p.fx_ref**2, p.w_mz / p.mz_ref**2])
         ws = p.w_split / p.fx_ref**2
