@@ -9,20 +9,38 @@
 - Eq 8 integrand ``omega T / eta`` (:func:`engine_fuel_power`); ``T <= 0`` is overrun fuel cut
   (fuel power 0).
 
-Gearbox simplification: an **ideal CVT with an economy ratio schedule** (no gear states, no
-shift events inside the RK4 step). The engine speed follows the (lagged) torque:
-``omega_sched = omega_lo + (omega_wot - omega_lo) clip(T/T_ref, 0, 1)``, within the ratio
-range: ``omega_e = max(omega_sched, ratio_min omega_cage)``. Below ``omega_sched / ratio_max``
-the launch device slips (engine at ``omega_sched``, ratio ``ratio_max``). Torque into the front
-differential cage: ``eta_trans T ratio`` driving, ``T ratio / eta_trans`` (times the launch
-slip fraction) on overrun. Engine inertia is neglected (quasi-static speed).
+Gearbox: a **6-speed stepped automatic** (issue 11 item 6), the GM Hydra-Matic 6T70 family
+that GM paired with the 3.6 L V6 in its 2008-2010 crossovers (Saturn Vue XR, Chevrolet
+Equinox, GMC Acadia/Traverse use the 6T75): ratios 4.48, 2.87, 1.84, 1.41, 1.00, 0.74 (public
+GM Powertrain figures), final drive 2.77 (not verified for the Vue XR: see the TOML comment).
+State: the gear and the time since the last shift (plant state, changed once per control step
+by :func:`shift`, never inside an RK4 step; ratio changes are instantaneous, no torque phase).
 
-Why this schedule: the conventional car should perform like Table 2's stock vehicle (donated
-column: 0-60 mph 10.6 s, 50-70 mph 7.2 s) at the seed's 2200 kg. Holding the V6 at its
-192 kW peak (an ideal CVT at 6500 rpm) would do 0-60 in about 6 s; a wide-open-throttle engine
-speed of 3300 rpm (about 115 kW, the shift-averaged power of the tall, "economy-minded" 6-speed
-the V6 Vue had) gives about 10 s and 6.6 s (checked in tests/test_plant_engine.py with a
-point-mass car). State: the actual engine torque ``T`` [Nm].
+Shift schedule on engine speed against the pedal ``p`` (the torque request as a fraction of the
+full-load torque at the present engine speed: the loop asks ``accelerator x T_full``):
+
+* upshift from gear g when ``ratio_g omega_cage > up(p) = up_lo + (up_hi - up_lo) p``;
+* downshift when ``ratio_g omega_cage < dn(p)``, ``dn(p) = dn_lo + (dn_part - dn_lo) p / p_kd``
+  below the kickdown pedal ``p_kd``, ``dn_kd`` at and above it (kickdown); a downshift goes
+  straight to the highest gear whose engine speed is at least ``dn(p)`` (skip-shifts such as
+  6 -> 3 on kickdown, as a 6T70 does);
+* at most one shift per ``shift_dwell`` (anti-hunting). The loader checks that ``up(p)/dn(p)``
+  exceeds every ratio step, so an upshift never lands below the downshift line.
+
+Torque converter: modelled simply. Locked (lock-up clutch) whenever the engine speed in gear is
+above the converter's slip speed ``omega_conv(T) = conv_lo + (conv_stall - conv_lo)
+clip(T/t_conv_ref, 0, 1)``; below it (launch, crawling) the engine runs at ``omega_conv`` and the
+converter passes the torque at the speed ratio, with no torque multiplication (neglected: it
+only matters below ~15 kph, and every seed maneuver starts at 50 or 90 kph). Torque into the
+front differential cage: ``eta_trans T ratio`` driving, ``T ratio / eta_trans`` (times the
+converter's speed ratio) on overrun. Engine inertia is neglected (quasi-static speed: a shift
+changes the engine speed at once).
+
+:func:`engine_speed` (3 arguments, no gear) is the stateless estimate the closed loop uses for
+the pedal's full-load torque: the gear the schedule settles in at that torque and speed.
+The plant itself uses the gear it holds (``*_in_gear`` functions).
+
+State: the actual engine torque ``T`` [Nm], the gear (1..6) and the time since the last shift.
 """
 
 from __future__ import annotations
@@ -47,17 +65,28 @@ FE = tuple[(float,) * (N_ER * N_ET)]  # type: ignore[misc]
 RPM = math.pi / 30.0
 
 
+N_GEAR = 6
+FG = tuple[(float,) * N_GEAR]  # type: ignore[misc]
+
+
 @dataclass(frozen=True)
 class EngineParams:
     tau: float            # torque lag [s]
     idle_rpm: float       # lowest running speed [rpm]
     max_rpm: float        # rev limit: torque fades to 0 over the last 200 rpm [rpm]
-    ratio_min: float      # CVT + final drive, engine / cage speed, top
-    ratio_max: float      # CVT + final drive, launch
+    gear_ratios: FG       # 1st .. 6th gear ratio
+    final_drive: float    # final-drive ratio
     eta_trans: float      # transmission + final drive efficiency
-    sched_lo_rpm: float   # schedule: engine speed at zero torque [rpm]
-    sched_wot_rpm: float  # schedule: engine speed at t_sched_ref and above [rpm]
-    t_sched_ref: float    # schedule: torque that reaches sched_wot_rpm [Nm]
+    conv_lo_rpm: float    # converter slipping: engine speed at zero torque [rpm]
+    conv_stall_rpm: float  # converter slipping: engine speed at t_conv_ref and above [rpm]
+    t_conv_ref: float     # torque that reaches conv_stall_rpm [Nm]
+    up_lo_rpm: float      # upshift engine speed at zero pedal [rpm]
+    up_hi_rpm: float      # upshift engine speed at full pedal [rpm]
+    dn_lo_rpm: float      # downshift engine speed at zero pedal [rpm]
+    dn_part_rpm: float    # downshift engine speed as the pedal reaches p_kd [rpm]
+    dn_kd_rpm: float      # downshift engine speed at and above p_kd (kickdown) [rpm]
+    p_kd: float           # kickdown pedal fraction
+    shift_dwell: float    # shortest time between two shifts [s]
     eta_floor: float      # lower clamp of eta in Eq 8
     curve_rpm: FC         # torque-curve speeds [rpm]
     t_full: FC            # full-load torque [Nm]
@@ -66,17 +95,32 @@ class EngineParams:
     eta_torque: FTQ       # efficiency-map torques [Nm]
     eta: FE               # row-major eta[i*N_ET + j]
 
+    def up_rpm(self, p: float) -> float:
+        return self.up_lo_rpm + (self.up_hi_rpm - self.up_lo_rpm) * p
+
+    def dn_rpm(self, p: float) -> float:
+        if p >= self.p_kd:
+            return self.dn_kd_rpm
+        return self.dn_lo_rpm + (self.dn_part_rpm - self.dn_lo_rpm) * p / self.p_kd
+
 
 _O = offsets(EngineParams)
 _TAU = _O["tau"][0]
 _IDLE = _O["idle_rpm"][0]
 _MAXR = _O["max_rpm"][0]
-_RMIN = _O["ratio_min"][0]
-_RMAX = _O["ratio_max"][0]
+_GR = _O["gear_ratios"][0]
+_FD = _O["final_drive"][0]
 _ETR = _O["eta_trans"][0]
-_SLO = _O["sched_lo_rpm"][0]
-_SWOT = _O["sched_wot_rpm"][0]
-_TREF = _O["t_sched_ref"][0]
+_CLO = _O["conv_lo_rpm"][0]
+_CST = _O["conv_stall_rpm"][0]
+_TREF = _O["t_conv_ref"][0]
+_UPLO = _O["up_lo_rpm"][0]
+_UPHI = _O["up_hi_rpm"][0]
+_DNLO = _O["dn_lo_rpm"][0]
+_DNPA = _O["dn_part_rpm"][0]
+_DNKD = _O["dn_kd_rpm"][0]
+_PKD = _O["p_kd"][0]
+_DWELL = _O["shift_dwell"][0]
 _EFL = _O["eta_floor"][0]
 _CR = _O["curve_rpm"][0]
 _TF = _O["t_full"][0]
@@ -94,20 +138,33 @@ def load_engine(path: str | Path | None = None) -> EngineParams:
     if "engine" not in doc:
         raise ParameterError(f"{where}: missing table")
     ep = from_table(EngineParams, doc["engine"], where,
-                    positive=("tau", "idle_rpm", "max_rpm", "ratio_min", "ratio_max",
-                              "eta_trans", "sched_lo_rpm", "sched_wot_rpm", "t_sched_ref",
-                              "eta_floor", "curve_rpm", "t_full", "eta_rpm"),
-                    nonnegative=("t_drag", "eta_torque", "eta"))
+                    positive=("tau", "idle_rpm", "max_rpm", "gear_ratios", "final_drive",
+                              "eta_trans", "conv_lo_rpm", "conv_stall_rpm", "t_conv_ref",
+                              "up_lo_rpm", "up_hi_rpm", "dn_lo_rpm", "dn_part_rpm", "dn_kd_rpm",
+                              "p_kd", "eta_floor", "curve_rpm", "t_full", "eta_rpm"),
+                    nonnegative=("shift_dwell", "t_drag", "eta_torque", "eta"))
     for name in ("curve_rpm", "eta_rpm", "eta_torque"):
         check_increasing(getattr(ep, name), f"{where}.{name}")
-    if not ep.ratio_min < ep.ratio_max:
-        raise ParameterError(f"{where}.ratio_min: must be < ratio_max")
+    g = ep.gear_ratios
+    if any(g[i + 1] >= g[i] for i in range(N_GEAR - 1)):
+        raise ParameterError(f"{where}.gear_ratios: must decrease strictly from 1st to 6th")
     if ep.eta_trans > 1.0:
         raise ParameterError(f"{where}.eta_trans: must be <= 1")
     if max(ep.eta) > 0.5:
         raise ParameterError(f"{where}.eta: a brake efficiency over 0.5 is not an engine")
-    if not ep.idle_rpm <= ep.sched_lo_rpm < ep.sched_wot_rpm < ep.max_rpm:
-        raise ParameterError(f"{where}.sched_lo_rpm: need idle <= sched_lo < sched_wot < max_rpm")
+    if not ep.idle_rpm <= ep.conv_lo_rpm < ep.conv_stall_rpm < ep.max_rpm:
+        raise ParameterError(f"{where}.conv_lo_rpm: need idle <= conv_lo < conv_stall < max_rpm")
+    if not ep.p_kd <= 1.0:
+        raise ParameterError(f"{where}.p_kd: must be <= 1")
+    if not ep.up_hi_rpm < ep.max_rpm:
+        raise ParameterError(f"{where}.up_hi_rpm: must be below max_rpm")
+    step = max(g[i] / g[i + 1] for i in range(N_GEAR - 1))
+    # up/dn is monotone on each linear piece: its ends bound it
+    for p in (0.0, ep.p_kd * (1 - 1e-9), ep.p_kd, 1.0):
+        if not ep.up_rpm(p) > step * ep.dn_rpm(p):
+            raise ParameterError(f"{where}.dn_lo_rpm: at pedal {p:.2f} the upshift speed "
+                                 f"{ep.up_rpm(p):.0f} rpm is not above {step:.3f} x the "
+                                 f"downshift speed {ep.dn_rpm(p):.0f} rpm: the box would hunt")
     return ep
 
 
@@ -132,40 +189,114 @@ def engine_torque_limits(omega_e: float, pk: np.ndarray) -> tuple[float, float]:
 
 
 @njit(cache=True)
-def engine_speed(T_act: float, omega_cage: float, pk: np.ndarray) -> float:
-    """Engine speed [rad/s] of the ideal-CVT schedule at torque ``T_act`` and cage
-    (mean front-wheel) speed ``omega_cage``."""
+def gear_ratio(gear: int, pk: np.ndarray) -> float:
+    """Overall ratio engine / cage in ``gear`` (1..6): gear ratio x final drive."""
+    g = min(max(gear, 1), N_GEAR)
+    return pk[_GR + g - 1] * pk[_FD]
+
+
+@njit(cache=True)
+def converter_speed(T_act: float, pk: np.ndarray) -> float:
+    """Engine speed [rad/s] while the torque converter slips, at torque ``T_act``."""
     f = min(1.0, max(0.0, T_act / pk[_TREF]))
-    w_sched = (pk[_SLO] + f * (pk[_SWOT] - pk[_SLO])) * RPM
-    w = max(w_sched, pk[_RMIN] * max(omega_cage, 0.0))
+    return (pk[_CLO] + f * (pk[_CST] - pk[_CLO])) * RPM
+
+
+@njit(cache=True)
+def engine_speed_in_gear(T_act: float, omega_cage: float, gear: int, pk: np.ndarray) -> float:
+    """Engine speed [rad/s] in ``gear`` at torque ``T_act`` and cage (mean front-wheel) speed."""
+    w = max(converter_speed(T_act, pk), gear_ratio(gear, pk) * max(omega_cage, 0.0))
     return min(w, pk[_MAXR] * RPM)
 
 
 @njit(cache=True)
-def engine_ratio(omega_e: float, omega_cage: float, pk: np.ndarray) -> tuple[float, float]:
-    """(ratio, slip fraction): the torque ratio engine -> cage and the launch device's
-    speed ratio (1 when locked, < 1 while slipping)."""
-    wc = max(omega_cage, 0.0)
-    if pk[_RMAX] * wc >= omega_e:
-        return omega_e / wc, 1.0
-    return pk[_RMAX], pk[_RMAX] * wc / omega_e
+def upshift_rpm(p: float, pk: np.ndarray) -> float:
+    return pk[_UPLO] + (pk[_UPHI] - pk[_UPLO]) * p
 
 
 @njit(cache=True)
-def engine_axle_torque(T_act: float, omega_cage: float, pk: np.ndarray) -> float:
+def downshift_rpm(p: float, pk: np.ndarray) -> float:
+    if p >= pk[_PKD]:
+        return pk[_DNKD]  # kickdown
+    return pk[_DNLO] + (pk[_DNPA] - pk[_DNLO]) * p / pk[_PKD]
+
+
+@njit(cache=True)
+def schedule_gear(p: float, omega_cage: float, pk: np.ndarray) -> int:
+    """The gear the schedule settles in at pedal ``p`` and cage speed: the highest gear whose
+    engine speed is at least the downshift speed ``dn(p)`` (1st when none is)."""
+    wc = max(omega_cage, 0.0)
+    lim = downshift_rpm(p, pk) * RPM
+    for g in range(N_GEAR, 1, -1):
+        if gear_ratio(g, pk) * wc >= lim:
+            return g
+    return 1
+
+
+@njit(cache=True)
+def pedal_fraction(T_req: float, omega_e: float, pk: np.ndarray) -> float:
+    """The shift schedule's pedal: torque request / full-load torque at ``omega_e``, in [0, 1]."""
+    hi = engine_torque_limits(omega_e, pk)[1]
+    if hi <= 1.0:
+        return 1.0 if T_req > 0.0 else 0.0
+    return min(1.0, max(0.0, T_req / hi))
+
+
+@njit(cache=True)
+def shift(gear: int, since: float, T_req: float, T_act: float, omega_cage: float,
+          pk: np.ndarray) -> int:
+    """The gear after this control step's shift decision (``since``: time since the last
+    shift [s]). Upshift one gear above ``up(p)``; below ``dn(p)`` downshift to
+    :func:`schedule_gear` (skip-shifts on kickdown); nothing within ``shift_dwell``."""
+    if since < pk[_DWELL]:
+        return gear
+    wc = max(omega_cage, 0.0)
+    we = gear_ratio(gear, pk) * wc
+    p = pedal_fraction(T_req, engine_speed_in_gear(T_act, wc, gear, pk), pk)
+    if gear < N_GEAR and we > upshift_rpm(p, pk) * RPM:
+        return gear + 1
+    if gear > 1 and we < downshift_rpm(p, pk) * RPM:
+        return min(gear - 1, schedule_gear(p, wc, pk))
+    return gear
+
+
+@njit(cache=True)
+def engine_speed(T_act: float, omega_cage: float, pk: np.ndarray) -> float:
+    """Stateless estimate of the engine speed [rad/s] (no gear known): in the gear the schedule
+    settles in with the pedal read as ``T_act / t_conv_ref``. For the closed loop's full-load
+    torque lookup; the plant uses :func:`engine_speed_in_gear` with the gear it holds."""
+    p = min(1.0, max(0.0, T_act / pk[_TREF]))
+    return engine_speed_in_gear(T_act, omega_cage, schedule_gear(p, omega_cage, pk), pk)
+
+
+@njit(cache=True)
+def engine_ratio(omega_e: float, omega_cage: float, gear: int, pk: np.ndarray
+                 ) -> tuple[float, float]:
+    """(ratio, slip): the torque ratio engine -> cage in ``gear`` and the converter's speed
+    ratio (1 when locked, < 1 while slipping)."""
+    wc = max(omega_cage, 0.0)
+    r = gear_ratio(gear, pk)
+    if r * wc >= omega_e:
+        return r, 1.0
+    return r, r * wc / omega_e
+
+
+@njit(cache=True)
+def engine_axle_torque(T_act: float, omega_cage: float, gear: int, pk: np.ndarray) -> float:
     """Torque into the front differential cage [Nm] (both sides together): the ``T_em``
     input of :func:`plant.driveline.driveline_deriv` with the ``front_ice`` driveline."""
-    we = engine_speed(T_act, omega_cage, pk)
-    r, slip = engine_ratio(we, omega_cage, pk)
+    we = engine_speed_in_gear(T_act, omega_cage, gear, pk)
+    r, slip = engine_ratio(we, omega_cage, gear, pk)
     if T_act >= 0.0:
         return pk[_ETR] * T_act * r
     return T_act * r / pk[_ETR] * slip
 
 
 @njit(cache=True)
-def engine_torque_rate(T_act: float, T_req: float, omega_cage: float, pk: np.ndarray) -> float:
+def engine_torque_rate(T_act: float, T_req: float, omega_cage: float, gear: int,
+                       pk: np.ndarray) -> float:
     """Torque lag: ``dT/dt = (clip(T_req) - T) / tau`` with the limits at the present speed."""
-    we = engine_speed(T_act, omega_cage, pk)
+    we = engine_speed_in_gear(T_act, omega_cage, gear, pk)
     lo, hi = engine_torque_limits(we, pk)
     return (min(hi, max(lo, T_req)) - T_act) / pk[_TAU]
 

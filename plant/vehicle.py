@@ -101,7 +101,9 @@ S_EBRAKE = S_EHB + 5  # energy dissipated in the brakes [J]
 S_EBATT = S_EBRAKE + 1  # energy drawn from the battery, integral of V*I [J]
 S_EFUEL = S_EBRAKE + 2  # fuel energy (conventional) [J]
 S_ETIRE = S_EBRAKE + 3  # energy dissipated by tire slip [J]
-NX = S_EBRAKE + 4
+S_GEAR = S_EBRAKE + 4  # gear of the conventional car's automatic (1..6; 0 otherwise)
+S_SHIFT = S_EBRAKE + 5  # time since its last shift [s]
+NX = S_EBRAKE + 6
 
 STATE_NAMES: tuple[str, ...] = (
     ("X", "Y", "psi", "vx", "vy", "r", "phi", "p", "ax_f", "ay_f")
@@ -109,6 +111,7 @@ STATE_NAMES: tuple[str, ...] = (
     + ("T_em_f_act", "T_em_r_act", "T_ice_act", "soc")
     + ("w_lhs_f", "w_rhs_f", "twist_fl", "twist_fr", "w_lhs_r", "w_rhs_r", "twist_rl", "twist_rr")
     + ("V_c_fl", "V_c_fr", "V_c_rl", "V_c_rr", "p_acc", "e_brake", "e_batt", "e_fuel", "e_tire")
+    + ("gear", "t_shift")
 )
 
 # packed-parameter blocks, concatenated into one flat array (order of PARAM_BLOCKS)
@@ -124,7 +127,7 @@ MEASUREMENT_NAMES: tuple[str, ...] = (
     + _names("alpha") + _names("V") + _names("mu") + _names("T_hs") + _names("T_b")
     + _names("twist")
     + ("T_em_f_cmd", "T_em_r_cmd", "omega_em_f", "omega_em_r", "V_batt", "P_batt", "p_acc",
-       "T_eng", "e_brake", "e_batt", "e_fuel", "e_tire")
+       "T_eng", "e_brake", "e_batt", "e_fuel", "e_tire", "gear")
 )
 MI = {n: i for i, n in enumerate(MEASUREMENT_NAMES)}
 N_OUT = len(MEASUREMENT_NAMES)
@@ -139,9 +142,9 @@ O_TEMF, O_TEMR, O_IBATT, O_SOC, O_TWF, O_TWR = (MI[n] for n in
 O_AL, O_V, O_MU, O_THS, O_TB, O_TW = (MI[f"{n}_fl"] for n in
                                       ("alpha", "V", "mu", "T_hs", "T_b", "twist"))
 (O_TEMFC, O_TEMRC, O_WEMF, O_WEMR, O_VBATT, O_PBATT, O_PACC, O_TENG, O_EBRAKE, O_EBATT,
- O_EFUEL, O_ETIRE) = (MI[n] for n in ("T_em_f_cmd", "T_em_r_cmd", "omega_em_f", "omega_em_r",
-                                      "V_batt", "P_batt", "p_acc", "T_eng", "e_brake",
-                                      "e_batt", "e_fuel", "e_tire"))
+ O_EFUEL, O_ETIRE, O_GEAR) = (MI[n] for n in ("T_em_f_cmd", "T_em_r_cmd", "omega_em_f",
+                                              "omega_em_r", "V_batt", "P_batt", "p_acc", "T_eng",
+                                              "e_brake", "e_batt", "e_fuel", "e_tire", "gear"))
 
 # work array rows (rows WK_EK.. hold the EHB's RK4 stages in their first 5 columns)
 WK_K1, WK_K2, WK_K3, WK_K4, WK_XT, WK_TBN, WK_EK = range(7)
@@ -194,17 +197,18 @@ def _deriv(x: np.ndarray, u: np.ndarray, tbr: np.ndarray, mode: int, pc: np.ndar
             dl.driveline_deriv(xdr, tr, om[2], om[3], pdr, dx[S_DR:S_DR + 4])
             dl.driveline_shaft_torques(xdf, om[0], om[1], pdf, tsh[0:2])
             dl.driveline_shaft_torques(xdr, om[2], om[3], pdr, tsh[2:4])
-        else:  # conventional: V6 through the ideal CVT into the front differential
+        else:  # conventional: V6 through the 6-speed automatic into the front differential
             tice = x[S_TICE]
+            gear = int(x[S_GEAR])
             wc = dl.driveline_input_speed(xdf, pdf)  # cage speed (i_main = 1)
-            dx[S_TICE] = eng.engine_torque_rate(tice, u[C_TENG], wc, pg)
-            t_in = eng.engine_axle_torque(tice, wc, pg)
+            dx[S_TICE] = eng.engine_torque_rate(tice, u[C_TENG], wc, gear, pg)
+            t_in = eng.engine_axle_torque(tice, wc, gear, pg)
             sc[SC_TENG] = t_in
             dl.driveline_deriv(xdf, t_in, om[0], om[1], pdf, dx[S_DF:S_DF + 4])
             dl.driveline_shaft_torques(xdf, om[0], om[1], pdf, tsh[0:2])
             tsh[2] = 0.0  # rear wheels free-rolling
             tsh[3] = 0.0
-            we = eng.engine_speed(tice, wc, pg)
+            we = eng.engine_speed_in_gear(tice, wc, gear, pg)
             dx[S_EFUEL] = eng.engine_fuel_power(we, tice, pg)  # Eq 8 integrand
     bd.body_deriv(x, delta, tsh, tbr, pc, pw, coef, dx, aux)
     dx[S_EBRAKE] = aux[bd.A_PBRAKE]
@@ -408,8 +412,8 @@ def _outputs(t: float, x: np.ndarray, u: np.ndarray, cmd: np.ndarray, mode: int,
     out[O_WEMF] = sc[SC_WEMF]
     out[O_WEMR] = sc[SC_WEMR]
     if mode == MODE_CONVENTIONAL:
-        out[O_WEMF] = eng.engine_speed(x[S_TICE], dl.driveline_input_speed(x[S_DF:S_DF + 4],
-                                                                            pdf), pg)
+        out[O_WEMF] = eng.engine_speed_in_gear(
+            x[S_TICE], dl.driveline_input_speed(x[S_DF:S_DF + 4], pdf), int(x[S_GEAR]), pg)
     out[O_IBATT] = sc[SC_IB]
     out[O_SOC] = x[S_SOC]
     out[O_VBATT] = sc[SC_VB]
@@ -420,6 +424,7 @@ def _outputs(t: float, x: np.ndarray, u: np.ndarray, cmd: np.ndarray, mode: int,
     out[O_EBATT] = x[S_EBATT]
     out[O_EFUEL] = x[S_EFUEL]
     out[O_ETIRE] = x[S_ETIRE]
+    out[O_GEAR] = x[S_GEAR]
 
 
 @njit(cache=True)
@@ -457,7 +462,17 @@ def _step(t: float, x: np.ndarray, cmd: np.ndarray, mode: int, pall: np.ndarray,
     else:
         u[C_TEMF] = 0.0
         u[C_TEMR] = 0.0
+    if mode == MODE_CONVENTIONAL:
+        # the automatic's shift decision, once per control step (never inside an RK4 step)
+        g0 = int(x[S_GEAR])
+        g1 = eng.shift(g0, x[S_SHIFT], cmd[C_TENG], x[S_TICE],
+                       dl.driveline_input_speed(x[S_DF:S_DF + 4], pdf), pg)
+        if g1 != g0:
+            x[S_GEAR] = g1
+            x[S_SHIFT] = 0.0
     _rk4(x, u, mode, pc, pw, pmf, pmr, pdf, pdr, pe, pg, coef, dt, nsub, nehb, wk, aux, sc)
+    if mode == MODE_CONVENTIONAL:
+        x[S_SHIFT] += dt
     if mode == MODE_HYBRID:
         # battery (Eq 14-17): its SOC changes over hours; trapezoidal rule over the step
         _electrical(x, pb, pmf, pmr, pdf, pdr, soc0, sc)
@@ -493,6 +508,10 @@ def _init_powertrain(x: np.ndarray, mode: int, pall: np.ndarray, offs: np.ndarra
     if mode == MODE_HYBRID:
         dl.driveline_initial_state(om[2], om[3], 0.0, pdr, x[S_DR:S_DR + 4])
         x[S_SOC] = soc
+    if mode == MODE_CONVENTIONAL:
+        # the gear the schedule holds at light pedal at the start speed; free to shift at once
+        x[S_GEAR] = eng.schedule_gear(0.0, dl.driveline_input_speed(x[S_DF:S_DF + 4], pdf), pg)
+        x[S_SHIFT] = 1.0e3
     ehb.ehb_initial_state(pe, x[S_EHB:S_EHB + 5])
 
 
