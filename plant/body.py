@@ -71,8 +71,15 @@ def body_deriv(x: np.ndarray, delta: float, t_shaft: np.ndarray, t_brake: np.nda
     fx = aux[A_FX:A_FX + 4]
     fy = aux[A_FY:A_FY + 4]
     fz = aux[A_FZ:A_FZ + 4]
-    wh.kinematics(x[ch.VX], x[ch.VY], x[ch.R], delta, a, b, track, vp, vl)  # Eq 37-40
     ch.normal_loads(pc, x[ch.PHI], x[ch.P], x[ch.AXF], x[ch.AYF], fz)  # Eq 53-56
+    for i in range(4):  # Eq 30-31 (state only: slip, slip angle, load)
+        fx[i], fy[i] = tire.fx_fy(x[SL + i], x[AL + i], fz[i], coef[i])
+    dc = pc[ch.P_COMPL]
+    if dc != 0.0:
+        # lumped front steer compliance (plant option "suv"): the road wheels give way to
+        # their lateral force, delta_eff = delta - D (Fy_fl + Fy_fr)
+        delta = delta - dc * (fy[0] + fy[1])
+    wh.kinematics(x[ch.VX], x[ch.VY], x[ch.R], delta, a, b, track, vp, vl)  # Eq 37-40
     f_rr = pc[ch.P_FRR] * pc[ch.P_RR]
     pbrake = 0.0
     pshaft = 0.0
@@ -81,7 +88,8 @@ def body_deriv(x: np.ndarray, delta: float, t_shaft: np.ndarray, t_brake: np.nda
         s = x[SL + i]
         al = x[AL + i]
         om = x[OM + i]
-        fxi, fyi = tire.fx_fy(s, al, fz[i], coef[i])  # Eq 30-31
+        fxi = fx[i]
+        fyi = fy[i]
         # low-speed contact damping (zero above v_relax), total force kept within mu Fz
         cl = pw[W_CLOW] * max(0.0, 1.0 - abs(vp[i]) / v_rel)
         if cl > 0.0:

@@ -51,6 +51,7 @@ P_G = field_index(ChassisParams, "g")
 P_TAU = field_index(ChassisParams, "tau_load")
 P_DRAG = field_index(ChassisParams, "drag_on")
 P_RR = field_index(ChassisParams, "rr_on")
+P_COMPL = field_index(ChassisParams, "steer_compliance")
 
 # chassis state layout (offsets inside the vehicle state)
 X, Y, PSI, VX, VY, R, PHI, P, AXF, AYF = range(10)

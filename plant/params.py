@@ -223,6 +223,8 @@ class ChassisParams:
     tau_load: float        # lag of the accelerations used in the load transfer
     drag_on: float = 1.0   # 1 = aero drag on, 0 = off (validation)
     rr_on: float = 1.0     # 1 = rolling resistance on, 0 = off (validation)
+    steer_compliance: float = 0.0  # front road-wheel steer lost per N of front tire lateral
+    #                               force [rad/N] (HandlingParams.compliance_f when model = "suv")
 
     @property
     def b(self) -> float:
@@ -253,6 +255,32 @@ class SteeringParams:
     delta_max: float       # road-wheel angle limit [rad]
 
 
+HANDLING_MODELS = ("app_b", "suv")
+
+
+@dataclasses.dataclass(frozen=True)
+class HandlingParams:
+    """The plant's handling option (``[handling]`` of ``plant/data/vehicle.toml``).
+
+    ``model = "app_b"``: the seed's App. B tire as printed (forces exactly proportional to Fz)
+    and a rigid steering: neutral steer (reproduction default). ``model = "suv"``: Magic
+    Formula load sensitivity on the App. B tire (``dfz = (Fz - fz0)/fz0``; peak friction
+    ``mu (1 + pdx2 dfz)``, ``mu (1 + pdy2 dfz)``; cornering stiffness of MF's degressive form
+    ``~ sin(2 atan(Fz / (pky2 fz0)))``, equal to App. B's at ``fz0``) and a lumped front
+    steer compliance ``compliance_f`` [rad per N of front tire lateral force]."""
+
+    model: str = "app_b"
+    fz0: float = 5400.0
+    pdx2: float = 0.0
+    pdy2: float = 0.0
+    pky2: float = 1.715
+    compliance_f: float = 0.0
+
+    @property
+    def load_sensitive(self) -> bool:
+        return self.model == "suv"
+
+
 @dataclasses.dataclass(frozen=True)
 class VehicleParams:
     chassis: ChassisParams
@@ -260,6 +288,7 @@ class VehicleParams:
     steering: SteeringParams
     tires: TireParams
     source: str = ""
+    handling: HandlingParams = HandlingParams()
 
     def replace(self, **changes: Any) -> VehicleParams:
         """A copy with sub-fields changed: ``replace(chassis={"drag_on": 0.0})``."""
@@ -284,7 +313,8 @@ def load_vehicle(path: str | Path | None = None,
     for name in ("chassis", "wheel", "steering"):
         if name not in doc:
             raise ParameterError(f"{where} [{name}]: missing table")
-    extra = sorted(set(doc) - {"chassis", "wheel", "steering", "speed_driver", "path_driver"})
+    extra = sorted(set(doc) - {"chassis", "wheel", "steering", "speed_driver", "path_driver",
+                               "handling"})
     if extra:
         raise ParameterError(f"{where}: unknown table(s) {', '.join(extra)}")
     ch = from_table(ChassisParams, doc["chassis"], f"{where} [chassis]",
@@ -299,5 +329,20 @@ def load_vehicle(path: str | Path | None = None,
                     nonnegative=("c_low",))
     st = from_table(SteeringParams, doc["steering"], f"{where} [steering]",
                     positive=("ratio", "delta_max"))
+    hd = load_handling(doc.get("handling", {}), f"{where} [handling]")
+    if hd.model == "suv":
+        ch = dataclasses.replace(ch, steer_compliance=hd.compliance_f)
     return VehicleParams(chassis=ch, wheel=wh, steering=st, tires=load_tires(tires_path),
-                         source=where)
+                         source=where, handling=hd)
+
+
+def load_handling(table: dict[str, Any], where: str) -> HandlingParams:
+    """The ``[handling]`` table (missing: the App. B default)."""
+    hd = from_table(HandlingParams, table, where, positive=("fz0", "pky2"),
+                    nonnegative=("compliance_f",))
+    if hd.model not in HANDLING_MODELS:
+        raise ParameterError(f"{where}.model: unknown {hd.model!r}; known: "
+                             f"{', '.join(HANDLING_MODELS)}")
+    if not (-0.5 < hd.pdx2 <= 0.0 and -0.5 < hd.pdy2 <= 0.0):
+        raise ParameterError(f"{where}.pdy2: load sensitivity of mu must lie in (-0.5, 0]")
+    return hd

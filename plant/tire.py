@@ -16,6 +16,24 @@ just different mu per wheel). Between the tabulated surfaces of App. B (ice 0.1,
 wet 0.5, dry 1.0) every coefficient is linearly interpolated in mu; outside that range the
 nearest surface's coefficients are used with the actual mu. ``Bx = pKx/(mu*Cx)`` (App. B).
 
+Load sensitivity (optional, ``[handling] model = "suv"`` of ``plant/data/vehicle.toml``; issue 11
+item 9). App. B's forces are exactly proportional to Fz, which makes the plant neutral-steer
+(front/rear cornering stiffness ratio = static load ratio). The Magic Formula's standard
+degressive load terms (Pacejka, *Tire and Vehicle Dynamics*, 3rd ed. 2012, Sections 4.3.2 and
+App. 3) with ``dfz = (Fz - fz0)/fz0``:
+
+* peak friction ``mu_x = mu (1 + pdx2 dfz)``, ``mu_y = mu (1 + pdy2 dfz)`` (MF's
+  ``pDx1 + pDx2 dfz``, ``pDy1 + pDy2 dfz`` normalised by pDx1, pDy1);
+* cornering stiffness ``K_y(Fz) = K_y,AppB(fz0) sin(2 atan(Fz/(pky2 fz0))) / sin(2 atan(1/pky2))``
+  (MF's ``pKy1 Fz0 sin(2 atan(Fz/(pKy2 Fz0)))``, scaled to App. B's value at ``fz0``), by
+  the factor on ``By`` that gives it at ``mu_y``;
+* ``Bx`` unchanged (slip stiffness ``pKx Fz (1 + pdx2 dfz)``), so the shape of Fx(s) does not
+  depend on Fz and neither does the allocation's slip bound.
+
+A row with ``C_FZ0 = 0`` (the App. B default) skips all of it: forces and partials are
+bit-identical to App. B. The App. C partials hold unchanged (Fz enters only through factors
+constant in s); :func:`load_terms` gives the factors.
+
 Every force function here is ``@njit(cache=True)`` and takes plain float64 arrays, so it is
 callable both from numba code and from Python with numpy arrays (the controller builds its
 allocation matrix from :func:`forces_and_partials`).
@@ -28,21 +46,50 @@ import math
 import numpy as np
 from numba import njit
 
-from plant.params import TireParams, load_tires
+from plant.params import HandlingParams, TireParams, data_path, load_vehicle
 
 # Layout of a coefficient row.
-C_MU, C_BX, C_CX, C_EX, C_BY, C_CY, C_EY, C_RBX1, C_RBX2, C_RBY1, C_RBY2 = range(11)
-NCOEF = 11
+(C_MU, C_BX, C_CX, C_EX, C_BY, C_CY, C_EY, C_RBX1, C_RBX2, C_RBY1, C_RBY2,
+ C_FZ0, C_PDX2, C_PDY2, C_PKY2) = range(15)
+NCOEF = 15
+_T_LS = 11  # first load-sensitivity column of a surface table
 
 
-def surface_table(params: TireParams | None = None) -> np.ndarray:
+def default_handling() -> HandlingParams:
+    """The handling option of the package's vehicle (``plant/data/vehicle.toml``): what the
+    controller's internal model shares with the plant (vsc imports plant.tire only)."""
+    return _default_vehicle().handling
+
+
+_DEFAULT: dict[tuple, object] = {}
+
+
+def _default_vehicle():  # type: ignore[no-untyped-def]
+    key = tuple(data_path(n).stat().st_mtime_ns for n in ("vehicle.toml", "tires.toml"))
+    if key not in _DEFAULT:
+        _DEFAULT.clear()
+        _DEFAULT[key] = load_vehicle()
+    return _DEFAULT[key]
+
+
+def surface_table(params: TireParams | None = None,
+                  handling: HandlingParams | None = None) -> np.ndarray:
     """Interpolation table, one row per App. B surface sorted by mu:
-    ``[mu, pKx, By, Cx, Cy, Ex, Ey, rBx1, rBx2, rBy1, rBy2]``."""
-    p = load_tires() if params is None else params
+    ``[mu, pKx, By, Cx, Cy, Ex, Ey, rBx1, rBx2, rBy1, rBy2, fz0, pdx2, pdy2, pky2]`` (the last
+    four: load sensitivity, ``fz0 = 0`` when off). Without arguments: the package vehicle's
+    tires and handling option; with ``params`` alone: App. B without load sensitivity."""
+    if params is None:
+        veh = _default_vehicle()
+        p = veh.tires
+        hd = veh.handling if handling is None else handling
+    else:
+        p = params
+        hd = HandlingParams() if handling is None else handling
+    ls = ([hd.fz0, hd.pdx2, hd.pdy2, hd.pky2] if hd.load_sensitive else [0.0, 0.0, 0.0, 1.0])
     rows = []
     for srf in (p.ice, p.snow, p.wet, p.dry):
         rows.append([srf.mu, srf.pKx, srf.By, srf.Cx, srf.Cy, srf.Ex, srf.Ey,
-                     p.combined.rBx1, p.combined.rBx2, p.combined.rBy1, p.combined.rBy2])
+                     p.combined.rBx1, p.combined.rBx2, p.combined.rBy1, p.combined.rBy2] + ls)
     tab = np.asarray(sorted(rows, key=lambda r: r[0]), dtype=np.float64)
     return tab
 
@@ -65,7 +112,7 @@ def coefficients_nb(mu: np.ndarray, table: np.ndarray) -> np.ndarray:
             while table[j + 1, 0] < u:
                 j += 1
             w = (u - table[j, 0]) / (table[j + 1, 0] - table[j, 0])
-        row = (1.0 - w) * table[j, 1:] + w * table[j + 1, 1:]
+        row = (1.0 - w) * table[j, 1:_T_LS] + w * table[j + 1, 1:_T_LS]
         pkx, by, cx, cy, ex, ey = row[0], row[1], row[2], row[3], row[4], row[5]
         out[i, C_MU] = u
         out[i, C_BX] = pkx / (u * cx)  # App. B: Bx = pKx/(mu*Cx)
@@ -78,6 +125,8 @@ def coefficients_nb(mu: np.ndarray, table: np.ndarray) -> np.ndarray:
         out[i, C_RBX2] = row[7]
         out[i, C_RBY1] = row[8]
         out[i, C_RBY2] = row[9]
+        for k in range(4):  # the same on every surface: copied, not interpolated
+            out[i, C_FZ0 + k] = table[0, _T_LS + k]
     return out
 
 
@@ -95,13 +144,30 @@ def coefficients(mu: float | np.ndarray, table: np.ndarray | None = None) -> np.
 # --------------------------------------------------------------------------- scalar kernels
 
 @njit(cache=True, inline="always")
+def load_terms(fz: float, c: np.ndarray) -> tuple[float, float, float]:
+    """``(mu_x, mu_y, By)`` at load ``fz`` for row ``c``: App. B's ``(mu, mu, By)`` when the row
+    has no load sensitivity (``C_FZ0 = 0``), else the MF degressive terms (module docstring)."""
+    mu = c[C_MU]
+    if c[C_FZ0] <= 0.0:
+        return mu, mu, c[C_BY]
+    fz0 = c[C_FZ0]
+    f = max(fz, 1.0)
+    dfz = (f - fz0) / fz0
+    fx_ = max(1.0 + c[C_PDX2] * dfz, 0.1)
+    fy_ = max(1.0 + c[C_PDY2] * dfz, 0.1)
+    k = c[C_PKY2]
+    g = math.sin(2.0 * math.atan(f / (k * fz0))) / math.sin(2.0 * math.atan(1.0 / k))
+    # K_y = mu_y Fz Cy By' = mu Fz0 Cy By g  =>  By' = By g (Fz0/Fz) / (1 + pdy2 dfz)
+    return mu * fx_, mu * fy_, c[C_BY] * g * (fz0 / f) / fy_
+
+@njit(cache=True, inline="always")
 def fx_fy(s: float, alpha: float, fz: float, c: np.ndarray) -> tuple[float, float]:
     """Combined-slip forces of one wheel (Eq 30, 31) for coefficient row ``c``.
 
     Uses ``cos(atan(x)) = 1/sqrt(1 + x^2)`` (exact) to save transcendental calls."""
-    mu = c[C_MU]
+    mu, muy, by = load_terms(fz, c)
     bx, cx, ex = c[C_BX], c[C_CX], c[C_EX]
-    by, cy, ey = c[C_BY], c[C_CY], c[C_EY]
+    cy, ey = c[C_CY], c[C_EY]
     bxs = bx * s
     phx = bxs - ex * (bxs - math.atan(bxs))
     u = c[C_RBX2] * s
@@ -113,7 +179,7 @@ def fx_fy(s: float, alpha: float, fz: float, c: np.ndarray) -> tuple[float, floa
     v = c[C_RBY2] * alpha
     hs = c[C_RBY1] * s / math.sqrt(1.0 + v * v)  # rBy1 cos(atan(rBy2 alpha)) s
     gy = 1.0 / math.sqrt(1.0 + hs * hs)
-    fy = mu * fz * math.sin(cy * math.atan(phy)) * gy  # Eq 31
+    fy = muy * fz * math.sin(cy * math.atan(phy)) * gy  # Eq 31
     return fx, fy
 
 
@@ -125,9 +191,9 @@ def fx_fy_dslip(s: float, alpha: float, fz: float, c: np.ndarray
     App. C with its two errata fixed: N1 uses ``1/(1 + Bx^2 s^2)`` (printed ``1 - ...``), and
     the argument of N5 carries the factor ``alpha`` (printed without it). Forces are computed
     exactly as in :func:`fx_fy` (bit-identical)."""
-    mu = c[C_MU]
+    mu, muy, by = load_terms(fz, c)
     bx, cx, ex = c[C_BX], c[C_CX], c[C_EX]
-    by, cy, ey = c[C_BY], c[C_CY], c[C_EY]
+    cy, ey = c[C_CY], c[C_EY]
     rbx1, rbx2, rby1, rby2 = c[C_RBX1], c[C_RBX2], c[C_RBY1], c[C_RBY2]
     mf = mu * fz
     bxs = bx * s
@@ -147,7 +213,7 @@ def fx_fy_dslip(s: float, alpha: float, fz: float, c: np.ndarray
     hs = h * s
     sh = math.sqrt(1.0 + hs * hs)
     sy = math.sin(cy * math.atan(phy))
-    fy = mu * fz * sy * (1.0 / sh)  # Eq 31
+    fy = muy * fz * sy * (1.0 / sh)  # Eq 31
     # App. C, Eq C.1-C.9 (N1 and N5 corrected)
     d1 = 1.0 + phx * phx  # C.2
     d2 = (sg * sg) * (su * su)  # C.3
@@ -163,7 +229,7 @@ def fx_fy_dslip(s: float, alpha: float, fz: float, c: np.ndarray
     n7 = -h  # C.12
     n8 = sy  # C.13
     n9 = hs / sh  # C.14 = sin(atan(h s))
-    dfy = mf * n7 * n8 * n9 / d3  # C.10
+    dfy = muy * fz * n7 * n8 * n9 / d3  # C.10
     return fx, fy, dfx, dfy
 
 
@@ -209,11 +275,15 @@ def fx_curve(s: np.ndarray, alpha: float, fz: float, c: np.ndarray) -> np.ndarra
 
 @njit(cache=True)
 def cornering_stiffness(fz: float, c: np.ndarray) -> float:
-    """dFy/dalpha at s = alpha = 0 (Eq 31): ``mu*Fz*Cy*By`` [N/rad]."""
-    return c[C_MU] * fz * c[C_CY] * c[C_BY]
+    """dFy/dalpha at s = alpha = 0 (Eq 31): ``mu*Fz*Cy*By`` [N/rad] (with the row's load
+    sensitivity, if any)."""
+    _mux, muy, by = load_terms(fz, c)
+    return muy * fz * c[C_CY] * by
 
 
 @njit(cache=True)
 def slip_stiffness(fz: float, c: np.ndarray) -> float:
-    """dFx/ds at s = alpha = 0 (Eq 30): ``mu*Fz*Cx*Bx = pKx*Fz`` [N]."""
-    return c[C_MU] * fz * c[C_CX] * c[C_BX]
+    """dFx/ds at s = alpha = 0 (Eq 30): ``mu*Fz*Cx*Bx = pKx*Fz`` [N] (times ``1 + pdx2 dfz``
+    with load sensitivity)."""
+    mux, _muy, _by = load_terms(fz, c)
+    return mux * fz * c[C_CX] * c[C_BX]

@@ -7,6 +7,13 @@
 * yaw-rate gain: hybrid plant, steady cornering at ~0.25 g (speed held by a PI on the rear
   machine), r/delta vs the linear bicycle model (Eq 1/2 at s = 0, App. A) built from the same
   tires at static loads (axle cornering stiffness ``2 mu Fz Cy By``);
+* handling (issue 11 item 9): understeer gradient and characteristic speed, ISO 4138's
+  constant-speed method with a slowly increasing steer: hybrid plant at 80 km/h (speed held
+  by a PI on the rear machine), handwheel ramp of 4 deg/s; ``K = d(delta - l r/V)/d(a_y)``
+  fitted over a_y = 1..3 m/s^2 (the linear range), delta the road-wheel angle (handwheel /
+  ratio); ``v_ch = sqrt(l/K)``. For the configured plant and, for reference, the other
+  handling option, beside the linear bicycle model (Eq 2 with the tires' cornering stiffness
+  at static loads and the steer compliance);
 * ISO signs: left steer -> r > 0, ay > 0; left-side braking -> r > 0; drive torque -> s > 0;
 * energy: hybrid plant with drag and rolling resistance off, no torque: translational +
   yaw + wheel + driveline kinetic energy over a 5 s coast; and in 2 s of EHB braking the lost
@@ -25,6 +32,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import asdict, dataclass
 
@@ -32,7 +40,7 @@ import numpy as np
 
 from plant import chassis as ch
 from plant import tire
-from plant.params import VehicleParams, load_vehicle
+from plant.params import HANDLING_MODELS, VehicleParams, load_vehicle
 from plant.vehicle import MI, N_CMD, Vehicle, command_array
 
 MPH = 0.44704
@@ -76,18 +84,32 @@ def tire_partials_error() -> float:
 
 # --------------------------------------------------------------------------- helpers
 
-def bicycle_yaw_gain(params: VehicleParams, speed: float, mu: float = 1.0) -> float:
-    """Steady-state r/delta of the linear bicycle model (Eq 1, App. A) with the axle cornering
-    stiffnesses of the plant's tires at static loads: ``V / (l + K V^2)``,
-    ``K = M (b/C_f - a/C_r) / l`` (Eq 2 at s = 0, stiffness taken positive)."""
+def axle_stiffnesses(params: VehicleParams, mu: float = 1.0) -> tuple[float, float]:
+    """Front and rear axle cornering stiffness [N/rad] of the plant's tires at static loads,
+    the front one effective through the steer compliance D: ``C_f / (1 + D C_f)``."""
     c = params.chassis
-    coef = tire.coefficients(mu)[0]
+    coef = tire.coefficients(mu, tire.surface_table(params.tires, params.handling))[0]
     fzf = c.mass * c.g * c.b / (2 * c.wheelbase)
     fzr = c.mass * c.g * c.a / (2 * c.wheelbase)
     cf = 2 * tire.cornering_stiffness(fzf, coef)
     cr = 2 * tire.cornering_stiffness(fzr, coef)
-    k = c.mass * (c.b / cf - c.a / cr) / c.wheelbase
-    return speed / (c.wheelbase + k * speed * speed)
+    return cf / (1.0 + c.steer_compliance * cf), cr
+
+
+def bicycle_understeer(params: VehicleParams, mu: float = 1.0) -> float:
+    """Understeer gradient of the linear bicycle model (Eq 2 at s = 0) [rad/(m/s^2)]:
+    ``K = M (b/C_f - a/C_r) / l`` with :func:`axle_stiffnesses`."""
+    c = params.chassis
+    cf, cr = axle_stiffnesses(params, mu)
+    return c.mass * (c.b / cf - c.a / cr) / c.wheelbase
+
+
+def bicycle_yaw_gain(params: VehicleParams, speed: float, mu: float = 1.0) -> float:
+    """Steady-state r/delta of the linear bicycle model (Eq 1, App. A) with the axle cornering
+    stiffnesses of the plant's tires at static loads: ``V / (l + K V^2)``,
+    ``K = M (b/C_f - a/C_r) / l`` (Eq 2 at s = 0, stiffness taken positive)."""
+    k = bicycle_understeer(params, mu)
+    return speed / (params.chassis.wheelbase + k * speed * speed)
 
 
 def _speed_hold_run(v: Vehicle, speed: float, delta_sw: float, seconds: float) -> np.ndarray:
@@ -107,6 +129,73 @@ def _speed_hold_run(v: Vehicle, speed: float, delta_sw: float, seconds: float) -
         m = v.step_array(cmd)
         out[k] = m
     return out
+
+
+def understeer_gradient(params: VehicleParams, speed: float = 80 / 3.6,
+                        rate_sw: float = math.radians(4.0), seconds: float = 16.0,
+                        ay_fit: tuple[float, float] = (1.0, 3.0)) -> dict[str, float]:
+    """ISO 4138 constant speed, slowly increasing steer (module docstring). Returns ``K``
+    [rad/(m/s^2)], ``K_deg_g`` (road wheel), ``K_sw_deg_g`` (handwheel), ``v_char`` [m/s]
+    (``sqrt(l/|K|)``: characteristic speed if K > 0, critical speed if K < 0)."""
+    v = Vehicle(params, powertrain="hybrid")
+    m = v.reset(speed=speed).values
+    n = int(round(seconds / v.dt))
+    cmd = np.zeros(N_CMD)
+    integ = 0.0
+    ay = np.empty(n)
+    und = np.empty(n)
+    lw = params.chassis.wheelbase
+    for k in range(n):
+        cmd[0] = rate_sw * k * v.dt
+        e = speed - m[MI["vx"]]
+        integ += e * v.dt
+        cmd[2] = 400.0 * e + 200.0 * integ  # as _speed_hold_run
+        m = v.step_array(cmd)
+        ay[k] = m[MI["ay"]]
+        und[k] = m[MI["delta"]] - lw * m[MI["r"]] / max(m[MI["vx"]], 1.0)
+    sel = (ay >= ay_fit[0]) & (ay <= ay_fit[1])
+    if sel.sum() < 100:
+        raise RuntimeError("understeer_gradient: the ramp did not cover the fit range")
+    kk = float(np.polyfit(ay[sel], und[sel], 1)[0])
+    g = params.chassis.g
+    return {"K": kk, "K_deg_g": math.degrees(kk * g),
+            "K_sw_deg_g": math.degrees(kk * g) * params.steering.ratio,
+            "v_char": math.sqrt(lw / abs(kk)) if kk != 0.0 else math.inf}
+
+
+def with_handling(params: VehicleParams, model: str) -> VehicleParams:
+    """``params`` with the handling option ``model`` (the [handling] values kept)."""
+    hd = dataclasses.replace(params.handling, model=model)
+    comp = hd.compliance_f if model == "suv" else 0.0
+    return params.replace(handling=hd, chassis={"steer_compliance": comp})
+
+
+def check_handling(params: VehicleParams) -> list[CheckRow]:
+    rows = []
+    models = [params.handling.model] + [m for m in HANDLING_MODELS
+                                        if m != params.handling.model]
+    for i, model in enumerate(models):
+        p = with_handling(params, model)
+        r = understeer_gradient(p)
+        kb = bicycle_understeer(p)
+        suffix = "" if i == 0 else f"_{model}_option"
+        if model == "suv":
+            lim, ok = "2..5 (SUV)", 2.0 <= r["K_deg_g"] <= 5.0
+        else:
+            lim, ok = "|x| <= 0.5 (neutral)", abs(r["K_deg_g"]) <= 0.5
+        rows.append(CheckRow(f"understeer_gradient_80kph{suffix}", r["K_deg_g"], lim,
+                             "deg/g", ok,
+                             f"handling {model}: road wheel, ISO 4138 constant speed 80 km/h, "
+                             f"a_y 1-3 m/s^2; {r['K_sw_deg_g']:.1f} deg/g at the handwheel; "
+                             f"K = {r['K']:.2e} s^2/m (rad per m/s^2); linear bicycle model "
+                             f"{math.degrees(kb * p.chassis.g):.2f} deg/g"))
+        kind = "characteristic" if r["K"] > 0 else "critical"
+        vch = 3.6 * r["v_char"]
+        rows.append(CheckRow(f"characteristic_speed{suffix}", vch,
+                             "60..110 (SUV)" if model == "suv" else "> 300 (neutral)", "kph",
+                             (60.0 <= vch <= 110.0) if model == "suv" else vch > 300.0,
+                             f"handling {model}: {kind} speed sqrt(l/|K|)"))
+    return rows
 
 
 def _energy(v: Vehicle, m: np.ndarray) -> float:
@@ -350,6 +439,7 @@ def run_checks(params: VehicleParams | None = None) -> list[CheckRow]:
     rows += check_acceleration(p)
     rows += check_braking(p)
     rows.append(corner[2])
+    rows += check_handling(p)
     rows.append(check_rollover(p))
     rows.append(check_shaft_twist(p))
     rows.append(check_ehb())

@@ -686,7 +686,7 @@ class Vehicle:
             blocks.append(pack(comps[name]) if name in comps else np.zeros(0))
         self._offs = np.cumsum([0] + [b.size for b in blocks]).astype(np.int64)
         self._pall = np.concatenate(blocks)
-        self._table = tire.surface_table(self.params.tires)
+        self._table = tire.surface_table(self.params.tires, self.params.handling)
         self._ratio = float(self.params.steering.ratio)
         self._dmax = float(self.params.steering.delta_max)
         self.x = np.zeros(NX)

@@ -71,6 +71,7 @@ class ReferenceParams:
     k_us_rate: float
     k_us_max: float
     k_us_relax_rate: float
+    k_us_source: str = "value"  # "value": k_us, c_f, c_r as given; "plant": derived (reference.py)
 
 
 @dataclass(frozen=True)
@@ -239,6 +240,9 @@ def load_all(path: str | Path | None = None) -> dict[str, Any]:
 def _validate(obj: Any, where: str) -> None:
     if isinstance(obj, ReferenceParams) and obj.mode not in ("eq4", "first_order", "static"):
         raise ParameterError(f"{where}.mode: expected eq4, first_order or static, got {obj.mode!r}")
+    if isinstance(obj, ReferenceParams) and obj.k_us_source not in ("value", "plant"):
+        raise ParameterError(f"{where}.k_us_source: expected value or plant, "
+                             f"got {obj.k_us_source!r}")
     if isinstance(obj, MuEstimatorParams) and not obj.mu_min < obj.mu_max:
         raise ParameterError(f"{where}: mu_min must be < mu_max")
     if isinstance(obj, DistributorParams) and max(obj.eta_f, obj.eta_r, obj.eta_em) > 1:

@@ -28,6 +28,7 @@ saturated output (what a yaw-acceleration error should be built from).
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from numba import njit
@@ -286,6 +287,41 @@ class DesiredSpeed:
         return desired_speed_kernel(self._p, self.state, accel, brake, self.dt)
 
 
+def plant_handling_terms(vehicle: NominalVehicle, mu: float = 1.0,
+                         handling: Any = None) -> tuple[float, float, float]:
+    """``(k_us, c_f, c_r)`` consistent with the plant the controller drives (issue 11 item 9):
+    the per-tire cornering stiffness of the plant's tire model (``plant.tire``, with its load
+    sensitivity when the vehicle's ``[handling]`` option has one) at the nominal static loads,
+    the front one effective through the plant's lumped steer compliance D
+    (``c / (1 + 2 D c)``, D per N of front-axle lateral force), and Eq 2's understeer
+    coefficient at s = 0, ``k_us = M (b/(2 c_f) - a/(2 c_r)) / l``. The App. B plant gives
+    ``k_us ~ 0`` (neutral steer), the "suv" option about 4.8e-3 s^2/m (2.7 deg/g).
+    ``handling``: a ``plant.params.HandlingParams`` (default: the package vehicle's)."""
+    from plant import tire  # vsc may import plant.tire only
+
+    hd = tire.default_handling() if handling is None else handling
+    coef = tire.coefficients(mu, tire.surface_table(None, hd))[0]
+    m, a, b, g = vehicle.m0, vehicle.a, vehicle.b, vehicle.g
+    l = a + b  # noqa: E741
+    cf = tire.cornering_stiffness(m * g * b / (2 * l), coef)
+    cr = tire.cornering_stiffness(m * g * a / (2 * l), coef)
+    d = hd.compliance_f if hd.model == "suv" else 0.0
+    cf = cf / (1.0 + 2.0 * d * cf)
+    return m * (b / (2 * cf) - a / (2 * cr)) / l, cf, cr
+
+
+def consistent_reference_params(ref: ReferenceParams, vehicle: NominalVehicle
+                                ) -> ReferenceParams:
+    """``ref`` with k_us, c_f, c_r from :func:`plant_handling_terms` when
+    ``k_us_source = "plant"``; unchanged for ``"value"``."""
+    if ref.k_us_source != "plant":
+        return ref
+    import dataclasses
+
+    k, cf, cr = plant_handling_terms(vehicle)
+    return dataclasses.replace(ref, k_us=max(k, 0.0), c_f=cf, c_r=cr)
+
+
 class ReferenceGenerator:
     """Section 5.3.1 in one object: yaw reference (Eq 4-5), Eq 7, the k_us rule, Eq 63.
 
@@ -295,6 +331,8 @@ class ReferenceGenerator:
 
     def __init__(self, ref: ReferenceParams, speed: DesiredSpeedParams, vehicle: NominalVehicle,
                  v0: float = 0.0, dt: float = 1e-3) -> None:
+        ref = consistent_reference_params(ref, vehicle)  # k_us_source (issue 11 item 9)
+        self.params = ref
         self.yaw = YawReference(ref, vehicle, dt)
         self.understeer = UndersteerAdaptation(ref, dt)
         self.speed = DesiredSpeed(speed, vehicle.m0, v0, dt, vehicle.g)
