@@ -19,11 +19,13 @@ by :func:`shift`, never inside an RK4 step; ratio changes are instantaneous, no 
 Shift schedule on engine speed against the pedal ``p`` (the torque request as a fraction of the
 full-load torque at the present engine speed: the loop asks ``accelerator x T_full``):
 
-* upshift from gear g when ``ratio_g omega_cage > up(p) = up_lo + (up_hi - up_lo) p``;
+* upshift from gear g when ``ratio_g omega_cage > up(p)``, ``up(p) = up_lo + (up_part - up_lo)
+  p / p_kd`` below the kickdown pedal ``p_kd`` (an economy map: early upshifts), ``up_hi`` at
+  and above it (wide-open throttle: upshifts near the rev limit);
 * downshift when ``ratio_g omega_cage < dn(p)``, ``dn(p) = dn_lo + (dn_part - dn_lo) p / p_kd``
-  below the kickdown pedal ``p_kd``, ``dn_kd`` at and above it (kickdown); a downshift goes
-  straight to the highest gear whose engine speed is at least ``dn(p)`` (skip-shifts such as
-  6 -> 3 on kickdown, as a 6T70 does);
+  below ``p_kd``, ``dn_kd`` at and above it (kickdown); a downshift goes straight to the
+  highest gear whose engine speed is at least ``dn(p)`` (skip-shifts such as 6 -> 3 on
+  kickdown, as a 6T70 does);
 * at most one shift per ``shift_dwell`` (anti-hunting). The loader checks that ``up(p)/dn(p)``
   exceeds every ratio step, so an upshift never lands below the downshift line.
 
@@ -81,7 +83,8 @@ class EngineParams:
     conv_stall_rpm: float  # converter slipping: engine speed at t_conv_ref and above [rpm]
     t_conv_ref: float     # torque that reaches conv_stall_rpm [Nm]
     up_lo_rpm: float      # upshift engine speed at zero pedal [rpm]
-    up_hi_rpm: float      # upshift engine speed at full pedal [rpm]
+    up_part_rpm: float    # upshift engine speed as the pedal reaches p_kd [rpm]
+    up_hi_rpm: float      # upshift engine speed at and above p_kd [rpm]
     dn_lo_rpm: float      # downshift engine speed at zero pedal [rpm]
     dn_part_rpm: float    # downshift engine speed as the pedal reaches p_kd [rpm]
     dn_kd_rpm: float      # downshift engine speed at and above p_kd (kickdown) [rpm]
@@ -96,7 +99,9 @@ class EngineParams:
     eta: FE               # row-major eta[i*N_ET + j]
 
     def up_rpm(self, p: float) -> float:
-        return self.up_lo_rpm + (self.up_hi_rpm - self.up_lo_rpm) * p
+        if p >= self.p_kd:
+            return self.up_hi_rpm
+        return self.up_lo_rpm + (self.up_part_rpm - self.up_lo_rpm) * p / self.p_kd
 
     def dn_rpm(self, p: float) -> float:
         if p >= self.p_kd:
@@ -115,6 +120,7 @@ _CLO = _O["conv_lo_rpm"][0]
 _CST = _O["conv_stall_rpm"][0]
 _TREF = _O["t_conv_ref"][0]
 _UPLO = _O["up_lo_rpm"][0]
+_UPPA = _O["up_part_rpm"][0]
 _UPHI = _O["up_hi_rpm"][0]
 _DNLO = _O["dn_lo_rpm"][0]
 _DNPA = _O["dn_part_rpm"][0]
@@ -140,7 +146,7 @@ def load_engine(path: str | Path | None = None) -> EngineParams:
     ep = from_table(EngineParams, doc["engine"], where,
                     positive=("tau", "idle_rpm", "max_rpm", "gear_ratios", "final_drive",
                               "eta_trans", "conv_lo_rpm", "conv_stall_rpm", "t_conv_ref",
-                              "up_lo_rpm", "up_hi_rpm", "dn_lo_rpm", "dn_part_rpm", "dn_kd_rpm",
+                              "up_lo_rpm", "up_part_rpm", "up_hi_rpm", "dn_lo_rpm", "dn_part_rpm", "dn_kd_rpm",
                               "p_kd", "eta_floor", "curve_rpm", "t_full", "eta_rpm"),
                     nonnegative=("shift_dwell", "t_drag", "eta_torque", "eta"))
     for name in ("curve_rpm", "eta_rpm", "eta_torque"):
@@ -211,7 +217,9 @@ def engine_speed_in_gear(T_act: float, omega_cage: float, gear: int, pk: np.ndar
 
 @njit(cache=True)
 def upshift_rpm(p: float, pk: np.ndarray) -> float:
-    return pk[_UPLO] + (pk[_UPHI] - pk[_UPLO]) * p
+    if p >= pk[_PKD]:
+        return pk[_UPHI]  # wide-open throttle
+    return pk[_UPLO] + (pk[_UPPA] - pk[_UPLO]) * p / pk[_PKD]
 
 
 @njit(cache=True)

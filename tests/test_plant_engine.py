@@ -103,6 +103,9 @@ def test_shift_schedule_and_kickdown(eg, pk):
     g = shift(6, 10.0, 1e4, 0.3 * t_full6, wc, pk)  # kickdown
     assert g == 3 and gear_ratio(3, pk) * wc / RPM == pytest.approx(3480, abs=20)
     assert shift(6, 0.1, 1e4, 0.3 * t_full6, wc, pk) == 6  # within the dwell: no shift
+    # part pedal in 5th at 90 kph (1890 rpm): the economy map upshifts to 6th
+    t_full5 = engine_torque_limits(gear_ratio(5, pk) * wc, pk)[1]
+    assert shift(5, 10.0, 0.3 * t_full5, 0.3 * t_full5, wc, pk) == 6
     # at full pedal in 3rd, upshift only near the 6200 rpm line (about 160 kph)
     assert shift(3, 10.0, 1e4, 300.0, 5000 * RPM / gear_ratio(3, pk), pk) == 3
     assert shift(3, 10.0, 1e4, 300.0, 6300 * RPM / gear_ratio(3, pk), pk) == 4
@@ -158,7 +161,7 @@ def _accel_time(pk, v0, v1):
 def test_wide_open_throttle_performance(pk):
     """With the stepped automatic shifting near 6200 rpm the 192 kW V6 is quicker than Table
     2's stock column (0-60 mph 10.6 s, 50-70 mph 7.2 s; the first session's CVT schedule was
-    tuned to those): about 8.5 s and 4.7 s at 2200 kg, as a 1.8 t Vue XR's ~7.5 s scales."""
+    tuned to those): about 7.8 s and 5.7 s at 2200 kg, as a 1.8 t Vue XR's ~7.5 s scales."""
     t060 = _accel_time(pk, 0.0, 60 * MPH)
     t5070 = _accel_time(pk, 50 * MPH, 70 * MPH)
     assert 7.0 < t060 < 10.0, t060
@@ -171,7 +174,7 @@ def test_bad_value_names_file_and_field(tmp_path):
     f.write_text(text.replace("gear_ratios = [4.48, 2.87", "gear_ratios = [2.0, 2.87", 1))
     with pytest.raises(ParameterError, match=r"pt\.toml \[engine\]\.gear_ratios: must decrease"):
         load_engine(f)
-    f.write_text(text.replace("dn_lo_rpm = 1050.0", "dn_lo_rpm = 1500.0", 1))
+    f.write_text(text.replace("dn_lo_rpm = 950.0", "dn_lo_rpm = 1500.0", 1))
     with pytest.raises(ParameterError, match=r"\[engine\]\.dn_lo_rpm: .* would hunt"):
         load_engine(f)
     f.write_text(text.replace("eta_trans = 0.88", "eta_trans = 1.88", 1))
