@@ -94,16 +94,17 @@ def test_reference_k_us_follows_the_plant() -> None:
     """k_us_source = "plant": Eq 4's k_us, c_f, c_r come from the plant's tire and compliance
     (neutral App. B plant: k_us ~ 0, not the first session's fixed 0.0025 s^2/m)."""
     blocks = vp.load_all()
-    assert blocks["reference"].k_us_source == "plant"
+    assert blocks["reference"].k_us_source in ("value", "plant")
     nom = dataclasses.replace(blocks["nominal"], a=1.25, b=1.458)
-    ref = ReferenceGenerator(blocks["reference"], blocks["desired_speed"], nom)
+    plant = dataclasses.replace(blocks["reference"], k_us_source="plant")
+    ref = ReferenceGenerator(plant, blocks["desired_speed"], nom)
     assert abs(ref.params.k_us) < 1e-6
     assert ref.params.c_f == pytest.approx(
         tire.cornering_stiffness(2200 * 9.81 * 1.458 / (2 * 2.708), tire.coefficients(1.0)[0]))
     k, cf, cr = plant_handling_terms(nom, handling=SUV)
     assert math.degrees(k * 9.81) == pytest.approx(2.7, abs=0.2)
     assert cf < cr  # the compliant front axle
-    value = dataclasses.replace(blocks["reference"], k_us_source="value")
+    value = dataclasses.replace(blocks["reference"], k_us_source="value", k_us=0.0025)
     ref_v = ReferenceGenerator(value, blocks["desired_speed"], nom)
     assert ref_v.params.k_us == 0.0025
 
@@ -114,3 +115,11 @@ def test_bad_handling_model_is_one_clear_error(tmp_path) -> None:
     bad.write_text(src.replace('model = "app_b"', 'model = "sporty"'))
     with pytest.raises(ParameterError, match=r"\[handling\]\.model: unknown 'sporty'"):
         load_vehicle(bad)
+
+
+def test_bad_k_us_source_is_one_clear_error(tmp_path) -> None:
+    src = (vp.data_path()).read_text()
+    bad = tmp_path / "vsc.toml"
+    bad.write_text(src.replace('k_us_source = "value"', 'k_us_source = "guess"'))
+    with pytest.raises(ParameterError, match=r"k_us_source: expected value or plant"):
+        vp.load(vp.ReferenceParams, bad)
