@@ -5,6 +5,14 @@ torque and brake-torque magnitude per wheel, from whatever powertrain) to the st
 derivatives and the auxiliary outputs (forces, loads, speeds). ``plant.vehicle`` composes it
 with the powertrain and brake components and integrates the whole.
 
+Steer compliance (plant option ``[handling] model = "suv"``, issue 11 item 9): the front
+road wheels give way to their lateral force, ``delta_eff = delta - D (Fy_fl + Fy_fr)`` with
+``D = ChassisParams.steer_compliance`` [rad/N], from the forces of the present state (no
+algebraic loop: Fy depends on the transient slip angle, a state). ``delta_eff`` drives the
+wheel kinematics and the force resolution; the measured ``delta`` stays the commanded
+road-wheel angle (handwheel / ratio), as a steering-angle sensor reports. D = 0 (App. B
+default) leaves everything as before.
+
 Body state layout (ISO axes, SI): ``X, Y, psi, vx, vy, r, phi, p, ax_f, ay_f`` (chassis, see
 ``plant.chassis``), then ``omega[4]`` (wheel spin), ``s[4]`` (transient slip, Eq 36),
 ``alpha[4]`` (transient slip angle).

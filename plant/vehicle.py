@@ -29,7 +29,8 @@ Measurements (``MEASUREMENT_NAMES``, SI, radians, ISO axes; ``*`` in fl, fr, rl,
   after the envelope/battery clip), ``omega_em_f, omega_em_r`` (motor speeds; engine speed in
   ``omega_em_f`` for the conventional car), ``V_batt, P_batt``, ``p_acc`` (accumulator, Pa gauge),
   ``T_eng`` (actual engine torque), and the energy integrals ``e_brake`` (brake heat), ``e_batt``
-  (integral of V I), ``e_fuel`` (Eq 8 integrand), ``e_tire`` (slip losses) [J].
+  (integral of V I), ``e_fuel`` (Eq 8 integrand), ``e_tire`` (slip losses) [J]; ``gear`` (the
+  conventional car's automatic, 1..6; 0 otherwise).
 
 ``Vehicle.run(commands)`` does a whole open-loop run in one njit call.
 """
