@@ -185,13 +185,13 @@ def test_bad_value_names_file_and_field(tmp_path):
 def test_conventional_plant_shifts_and_kicks_down():
     """The plant holds a gear: light pedal at 90 kph runs in 6th, a floored pedal kicks down
     to 3rd (engine ~3480 rpm); the ideal CVT ran at 3300 rpm whatever the road speed."""
-    from plant.vehicle import MI, Vehicle, command_array
+    from plant.vehicle import MI, S_GEAR, Vehicle, command_array
 
     v = Vehicle(powertrain="conventional")
     v.reset(speed=25.0)
     o = v.run(np.tile(command_array(T_eng=100.0), (300, 1)))[-1]
-    assert o[MI["gear"]] == 6
+    assert v.state[S_GEAR] == 6
     assert o[MI["omega_em_f"]] / RPM == pytest.approx(1400, abs=40)
     o = v.run(np.tile(command_array(T_eng=1e4), (300, 1)))[-1]
-    assert o[MI["gear"]] == 3
+    assert v.state[S_GEAR] == 3
     assert o[MI["omega_em_f"]] / RPM == pytest.approx(3550, abs=100)  # 3480 rpm, then accelerating
