@@ -5,6 +5,14 @@ torque and brake-torque magnitude per wheel, from whatever powertrain) to the st
 derivatives and the auxiliary outputs (forces, loads, speeds). ``plant.vehicle`` composes it
 with the powertrain and brake components and integrates the whole.
 
+Steer compliance (plant option ``[handling] model = "suv"``, issue 11 item 9): the front
+road wheels give way to their lateral force, ``delta_eff = delta - D (Fy_fl + Fy_fr)`` with
+``D = ChassisParams.steer_compliance`` [rad/N], from the forces of the present state (no
+algebraic loop: Fy depends on the transient slip angle, a state). ``delta_eff`` drives the
+wheel kinematics and the force resolution; the measured ``delta`` stays the commanded
+road-wheel angle (handwheel / ratio), as a steering-angle sensor reports. D = 0 (App. B
+default) leaves everything as before.
+
 Body state layout (ISO axes, SI): ``X, Y, psi, vx, vy, r, phi, p, ax_f, ay_f`` (chassis, see
 ``plant.chassis``), then ``omega[4]`` (wheel spin), ``s[4]`` (transient slip, Eq 36),
 ``alpha[4]`` (transient slip angle).
@@ -71,8 +79,15 @@ def body_deriv(x: np.ndarray, delta: float, t_shaft: np.ndarray, t_brake: np.nda
     fx = aux[A_FX:A_FX + 4]
     fy = aux[A_FY:A_FY + 4]
     fz = aux[A_FZ:A_FZ + 4]
-    wh.kinematics(x[ch.VX], x[ch.VY], x[ch.R], delta, a, b, track, vp, vl)  # Eq 37-40
     ch.normal_loads(pc, x[ch.PHI], x[ch.P], x[ch.AXF], x[ch.AYF], fz)  # Eq 53-56
+    for i in range(4):  # Eq 30-31 (state only: slip, slip angle, load)
+        fx[i], fy[i] = tire.fx_fy(x[SL + i], x[AL + i], fz[i], coef[i])
+    dc = pc[ch.P_COMPL]
+    if dc != 0.0:
+        # lumped front steer compliance (plant option "suv"): the road wheels give way to
+        # their lateral force, delta_eff = delta - D (Fy_fl + Fy_fr)
+        delta = delta - dc * (fy[0] + fy[1])
+    wh.kinematics(x[ch.VX], x[ch.VY], x[ch.R], delta, a, b, track, vp, vl)  # Eq 37-40
     f_rr = pc[ch.P_FRR] * pc[ch.P_RR]
     pbrake = 0.0
     pshaft = 0.0
@@ -81,7 +96,8 @@ def body_deriv(x: np.ndarray, delta: float, t_shaft: np.ndarray, t_brake: np.nda
         s = x[SL + i]
         al = x[AL + i]
         om = x[OM + i]
-        fxi, fyi = tire.fx_fy(s, al, fz[i], coef[i])  # Eq 30-31
+        fxi = fx[i]
+        fyi = fy[i]
         # low-speed contact damping (zero above v_relax), total force kept within mu Fz
         cl = pw[W_CLOW] * max(0.0, 1.0 - abs(vp[i]) / v_rel)
         if cl > 0.0:
