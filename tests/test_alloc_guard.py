@@ -139,6 +139,12 @@ def test_users_ctrl_c_still_interrupts():
             return AllocationResult(u=np.zeros(4), status=Status.OPTIMAL)
 
     g = _guarded(SelfSignal())
-    with pytest.raises(KeyboardInterrupt), watch_user_interrupt():
-        g.allocate(_problem())
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    # A shell that starts the tests in the background (CI without a terminal) may hand them an
+    # ignored SIGINT; the user's Ctrl-C is Python's default handler, so install it here.
+    inherited = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with pytest.raises(KeyboardInterrupt), watch_user_interrupt():
+            g.allocate(_problem())
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    finally:
+        signal.signal(signal.SIGINT, inherited)
