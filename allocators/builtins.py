@@ -6,7 +6,7 @@ are declared dependencies, so this is for stripped-down installs) skips its back
 
 import importlib
 
-from . import active_set, exact, fixed_point, fixed_point_variants, pseudo_inverse, wheel_select  # noqa: F401
+from . import active_set, active_set_c, exact, fixed_point, fixed_point_variants, pseudo_inverse, wheel_select  # noqa: F401
 
 #: backend module -> the solver package it needs
 OPTIONAL_BACKENDS = {
@@ -22,6 +22,8 @@ OPTIONAL_BACKENDS = {
 
 #: backends skipped because their solver package is missing: module -> reason
 SKIPPED: dict[str, str] = {}
+if active_set_c.MISSING:  # the embedded C allocators need a C compiler
+    SKIPPED["active_set_c"] = active_set_c.MISSING
 
 for _mod, _pkg in OPTIONAL_BACKENDS.items():
     try:

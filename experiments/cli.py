@@ -97,6 +97,10 @@ def _cmd_list(args: argparse.Namespace) -> int:
     for e in rows:
         flag = "exact " if e.exact else "approx"
         print(f"  {e.name:<{w}}  {flag}  {e.description}  [{e.source}]")
+    from allocators.builtins import SKIPPED
+
+    for mod, why in SKIPPED.items():  # built-ins absent on this machine, and why
+        print(f"  ({mod}: absent, {why})")
     print("Maneuvers:")
     for m in out["maneuvers"]:  # type: ignore[union-attr]
         print(f"  {m['name']:<{w}}  {m['description']}")
