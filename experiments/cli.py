@@ -16,7 +16,7 @@ from collections.abc import Sequence
 from typing import NoReturn
 
 STATIC_MAX_COUNT = 100_000  # chosen: each problem is kept in memory with its reference solution
-SUBCOMMANDS = ("run", "static", "list", "figures", "validate", "mil", "campaign")
+SUBCOMMANDS = ("run", "static", "list", "figures", "validate", "mil", "campaign", "export-c")
 CONTROLLERS = {
     "proposed": "the seed's Chapter 5 VSC: SMC + allocator (--solver) + slip control + distributor",
     "fuzzy1": "stock brake-only fuzzy VSC, yaw error x yaw-acceleration error (Fig 9)",
@@ -184,6 +184,10 @@ def build_parser(command: str | None) -> argparse.ArgumentParser:
         p.add_argument("--controller", choices=list(CONTROLLERS), default="proposed")
         p.add_argument("--realtime", action="store_true", help="pace every 1 ms step to the wall clock")
         p.add_argument("--out", default=None)
+    elif command == "export-c":
+        from experiments.export_c import add_arguments
+
+        add_arguments(p)
     elif command == "campaign":
         p.add_argument("file", metavar="FILE.toml", help="campaign file (docs/campaigns.md)")
         p.add_argument("--executor", choices=["local", "dask"], default="local")
@@ -209,6 +213,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _cmd_validate(args)
         if command == "static":
             return _cmd_static(args)
+        if command == "export-c":
+            from experiments.export_c import cmd_export_c
+
+            return cmd_export_c(args)
         if command == "campaign":
             from experiments.campaign import cmd_campaign
 
