@@ -177,3 +177,17 @@ def test_no_compiler_backend_absent_with_note():
     assert "active_set" in names and "active_set_c" not in names and "active_set_c_f32" not in names
     assert "(active_set_c: absent, no C compiler" in res.stdout
     assert "Traceback" not in res.stderr
+
+
+@needs_cc
+def test_other_sizes_compile_on_first_use():
+    """A 3 x 6 problem gets its own library; answers as the numba kernel's."""
+    rng = np.random.default_rng(3)
+    ref, got = A.get("active_set")(), A.get("active_set_c")()
+    for _ in range(30):
+        B = rng.normal(size=(3, 6))
+        p = A.AllocationProblem(B, rng.normal(size=3) * 3, np.diag(rng.uniform(0.5, 2, 3)),
+                                0.05 * np.eye(6), -0.4 * np.ones(6), 0.4 * np.ones(6))
+        a, c = ref.allocate(p), got.allocate(p)
+        assert (a.status, a.iterations, a.flops) == (c.status, c.iterations, c.flops)
+        assert np.max(np.abs(a.u - c.u)) <= 1e-12
