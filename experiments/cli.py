@@ -16,7 +16,8 @@ from collections.abc import Sequence
 from typing import NoReturn
 
 STATIC_MAX_COUNT = 100_000  # chosen: each problem is kept in memory with its reference solution
-SUBCOMMANDS = ("run", "static", "list", "figures", "validate", "mil", "campaign")
+SUBCOMMANDS = ("run", "static", "list", "figures", "validate", "mil", "campaign",
+               "export-qpbenchmark")
 CONTROLLERS = {
     "proposed": "the seed's Chapter 5 VSC: SMC + allocator (--solver) + slip control + distributor",
     "fuzzy1": "stock brake-only fuzzy VSC, yaw error x yaw-acceleration error (Fig 9)",
@@ -171,6 +172,8 @@ def build_parser(command: str | None) -> argparse.ArgumentParser:
         p.add_argument("--out", default=None)
         p.add_argument("--mu-source", choices=["true", "estimated"], default="true")
         p.add_argument("--alloc-deadline-ms", type=float, default=None, help=_DEADLINE_HELP)
+        p.add_argument("--record-problems", action="store_true",
+                       help="store every allocation problem in problems.parquet")
     elif command == "figures":
         p.add_argument("--from", dest="from_dir", default=None)
         p.add_argument("--out", default="paper_figs", help="where the figures go (default paper_figs/)")
@@ -180,6 +183,10 @@ def build_parser(command: str | None) -> argparse.ArgumentParser:
         p.add_argument("--controller", choices=list(CONTROLLERS), default="proposed")
         p.add_argument("--realtime", action="store_true", help="pace every 1 ms step to the wall clock")
         p.add_argument("--out", default=None)
+    elif command == "export-qpbenchmark":
+        from experiments.qpbenchmark_export import add_arguments
+
+        add_arguments(p)
     elif command == "campaign":
         p.add_argument("file", metavar="FILE.toml", help="campaign file (docs/campaigns.md)")
         p.add_argument("--executor", choices=["local", "dask"], default="local")
@@ -205,6 +212,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _cmd_validate(args)
         if command == "static":
             return _cmd_static(args)
+        if command == "export-qpbenchmark":
+            from experiments.qpbenchmark_export import cmd_export_qpbenchmark
+
+            return cmd_export_qpbenchmark(args)
         if command == "campaign":
             from experiments.campaign import cmd_campaign
 

@@ -123,7 +123,7 @@ def run_inputs(sp: RunSpec, plugins: tuple[str, ...] = ()) -> dict[str, Any]:
         "variation": repr(sp.variation), "parameter_files": params,
         "plugins": {pl: _plugin_digest(pl) for pl in plugins},
         "version": outputs.package_version(),
-    }
+    } | ({"record_problems": True} if sp.record_problems else {})
 
 
 def run_hash(inputs: dict[str, Any]) -> str:
@@ -160,6 +160,15 @@ def run_one(sp: RunSpec, out: str, plugins: tuple[str, ...] = ()) -> dict[str, A
     prov = outputs.provenance(h)
     import json
 
+    if res.problems is not None:  # before kpis.json: a run cut short stays incomplete
+        from experiments.problem_log import PROBLEMS_NAME, write_problems
+
+        d.mkdir(parents=True, exist_ok=True)
+        write_problems(d / PROBLEMS_NAME, res.problems, res.timeseries["t"], {"run_hash": h})
+    else:  # a stale recording of an earlier run must not pass for this one's
+        from experiments.problem_log import PROBLEMS_NAME
+
+        (d / PROBLEMS_NAME).unlink(missing_ok=True)
     outputs.write_run(d, res.timeseries,
                       kpis | {"run": row_meta(sp, res.meta), "row": row, "run_hash": h,
                               "run_inputs": inputs, "provenance": prov,
@@ -505,7 +514,8 @@ def cmd_run(args: argparse.Namespace) -> int:
             raise _usage(str(exc)) from None
     sp = RunSpec(maneuvers[0], args.controller,
                  args.solver if args.controller == "proposed" else None, args.powertrain,
-                 mu_source=args.mu_source, alloc_deadline_s=_deadline(args))
+                 mu_source=args.mu_source, alloc_deadline_s=_deadline(args),
+                 record_problems=bool(getattr(args, "record_problems", False)))
     out = _out_dir(args.out)
     plan_runs([sp], out, tuple(args.plugin or ()))
     try:

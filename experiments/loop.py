@@ -113,6 +113,7 @@ class RunSpec:
     mil: bool = False  # model in the loop: every plant<->controller signal crosses the CAN bus
     realtime: bool = False  # pace each 1 ms step to the wall clock
     alloc_deadline_s: float = DEFAULT_DEADLINE_S  # per allocation call (experiments/alloc_guard.py)
+    record_problems: bool = False  # keep every call's packed problem (experiments/problem_log.py)
 
     def label(self) -> str:
         s = f"{self.maneuver}/{self.controller}"
@@ -127,6 +128,8 @@ class RunResult:
     timeseries: dict[str, np.ndarray]
     meta: dict[str, Any] = field(default_factory=dict)
     wall_s: float = 0.0
+    #: with ``RunSpec.record_problems``: (step index, packed problem) of every allocation call
+    problems: list[tuple[int, np.ndarray]] | None = None
 
 
 def stock_choice(m: Maneuver) -> str:
@@ -271,6 +274,7 @@ def _simulate(spec: RunSpec) -> RunResult:
     y = np.array([meas0[name] for name in MEASUREMENT_NAMES])
     ctrl = _controller(spec, m, veh, base)
     guard = _guard_allocator(ctrl, spec)
+    problems: list[tuple[int, np.ndarray]] | None = [] if spec.record_problems else None
     kref = KpiReference(ctrl, spec.dt)
     noise_idx = np.array([vc.IX[nm] for nm, _, _ in var.noise], dtype=np.int64)
     noise_std = np.array([sd for _, sd, _ in var.noise])
@@ -421,6 +425,8 @@ def _simulate(spec: RunSpec) -> RunResult:
         row[_E["s_des_fl"]:_E["s_des_fl"] + 4] = out.s_des
         row[_E["slip_bound_fl"]:_E["slip_bound_fl"] + 4] = out.slip_bound
         flops_exact = _log_allocation(row, out, spec, guard, status, k) and flops_exact
+        if problems is not None and out.problem is not None:
+            problems.append((k, out.problem.data.copy()))
     series: dict[str, np.ndarray] = {name: ts[:, i] for i, name in enumerate(MEASUREMENT_NAMES)}
     for name, i in _E.items():
         col = ex[:, i]
@@ -457,5 +463,5 @@ def _simulate(spec: RunSpec) -> RunResult:
     if guard is not None:
         meta["alloc_guard"] = guard.stats()
         meta["alloc_warning"] = guard.warning()
-    return RunResult(spec, series, meta, time.perf_counter() - t0)
+    return RunResult(spec, series, meta, time.perf_counter() - t0, problems)
 
