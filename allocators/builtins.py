@@ -18,6 +18,7 @@ OPTIONAL_BACKENDS = {
     "piqp_": "piqp",
     "qpsolvers_": "qpsolvers",
     "cvxpy_": "cvxpy",
+    "cvxpygen_": "cvxpygen",  # the alloc-bench[codegen] extra, and a C compiler
 }
 
 #: backends skipped because their solver package is missing: module -> reason
@@ -29,4 +30,4 @@ for _mod, _pkg in OPTIONAL_BACKENDS.items():
     except ModuleNotFoundError as _exc:
         if _exc.name is None or _exc.name.split(".")[0] != _pkg.split(".")[0]:
             raise  # a bug in our module, not a missing solver package
-        SKIPPED[_mod] = f"package {_pkg!r} not installed"
+        SKIPPED[_mod] = getattr(_exc, "alloc_bench_note", f"package {_pkg!r} not installed")
