@@ -80,6 +80,9 @@ def _cmd_list(args: argparse.Namespace) -> int:
         ],
         "controllers": [{"name": k, "description": v} for k, v in CONTROLLERS.items()],
     }
+    from allocators.builtins import SKIPPED
+
+    out["unavailable"] = [{"module": k, "reason": v} for k, v in SKIPPED.items()]
     try:
         from experiments.maneuvers import builtin_maneuvers, load_maneuver
 
@@ -98,6 +101,8 @@ def _cmd_list(args: argparse.Namespace) -> int:
     for e in rows:
         flag = "exact " if e.exact else "approx"
         print(f"  {e.name:<{w}}  {flag}  {e.description}  [{e.source}]")
+    for k, v in SKIPPED.items():
+        print(f"  (not available: allocators/{k}.py backends, {v})")
     print("Maneuvers:")
     for m in out["maneuvers"]:  # type: ignore[union-attr]
         print(f"  {m['name']:<{w}}  {m['description']}")

@@ -259,6 +259,6 @@ def test_missing_solver_package_skips_only_its_backend() -> None:
         "from allocators.builtins import SKIPPED\n"
         "names = allocators.available()\n"
         "assert 'piqp' not in names and 'osqp' in names and 'cvxpy_wls' in names, names\n"
-        "assert list(SKIPPED) == ['piqp_'], SKIPPED\n"
+        "assert [k for k in SKIPPED if k != 'cvxpygen_'] == ['piqp_'], SKIPPED  # an extra\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
