@@ -4,7 +4,9 @@
 measurements, ``experiments.loop.EXTRA_COLUMNS``, ``alloc_status``, ``ctrl_ns``, ``bus_ns``,
 ``late``); ``*`` stands for a wheel (fl, fr, rl, rr) or an axle (f, r). An unknown column is
 an error, so a new column cannot reach a file undocumented (``tests/test_outputs.py``).
-SI units and radians (SPEC "Outputs"); ``1`` = dimensionless.
+SI units and radians (SPEC "Outputs"); ``1`` = dimensionless. The columns of a run's
+``problems.parquet`` (``alloc-bench run --record-problems``) are in
+``experiments.problem_log.COLUMNS``.
 """
 
 from __future__ import annotations

@@ -26,14 +26,24 @@ import numpy as np
 from allocators import AllocationProblem
 from allocators.layout import offsets
 
-__all__ = ["PROBLEMS_NAME", "FIELDS", "write_problems", "read_problems"]
+__all__ = ["COLUMNS", "FIELDS", "PROBLEMS_NAME", "read_problems", "write_problems"]
 
 PROBLEMS_NAME = "problems.parquet"
 FIELDS = ("B", "v", "Wv", "Wu", "ud", "lb", "ub")
-_UNITS = {
-    "step": "1", "t": "s", "m": "1", "n": "1", "B": "N or N m per unit slip",
-    "v": "N or N m", "Wv": "weight as the controller set it", "Wu": "weight",
-    "ud": "1", "lb": "1", "ub": "1",
+# column -> (unit, description): Parquet field metadata, as experiments/columns.py does for the
+# time series
+COLUMNS = {
+    "step": ("1", "control-step index of the call (row of timeseries.parquet)"),
+    "t": ("s", "time at the end of that control step"),
+    "m": ("1", "virtual controls (rows of B)"),
+    "n": ("1", "actuators (wheel slips)"),
+    "B": ("N or N m per unit slip", "control effectiveness, row-major (m*n)"),
+    "v": ("N or N m", "demanded virtual control"),
+    "Wv": ("weight", "virtual-control weight, row-major (m*m)"),
+    "Wu": ("weight", "effort weight, row-major (n*n)"),
+    "ud": ("1", "preferred slips"),
+    "lb": ("1", "lower slip bounds"),
+    "ub": ("1", "upper slip bounds"),
 }
 
 
@@ -62,7 +72,8 @@ def write_problems(path: str | Path, calls: Sequence[tuple[int, np.ndarray]],
     for f in FIELDS:
         arrays.append(pa.array(cols[f], type=pa.list_(pa.float64())))
         names.append(f)
-    fields = [pa.field(nm, arr.type, metadata={b"unit": _UNITS[nm].encode()})
+    fields = [pa.field(nm, arr.type, metadata={b"unit": COLUMNS[nm][0].encode(),
+                                               b"description": COLUMNS[nm][1].encode()})
               for nm, arr in zip(names, arrays, strict=True)]
     schema = pa.schema(fields, metadata={k.encode(): v.encode()
                                          for k, v in (metadata or {}).items()})

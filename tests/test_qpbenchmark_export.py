@@ -69,6 +69,11 @@ def test_problems_are_the_ones_the_loop_solved(recorded):
         errs.append(np.max(np.abs(res.u - s_des[k])))
         assert np.abs(p.B).max() > 1e3  # physical units, as the controller built them
     assert max(errs) <= 1e-12
+    import pyarrow.parquet as pq
+
+    schema = pq.read_schema(run / PROBLEMS_NAME)  # every column says its unit and meaning
+    assert all(f.metadata and {b"unit", b"description"} <= set(f.metadata) for f in schema)
+    assert schema.metadata[b"run_hash"]
 
 
 def test_a_run_without_recording_removes_a_stale_file(recorded, tmp_path):
