@@ -16,7 +16,8 @@ from collections.abc import Sequence
 from typing import NoReturn
 
 STATIC_MAX_COUNT = 100_000  # chosen: each problem is kept in memory with its reference solution
-SUBCOMMANDS = ("run", "static", "list", "figures", "validate", "mil", "campaign", "export-c")
+SUBCOMMANDS = ("run", "static", "list", "figures", "validate", "mil", "campaign", "export-c",
+               "export-qpbenchmark")
 CONTROLLERS = {
     "proposed": "the seed's Chapter 5 VSC: SMC + allocator (--solver) + slip control + distributor",
     "fuzzy1": "stock brake-only fuzzy VSC, yaw error x yaw-acceleration error (Fig 9)",
@@ -79,6 +80,9 @@ def _cmd_list(args: argparse.Namespace) -> int:
         ],
         "controllers": [{"name": k, "description": v} for k, v in CONTROLLERS.items()],
     }
+    from allocators.builtins import SKIPPED
+
+    out["unavailable"] = [{"module": k, "reason": v} for k, v in SKIPPED.items()]
     try:
         from experiments.maneuvers import builtin_maneuvers, load_maneuver
 
@@ -97,8 +101,6 @@ def _cmd_list(args: argparse.Namespace) -> int:
     for e in rows:
         flag = "exact " if e.exact else "approx"
         print(f"  {e.name:<{w}}  {flag}  {e.description}  [{e.source}]")
-    from allocators.builtins import SKIPPED
-
     for mod, why in SKIPPED.items():  # built-ins absent on this machine, and why
         print(f"  ({mod}: absent, {why})")
     print("Maneuvers:")
@@ -175,6 +177,8 @@ def build_parser(command: str | None) -> argparse.ArgumentParser:
         p.add_argument("--out", default=None)
         p.add_argument("--mu-source", choices=["true", "estimated"], default="true")
         p.add_argument("--alloc-deadline-ms", type=float, default=None, help=_DEADLINE_HELP)
+        p.add_argument("--record-problems", action="store_true",
+                       help="store every allocation problem in problems.parquet")
     elif command == "figures":
         p.add_argument("--from", dest="from_dir", default=None)
         p.add_argument("--out", default="paper_figs", help="where the figures go (default paper_figs/)")
@@ -186,6 +190,10 @@ def build_parser(command: str | None) -> argparse.ArgumentParser:
         p.add_argument("--out", default=None)
     elif command == "export-c":
         from experiments.export_c import add_arguments
+
+        add_arguments(p)
+    elif command == "export-qpbenchmark":
+        from experiments.qpbenchmark_export import add_arguments
 
         add_arguments(p)
     elif command == "campaign":
@@ -217,6 +225,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             from experiments.export_c import cmd_export_c
 
             return cmd_export_c(args)
+        if command == "export-qpbenchmark":
+            from experiments.qpbenchmark_export import cmd_export_qpbenchmark
+
+            return cmd_export_qpbenchmark(args)
         if command == "campaign":
             from experiments.campaign import cmd_campaign
 
