@@ -47,7 +47,7 @@ def test_missing_cvxpygen_drops_the_backends_with_a_note():
     r = _run(code)
     assert r.returncode == 0, r.stderr
     assert "package 'cvxpygen' not installed" in r.stdout
-    assert "not available: allocators/cvxpygen_.py backends" in r.stdout
+    assert "(cvxpygen_: absent, " in r.stdout
     assert "Traceback" not in r.stderr
 
 
