@@ -63,6 +63,48 @@ def default_specs(maneuvers: list[str], solvers: list[str], controllers: list[st
     return out
 
 
+def impossible(sp: RunSpec) -> str | None:
+    """Why a run makes no sense (None when it does): the proposed VSC drives the two
+    motors of the hybrid (Chapter 5: it allocates slips that the motors and the brakes
+    realise), so it has no conventional variant; an allocator that needs the vehicle context
+    (``Allocator.needs_context``: ``wheel_select``) serves the stock VSCs, not the proposed
+    one, which poses a bare Eq 91 problem."""
+    if sp.controller != "proposed":
+        return None
+    if sp.powertrain != "hybrid":
+        return ("the proposed VSC needs the hybrid powertrain (it drives the two motors; "
+                "the stock VSCs are the brake-only ones)")
+    if sp.solver:
+        from allocators import RegistryError, get
+
+        try:
+            cls = get(sp.solver)
+        except RegistryError:
+            return None  # reported by the solver check
+        cls = getattr(cls, "func", cls)
+        if getattr(cls, "needs_context", False):
+            return (f"{sp.solver} needs the vehicle context of the stock VSCs (it serves "
+                    "fuzzy1, fuzzy2, stock), not the proposed VSC's allocation problem")
+    return None
+
+
+def drop_impossible(specs: list[RunSpec]) -> tuple[list[RunSpec], list[str]]:
+    """(the runs that make sense, one note per kind of skipped run)."""
+    keep: list[RunSpec] = []
+    notes: dict[str, list[str]] = {}
+    for sp in specs:
+        why = impossible(sp)
+        if why is None:
+            keep.append(sp)
+        else:
+            notes.setdefault(why, []).append(sp.label())
+    out = []
+    for why, labels in notes.items():
+        few = ", ".join(labels[:3]) + (f" and {len(labels) - 3} more" if len(labels) > 3 else "")
+        out.append(f"skipped {len(labels)} run(s) that cannot be made ({few}): {why}")
+    return keep, out
+
+
 def spec_dir(out: Path, sp: RunSpec, maneuver_name: str) -> Path:
     """The run's directory; a name that would leave ``out`` is refused (OutputError)."""
     pt = sp.powertrain if sp.powertrain != "hybrid" else None
@@ -205,6 +247,23 @@ def stored_state(d: Path, inputs: dict[str, Any]) -> tuple[bool, str]:
     return False, "inputs changed: " + (", ".join(changed) or "run hash")
 
 
+COLD_START_NOTE = ("compiling the plant and allocators, once, about 30 s (kept in numba's "
+                   "cache: later runs start at once)")
+
+
+def numba_cache_cold() -> bool:
+    """True when numba's on-disk cache holds no compiled plant step (the first run compiles
+    the plant, the VSC and the allocators: about 30 s on 2 cores)."""
+    from importlib import resources
+
+    from numba.core import config
+
+    here = Path(str(resources.files("plant"))).resolve()
+    cache = (Path(config.CACHE_DIR) / here.relative_to(here.anchor) if config.CACHE_DIR
+             else here / "__pycache__")
+    return not any(cache.glob("vehicle.*.nbi"))
+
+
 class _Progress:
     """A rich progress bar on a terminal; one plain line per finished run otherwise."""
 
@@ -312,6 +371,8 @@ def run_campaign(specs: list[RunSpec], out: Path, jobs: int, plugins: tuple[str,
     if skipped:
         print(f"alloc-bench: skipped {skipped} run(s) already complete in {out} from the same "
               "inputs (same run hash); use another --out to redo them", file=sys.stderr)
+    if todo and not quiet and numba_cache_cold():
+        print(f"alloc-bench: {COLD_START_NOTE}", file=sys.stderr, flush=True)
     prog = _Progress(len(todo), quiet)
     finished: list[RunSpec] = []
     not_done: list[RunSpec] = []
@@ -391,16 +452,24 @@ def _one_line(exc: BaseException) -> str:
 
 
 def _resolve_maneuvers(names: list[str] | None) -> list[str]:
+    """Built-in names (case-insensitive) or files; an unknown name gets a "did you mean"."""
+    from experiments.cli import _suggest
     from experiments.maneuvers import ManeuverError, builtin_maneuvers, load_maneuver
 
+    builtin = builtin_maneuvers()
     if not names:
-        return builtin_maneuvers()
+        return builtin
+    out = []
     for n in names:
+        is_file = n.endswith(".toml") or "/" in n or "\\" in n
+        if not is_file and n not in builtin and n.lower() in builtin:
+            n = n.lower()
         try:
             load_maneuver(n)
         except ManeuverError as exc:
-            raise _usage(str(exc)) from None
-    return names
+            raise _usage(str(exc) + ("" if is_file else _suggest(n, builtin))) from None
+        out.append(n)
+    return list(dict.fromkeys(out))
 
 
 def _finish(rows: list[dict[str, Any]], out: Path, as_json: bool, failures, not_done) -> int:
@@ -474,8 +543,12 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     maneuvers = _resolve_maneuvers(args.maneuver)
     specs = default_specs(maneuvers, solvers, args.controller, args.powertrain,
                           getattr(args, "mu_source", "true"))
+    specs, notes = drop_impossible(specs)
     if not specs:
-        raise _usage("nothing to run: the --controller/--powertrain filters exclude every run")
+        raise _usage("nothing to run: the --controller/--powertrain filters exclude every run"
+                     + (f" ({notes[0]})" if notes else ""))
+    for n in notes:
+        print(f"alloc-bench: note: {n}", file=sys.stderr)
     dl = _deadline(args)
     specs = [dataclasses.replace(sp, alloc_deadline_s=dl) for sp in specs]
     out = _out_dir(args.out)
@@ -497,15 +570,30 @@ def cmd_campaign(args: argparse.Namespace) -> int:
 def cmd_run(args: argparse.Namespace) -> int:
     from allocators import RegistryError, get
 
+    if "," in args.solver:
+        names = [s for s in args.solver.split(",") if s.strip()]
+        raise _usage(f"run: --solver takes one allocator (got {len(names)}: {args.solver}); "
+                     f"compare several with the default command: alloc-bench --solver {args.solver}")
+    if "," in args.maneuver:
+        raise _usage(f"run: --maneuver takes one maneuver (got {args.maneuver}); "
+                     f"run several with: alloc-bench --maneuver {args.maneuver}")
     maneuvers = _resolve_maneuvers([args.maneuver])
+    solver = args.solver
     if args.controller == "proposed":
+        from experiments.cli import resolve_solver
+
         try:
-            get(args.solver)
+            solver = resolve_solver(args.solver)
+            get(solver)
         except RegistryError as exc:
             raise _usage(str(exc)) from None
     sp = RunSpec(maneuvers[0], args.controller,
-                 args.solver if args.controller == "proposed" else None, args.powertrain,
+                 solver if args.controller == "proposed" else None, args.powertrain,
                  mu_source=args.mu_source, alloc_deadline_s=_deadline(args))
+    why = impossible(sp)
+    if why:
+        raise _usage(f"run: --controller {sp.controller} --powertrain {sp.powertrain}"
+                     + (f" --solver {sp.solver}" if sp.solver else "") + f": {why}")
     out = _out_dir(args.out)
     plan_runs([sp], out, tuple(args.plugin or ()))
     try:
@@ -530,6 +618,13 @@ def cmd_figures(args: argparse.Namespace) -> int:
     except outputs.OutputError as exc:
         raise _usage(str(exc)) from None
     missing = missing_runs(src) if src.exists() else None
+    if getattr(args, "no_run", False):
+        if missing is None:
+            raise _usage(f"figures --from {src}: no such results folder (and --no-run)")
+        if missing:
+            print(f"alloc-bench: figures: {src} lacks {len(missing)} run(s) some figures need; "
+                  "--no-run: drawing only what it holds", file=sys.stderr)
+        missing = []
     if missing is None or missing:
         # run what the figures need (the default campaign narrowed to the missing runs)
         from experiments.maneuvers import builtin_maneuvers
@@ -544,8 +639,9 @@ def cmd_figures(args: argparse.Namespace) -> int:
             outputs.check_out_dir(src, "figures --from")
         except outputs.OutputError as exc:
             raise _usage(f"{exc} (the figures need {len(specs)} run(s) it does not hold)") from None
-        print(f"alloc-bench figures: {src} lacks {len(specs)} run(s) the figures need; running "
-              f"them into {src}: " + ", ".join(sp.label() for sp in specs[:8])
+        print(f"alloc-bench: figures: {src} lacks {len(specs)} run(s) the figures need; running "
+              f"them now and writing them into {src} (--no-run draws only what it holds): "
+              + ", ".join(sp.label() for sp in specs[:8])
               + (" ..." if len(specs) > 8 else ""), file=sys.stderr)
         try:
             rows, failures, _ = run_campaign(specs, src, os.cpu_count() or 1,
