@@ -1445,10 +1445,7 @@ def _fmt(x: Any) -> str:
 
 def _figures(cols: Mapping[str, np.ndarray], criteria: Mapping[str, float], figs: Path,
              c: Campaign | None) -> list[Path]:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from experiments.figures import subplots  # a bare Figure: no pyplot, no matplotlib.use
 
     files: list[Path] = []
     man, ctrl, sol = (np.asarray(cols[k]).astype(str) for k in ("maneuver", "controller", "solver"))
@@ -1466,7 +1463,6 @@ def _figures(cols: Mapping[str, np.ndarray], criteria: Mapping[str, float], figs
         path = figs / name
         with outputs.atomic_path(path) as tmp:
             fig.savefig(tmp, format="png", dpi=90)
-        plt.close(fig)
         files.append(path)
 
     for m in sorted(set(man)):
@@ -1478,7 +1474,7 @@ def _figures(cols: Mapping[str, np.ndarray], criteria: Mapping[str, float], figs
         if shown:
             nc = 3
             nr = math.ceil(len(shown) / nc)
-            fig, axes = plt.subplots(nr, nc, figsize=(4.2 * nc, 3.0 * nr), squeeze=False)
+            fig, axes = subplots(nr, nc, figsize=(4.2 * nc, 3.0 * nr), squeeze=False)
             for ax, k in zip(axes.flat, shown, strict=False):
                 data = []
                 for s in sels:
@@ -1496,7 +1492,7 @@ def _figures(cols: Mapping[str, np.ndarray], criteria: Mapping[str, float], figs
             fig.tight_layout()
             save(fig, f"{m}_kpi_distributions.png")
         # 2. loss-of-control / failure rate against friction and speed
-        fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+        fig, axes = subplots(1, 2, figsize=(10, 3.6))
         for ax, pc, xl in ((axes[0], "p_mu_min", "lowest wheel mu"),
                            (axes[1], "p_speed0_kph", "initial speed [kph]")):
             if pc not in cols:
@@ -1541,7 +1537,7 @@ def _figures(cols: Mapping[str, np.ndarray], criteria: Mapping[str, float], figs
             rows_k = [kpis[a] for a in keep]
             if not rows_k:
                 continue
-            fig, axes = plt.subplots(1, len(sels), figsize=(1.0 + 0.55 * len(params) * len(sels)
+            fig, axes = subplots(1, len(sels), figsize=(1.0 + 0.55 * len(params) * len(sels)
                                                             + 2.5, 0.28 * len(rows_k) + 1.8),
                                      squeeze=False)
             for ax, lab, mat in zip(axes[0], labels, mats, strict=True):

@@ -74,6 +74,7 @@ from allocators.exact import exact_full
 from allocators.fixed_point import projected_full, seed_full
 from allocators.pseudo_inverse import cgi_full
 from experiments import loop as lp
+from experiments.gaps import defined_gap
 from experiments.loop import EXTRA_COLUMNS, RunResult, RunSpec, SimulationError, Variation
 from experiments.maneuvers import load_maneuver
 from plant import engine as eng
@@ -125,7 +126,7 @@ def _invalidate_stale_cache() -> None:
                        "pseudo_inverse"),
         "plant": ("params", "tables", "tire", "wheel", "chassis", "body", "battery", "motor",
                   "driveline", "ehb", "engine", "vehicle"),
-        "experiments": ("loop", "fastloop"),
+        "experiments": ("loop", "fastloop", "gaps"),
     }
     files = [root / sub / f"{n}.py" for sub, names in deps.items() for n in names]
     invalidate_stale(__file__, files, ("fastloop",), "fastloop_deps.sha1")
@@ -528,7 +529,7 @@ def _metrics(data_log: np.ndarray, u_log: np.ndarray, k0: int, k1: int, exact_ga
         viol, err, gap = problem_metrics(data_log[k], u_log[k], exact_gap)
         ex[k, E_VIOL] = viol
         ex[k, E_ERR] = err
-        ex[k, E_GAP] = gap
+        ex[k, E_GAP] = defined_gap(data_log[k], gap)  # as loop.py (experiments/gaps.py)
 
 
 # --------------------------------------------------------------------------- Python API

@@ -53,7 +53,10 @@ from experiments.outputs import (
     read_parquet_metadata,
 )
 
-__all__ = ["FigureFiles", "Run", "make_figures", "missing_runs", "scan_runs"]
+__all__ = ["COL1_IN", "COL2_IN", "FigureFiles", "Run", "allocator_color", "battery_figure",
+           "comparison_figure", "display_name", "make_figures", "missing_runs", "pareto_figure",
+           "roll_figure", "scan_runs", "solvers_figure", "subplots", "twist_figure",
+           "wheels_figure"]
 
 log = logging.getLogger(__name__)
 
@@ -63,17 +66,105 @@ DEFAULT_SOLVER = "active_set"  # the CLI's default for ``run``
 IMPLIED_POWERTRAIN = {"fuzzy1": "conventional", "fuzzy2": "conventional", "proposed": "hybrid"}
 GAP_FLOOR = 1e-16  # log axes: gaps of exactly 0 are drawn at this floor
 MAX_SCATTER = 3000  # per allocator per panel
+COL1_IN, COL2_IN = 3.5, 7.16  # one and two columns of a two-column paper (IEEE), inches
+# printed at these widths (no scaling), every text is at least 7 pt
 STYLE = {
-    "font.size": 8, "axes.titlesize": 9, "axes.labelsize": 8, "legend.fontsize": 7,
-    "xtick.labelsize": 7, "ytick.labelsize": 7, "lines.linewidth": 1.1, "axes.grid": True,
+    "font.size": 8, "axes.titlesize": 8, "axes.labelsize": 8, "legend.fontsize": 7,
+    "xtick.labelsize": 7, "ytick.labelsize": 7, "figure.titlesize": 9, "lines.linewidth": 1.0,
+    "axes.grid": True, "mathtext.default": "regular",
     "grid.alpha": 0.3, "grid.linewidth": 0.5, "savefig.bbox": "tight", "figure.dpi": 100,
     "axes.spines.top": False, "axes.spines.right": False, "pdf.fonttype": 42,
 }
 DESIRED = {"color": "k", "linestyle": "--", "linewidth": 0.9}
 LIMIT = {"color": "tab:red", "linestyle": ":", "linewidth": 1.0}
-COLORS = {"none": "0.55", "fuzzy1": "tab:blue", "fuzzy2": "tab:orange",
-          "stock@conventional": "tab:red", "stock@hybrid": "tab:green", "proposed": "tab:purple"}
+COLORS = {"none": "0.45", "fuzzy1": "#1b9e77", "fuzzy2": "#d95f02",
+          "stock@conventional": "#7570b3", "stock@hybrid": "#e7298a"}
 WHEEL_COLORS = dict(zip(WHEELS, ("tab:blue", "tab:orange", "tab:green", "tab:red"), strict=True))
+DEG, KPH = "deg", "km/h"
+# readable names, one map for every legend
+CONTROLLER_NAMES = {"none": "No VSC", "fuzzy1": "Fuzzy1", "fuzzy2": "Fuzzy2", "stock": "Stock",
+                    "proposed": "Proposed"}
+ALLOCATOR_NAMES = {
+    "active_set": "active set", "exact": "exact", "fixed_point": "fixed point",
+    "fixed_point_seed": "fixed point (seed)", "pinv_clip": "clipped pinv", "cgi": "CGI",
+    "wheel_select": "wheel select", "osqp": "OSQP", "clarabel": "Clarabel", "proxqp": "ProxQP",
+    "daqp": "DAQP", "quadprog": "quadprog", "piqp": "PIQP", "cvxpy_wls": "cvxpy WLS",
+    "cvxpy_l1": "cvxpy L1", "cvxpy_linf": "cvxpy Linf", "cvxpy_lex": "cvxpy lex",
+}
+# one colour per allocator in every figure (tab20, in this order; others hashed into it)
+_ALLOC_ORDER = ("active_set", "fixed_point", "osqp", "clarabel", "proxqp", "daqp", "quadprog",
+                "piqp", "exact", "fixed_point_seed", "pinv_clip", "cgi", "cvxpy_wls", "cvxpy_l1",
+                "cvxpy_linf", "cvxpy_lex", "wheel_select")
+
+
+def allocator_name(solver: str) -> str:
+    base, _, variant = solver.partition("@")
+    if base.startswith("qpsolvers:"):
+        name = f"qpsolvers {ALLOCATOR_NAMES.get(base[10:], base[10:])}"
+    else:
+        name = ALLOCATOR_NAMES.get(base, base)
+    return name + (f" ({variant})" if variant else "")
+
+
+def allocator_color(solver: str):
+    """The allocator's colour, the same in every figure."""
+    from matplotlib import colormaps
+
+    base = solver.partition("@")[0]
+    cmap = colormaps["tab20"]
+    strong_first = list(range(0, 20, 2)) + list(range(1, 20, 2))  # dark shades, then light
+    if base in _ALLOC_ORDER:
+        return cmap(strong_first[_ALLOC_ORDER.index(base) % 20])
+    import zlib
+
+    return cmap(strong_first[zlib.crc32(solver.encode()) % 20])
+
+
+def display_name(run: Run) -> str:
+    """"Proposed, active set", "Stock, conventional", "No VSC" (the legend name of a run)."""
+    name = CONTROLLER_NAMES.get(run.controller, run.controller)
+    if run.controller == "proposed":
+        return f"{name}, {allocator_name(run.solver or DEFAULT_SOLVER)}"
+    if run.controller in ("stock", "fuzzy1", "fuzzy2") and run.powertrain:
+        return f"{name}, {run.powertrain}"
+    return name
+
+
+def maneuver_name(m: str) -> str:
+    return m.replace("_", " ")
+
+
+def subplots(*args: Any, figsize: tuple[float, float] | None = None, **kw: Any):
+    """``(fig, axes)`` like ``pyplot.subplots`` on a bare ``Figure`` (no pyplot state, no
+    backend switch: the Agg/PDF canvases render it on save)."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=figsize, layout=kw.pop("layout", "constrained"))
+    return fig, fig.subplots(*args, **kw)
+
+
+def _letters(axs) -> None:
+    """Panel letters (a), (b), ... at the top left of every visible panel."""
+    i = 0
+    for ax in axs:
+        if not ax.get_visible():
+            continue
+        ax.text(-0.02, 1.02, f"({chr(97 + i)})", transform=ax.transAxes, ha="right", va="bottom",
+                fontsize=8, fontweight="bold")
+        i += 1
+
+
+def _legend_outside(fig, axs, ncol: int | None = None) -> None:
+    """One legend for the figure, below the panels (unique labels)."""
+    handles, labels = [], []
+    for ax in axs:
+        for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
+            if lab not in labels and not lab.startswith("_"):
+                handles.append(h)
+                labels.append(lab)
+    if handles:
+        fig.legend(handles, labels, loc="outside lower center",
+                   ncol=ncol or min(len(labels), 4), frameon=False)
 
 
 @dataclass
@@ -106,7 +197,13 @@ class Run:
         s = self.controller + (f"-{self.solver}" if self.solver else "")
         return s + (f"@{self.powertrain}" if self.powertrain else "")
 
-    def color(self) -> str:
+    @property
+    def name(self) -> str:
+        return display_name(self)
+
+    def color(self):
+        if self.controller == "proposed":
+            return allocator_color(self.solver or DEFAULT_SOLVER)
         if self.controller == "stock":
             return COLORS.get(f"stock@{self.powertrain}", "tab:brown")
         return COLORS.get(self.controller, "tab:brown")
@@ -261,7 +358,7 @@ def _dynamics_panels(axs, runs: Sequence[Run]) -> None:
     a_v, a_b, a_r, a_xy = axs
     ref = runs[0].ts
     for r in runs:
-        kw = {"color": r.color(), "label": r.label}
+        kw = {"color": r.color(), "label": r.name}
         _plot(a_v, r.ts, "t", "vx", 3.6, **kw)
         _plot(a_b, r.ts, "t", "beta", 180 / math.pi, **kw)
         _plot(a_r, r.ts, "t", "r", 180 / math.pi, **kw)
@@ -272,48 +369,58 @@ def _dynamics_panels(axs, runs: Sequence[Run]) -> None:
         _plot(a_b, ref, "t", "beta_max", -180 / math.pi, **LIMIT)
     if "y_des" in ref:
         _plot(a_xy, ref, "x", "y_des", label="desired", **DESIRED)
-    a_v.set(xlabel="t [s]", ylabel="Vx [kph]", title="longitudinal speed")
-    a_b.set(xlabel="t [s]", ylabel="beta [deg]", title="sideslip angle")
+    a_v.set(xlabel="t [s]", ylabel=f"$V_x$ [{KPH}]", title="longitudinal speed")
+    a_b.set(xlabel="t [s]", ylabel=r"$\beta$ [deg]", title="sideslip angle")
     a_r.set(xlabel="t [s]", ylabel="r [deg/s]", title="yaw rate")
     a_xy.set(xlabel="X [m]", ylabel="Y [m]", title="trajectory")
-    for a in axs:
-        a.legend(loc="best")
 
 
 def _brake_col(ts, w: str) -> str:
     return f"T_b_{w}" if f"T_b_{w}" in ts else f"T_ehb_{w}"
 
 
-def _comparison_figure(runs: Sequence[Run], title: str):
+def comparison_figure(runs: Sequence[Any], title: str = ""):
+    """Dynamics of several runs (speed, sideslip, yaw rate, path), the brake torques of each
+    and the engine or motor torques; two columns wide. ``runs``: :class:`Run` or
+    :class:`experiments.api.Result` objects."""
+    runs = _as_runs(runs)
     n_t = len(runs) + 1
     n_rows = 2 + math.ceil(n_t / 2)
-    fig = _new_figure(8.0, 2.3 * n_rows)
+    fig = _new_figure(COL2_IN, 1.75 * n_rows + 0.5)
     axs = fig.subplots(n_rows, 2, squeeze=False)
     _dynamics_panels([axs[0, 0], axs[0, 1], axs[1, 0], axs[1, 1]], runs)
     flat = [axs[i, j] for i in range(2, n_rows) for j in range(2)]
     for ax, r in zip(flat, runs, strict=False):
         for w in WHEELS:
-            _plot(ax, r.ts, "t", _brake_col(r.ts, w), color=WHEEL_COLORS[w], label=w)
-        ax.set(xlabel="t [s]", ylabel="brake torque [Nm]", title=f"brakes: {r.label}")
-        ax.legend(loc="best")
+            _plot(ax, r.ts, "t", _brake_col(r.ts, w), color=WHEEL_COLORS[w], label=f"brake {w}")
+        ax.set(xlabel="t [s]", ylabel="brake torque [N m]", title=f"brakes: {r.name}")
     ax = flat[len(runs)]
     for r in runs:
         if r.powertrain == "conventional" or "T_em_f" not in r.ts:
-            _plot(ax, r.ts, "t", "T_eng", color=r.color(), label=f"engine: {r.label}")
+            _plot(ax, r.ts, "t", "T_eng", color=r.color(), label="_eng")
         else:
-            _plot(ax, r.ts, "t", "T_em_f", color=r.color(), label=f"front motor: {r.label}")
-            _plot(ax, r.ts, "t", "T_em_r", color=r.color(), linestyle="-.",
-                  label=f"rear motor: {r.label}")
-    ax.set(xlabel="t [s]", ylabel="torque [Nm]", title="engine / motor torque")
-    ax.legend(loc="best")
+            _plot(ax, r.ts, "t", "T_em_f", color=r.color(), label="_f")
+            _plot(ax, r.ts, "t", "T_em_r", color=r.color(), linestyle="-.", label="_r")
+    ax.set(xlabel="t [s]", ylabel="torque [N m]",
+           title="engine (solid) / front (solid), rear (dash-dot) motors")
     for extra in flat[n_t:]:
         extra.set_visible(False)
-    fig.suptitle(title)
+    vis = [a for a in axs.flat if a.get_visible()]
+    _letters(vis)
+    _legend_outside(fig, vis, ncol=4)
+    if title:
+        fig.suptitle(title)
     return fig
 
 
-def _wheels_figure(run: Run, title: str):
-    fig = _new_figure(10.0, 6.5)
+_comparison_figure = comparison_figure
+
+
+def wheels_figure(run: Any, title: str = ""):
+    """Per wheel: net torque (half-shaft minus brake), normal load, desired and actual slip
+    with the allocation bound (cf. seed Fig 55-58 b); two columns wide."""
+    run = _as_runs([run])[0]
+    fig = _new_figure(COL2_IN, 4.6)
     axs = fig.subplots(3, 4, squeeze=False, sharex=True)
     ts = run.ts
     t = _col(ts, "t")
@@ -324,40 +431,118 @@ def _wheels_figure(run: Run, title: str):
         elif tb is not None:
             axs[0, j].plot(t, -np.abs(tb), color=WHEEL_COLORS[w])
         _plot(axs[1, j], ts, "t", f"Fz_{w}", 1e-3, color=WHEEL_COLORS[w])
-        _plot(axs[2, j], ts, "t", f"s_{w}", color=WHEEL_COLORS[w], label="actual")
-        _plot(axs[2, j], ts, "t", f"s_des_{w}", label="desired", **DESIRED)
+        _plot(axs[2, j], ts, "t", f"s_{w}", color=WHEEL_COLORS[w], label="actual slip")
+        _plot(axs[2, j], ts, "t", f"s_des_{w}", label="desired slip", **DESIRED)
         b = _col(ts, f"slip_bound_{w}")
         if b is not None and np.any(np.isfinite(b)):
-            axs[2, j].plot(t, b, label="bound", **LIMIT)
+            axs[2, j].plot(t, b, label=r"bound $\pm u_{thr}$", **LIMIT)
             axs[2, j].plot(t, -b, **LIMIT)
-        axs[0, j].set(title=w, ylabel="net torque [Nm]" if j == 0 else None)
-        axs[1, j].set(ylabel="Fz [kN]" if j == 0 else None)
+        axs[0, j].set(title=w, ylabel="net torque [N m]" if j == 0 else None)
+        axs[1, j].set(ylabel="$F_z$ [kN]" if j == 0 else None)
         axs[2, j].set(xlabel="t [s]", ylabel="slip [-]" if j == 0 else None)
-    axs[2, 0].legend(loc="best")
+    _letters(list(axs.flat))
+    _legend_outside(fig, [axs[2, 0]], ncol=3)
+    fig.suptitle(title or f"{maneuver_name(run.maneuver)}: {run.name}, per wheel")
+    return fig
+
+
+_wheels_figure = wheels_figure
+
+
+def _as_runs(items: Sequence[Any]) -> list[Run]:
+    """Runs from :class:`Run` or :class:`experiments.api.Result` objects."""
+    out = []
+    for it in items:
+        out.append(it.run if hasattr(it, "timeseries") and hasattr(it, "run") else it)
+    return out
+
+
+def _small_multiples(runs: Sequence[Run], draw: Callable, ylabel: str, title: str,
+                     ncol: int = 3, twin: tuple[str, Callable] | None = None):
+    """One panel per maneuver (shared axes), two columns wide; ``draw(ax, run)``."""
+    n = len(runs)
+    nc = min(ncol, n)
+    nr = math.ceil(n / nc)
+    fig = _new_figure(COL2_IN, 1.45 * nr + 0.7)
+    axs = fig.subplots(nr, nc, squeeze=False, sharex=True, sharey=True)
+    flat = list(axs.flat)
+    twins = []
+    for ax, r in zip(flat, runs, strict=False):
+        draw(ax, r)
+        ax.set_title(maneuver_name(r.maneuver))
+        if twin is not None:
+            tx = ax.twinx()
+            twin[1](tx, r)
+            tx.grid(False)
+            twins.append(tx)
+    for i, ax in enumerate(flat):
+        if i >= n:
+            ax.set_visible(False)
+            continue
+        if i % nc == 0:
+            ax.set_ylabel(ylabel)
+        if i >= n - nc:
+            ax.set_xlabel("t [s]")
+            ax.xaxis.set_tick_params(labelbottom=True)
+    if twins:
+        lo = min(t.get_ylim()[0] for t in twins)
+        hi = max(t.get_ylim()[1] for t in twins)
+        for i, tx in enumerate(twins):
+            tx.set_ylim(lo, hi)
+            if (i % nc) != nc - 1 and i != len(twins) - 1:
+                tx.tick_params(labelright=False)
+            else:
+                tx.set_ylabel(twin[0])
+    _letters(flat)
+    _legend_outside(fig, flat[:1] + twins[:1], ncol=4)
     fig.suptitle(title)
     return fig
 
 
-def _per_maneuver_lines(runs: Sequence[Run], panels: Sequence[tuple[str, Callable]],
-                        title: str):
-    fig = _new_figure(4.0 * len(panels), 3.0)
-    axs = fig.subplots(1, len(panels), squeeze=False)[0]
-    for ax, (ylabel, draw) in zip(axs, panels, strict=True):
-        for i, r in enumerate(runs):
-            draw(ax, r, f"C{i % 10}")
-        ax.set(xlabel="t [s]", ylabel=ylabel)
-        ax.legend(loc="best")
-    fig.suptitle(title)
+def twist_figure(runs: Sequence[Any]):
+    """Half-shaft twist per maneuver, one panel each, a line per shaft (cf. seed Fig 59)."""
+    runs = _as_runs(runs)
+    return _small_multiples(runs, _twist_draw, "twist [deg]",
+                            "Half-shaft twist, proposed VSC (cf. seed Fig 59)")
+
+
+def battery_figure(runs: Sequence[Any]):
+    """Battery current (left axis) and SOC (right axis) per maneuver (cf. seed Fig 60)."""
+    runs = _as_runs(runs)
+
+    def cur(ax, r):
+        _plot(ax, r.ts, "t", "I_batt", color="C0", label="current (+ discharge)")
+
+    def soc(ax, r):
+        _plot(ax, r.ts, "t", "soc", 100.0, color="C3", linestyle="--", label="SOC")
+
+    return _small_multiples(runs, cur, "$I_{batt}$ [A]",
+                            "Battery current and SOC, proposed VSC (cf. seed Fig 60)",
+                            twin=("SOC [%]", soc))
+
+
+def roll_figure(runs: Sequence[Any]):
+    """Roll angle of every maneuver on one axis, one column wide (cf. seed Fig 70)."""
+    runs = _as_runs(runs)
+    fig = _new_figure(COL1_IN, 3.4)
+    ax = fig.subplots()
+    for i, r in enumerate(runs):
+        _plot(ax, r.ts, "t", "phi", 180 / math.pi, color=f"C{i % 10}",
+              linestyle=("-", "--", "-.")[(i // 10) % 3], label=maneuver_name(r.maneuver))
+    ax.set(xlabel="t [s]", ylabel=r"roll angle $\varphi$ [deg]",
+           title="Roll angle, proposed VSC (cf. seed Fig 70)")
+    _legend_outside(fig, [ax], ncol=3)
     return fig
 
 
-def _twist_draw(ax, r: Run, c: str) -> None:
+def _twist_draw(ax, r: Run) -> None:
     cols = [f"twist_{w}" for w in WHEELS if f"twist_{w}" in r.ts] or \
         [n for n in ("twist_f", "twist_r") if n in r.ts]
-    styles = ("-", "--", "-.", ":")
-    for k, name in enumerate(cols):
-        _plot(ax, r.ts, "t", name, 180 / math.pi, color=c, linestyle=styles[k % 4],
-              label=f"{r.maneuver} {name[6:]}")
+    axle = {"f": "tab:blue", "r": "tab:red"}
+    for name in cols:
+        k = name[6:]
+        _plot(ax, r.ts, "t", name, 180 / math.pi, color=WHEEL_COLORS.get(k, axle.get(k, "k")),
+              label=f"shaft {k}")
 
 
 def _alloc_calls(run: Run) -> dict[str, np.ndarray] | None:
@@ -378,39 +563,55 @@ def _thin(n: int) -> np.ndarray:
     return np.arange(n) if n <= MAX_SCATTER else np.linspace(0, n - 1, MAX_SCATTER).astype(int)
 
 
-def _solvers_figure(runs: Sequence[Run], maneuver: str):
+def solvers_figure(runs: Sequence[Any], maneuver: str | None = None):
+    """Allocators of the proposed VSC on one maneuver: solve-time distribution (log),
+    iterations along the maneuver, objective gap against solve time (where the gap is
+    defined); one colour per allocator, two columns wide."""
+    runs = _as_runs(runs)
     data = [(r, d) for r in runs if (d := _alloc_calls(r)) is not None]
-    fig = _new_figure(12.0, 3.6)
+    maneuver = maneuver or (runs[0].maneuver if runs else "")
+    fig = _new_figure(COL2_IN, 2.9)
     a_box, a_it, a_gap = fig.subplots(1, 3, squeeze=False)[0]
-    names = [r.solver or r.label for r, _ in data]
-    a_box.boxplot([d["ns"] / 1e3 for _, d in data], tick_labels=names, whis=(1, 99),
-                  showfliers=True, flierprops={"markersize": 1.5})
+    names = [allocator_name(r.solver) if r.solver else r.name for r, _ in data]
+    colors = [allocator_color(r.solver or r.label) for r, _ in data]
+    bp = a_box.boxplot([d["ns"] / 1e3 for _, d in data], whis=(1, 99), patch_artist=True,
+                       showfliers=True, flierprops={"markersize": 1.0},
+                       medianprops={"color": "k"})
+    for patch, c in zip(bp["boxes"], colors, strict=True):
+        patch.set_facecolor(c)
+    a_box.set_xticks(range(1, len(names) + 1), names, rotation=30, ha="right")
     a_box.set_yscale("log")
-    a_box.set(ylabel="solve time [us]", title="solve time (whiskers: p1-p99)")
-    a_box.tick_params(axis="x", rotation=30)
+    a_box.set(ylabel=r"solve time [$\mu$s]", title="solve time (whiskers p1-p99)")
     for i, (_, d) in enumerate(data):
-        c = f"C{i % 10}"
+        c = colors[i]
         a_it.step(d["t"], d["alloc_iter"], where="post", color=c, label=names[i], linewidth=0.8)
         g = np.maximum(d["alloc_gap"], GAP_FLOOR)
         ok = np.isfinite(g)
         if np.any(ok):
             idx = _thin(int(ok.sum()))
-            a_gap.scatter(d["ns"][ok][idx] / 1e3, g[ok][idx], s=2, alpha=0.25, color=c)
-            a_gap.scatter([np.median(d["ns"][ok]) / 1e3], [np.median(g[ok])], s=40, color=c,
-                          edgecolor="k", label=f"{names[i]} (median)", zorder=3)
-    a_it.set(xlabel="t [s]", ylabel="iterations", title="iterations along the maneuver")
-    a_it.legend(loc="best")
+            a_gap.scatter(d["ns"][ok][idx] / 1e3, g[ok][idx], s=1.5, alpha=0.25, color=c,
+                          rasterized=True)
+            a_gap.scatter([np.median(d["ns"][ok]) / 1e3], [np.median(g[ok])], s=30, color=c,
+                          edgecolor="k", zorder=3)
+    a_it.set(xlabel="t [s]", ylabel="iterations", title="iterations")
     a_gap.set_xscale("log")
     a_gap.set_yscale("log")
-    a_gap.set(xlabel="solve time [us]", ylabel=f"objective gap (floor {GAP_FLOOR:g})",
-              title="gap to exact vs time (Pareto)")
-    if a_gap.collections:
-        a_gap.legend(loc="best")
-    fig.suptitle(f"Allocators on {maneuver} (proposed VSC)")
+    a_gap.set(xlabel=r"solve time [$\mu$s]", ylabel=f"gap to exact (floor {GAP_FLOOR:g})",
+              title="gap vs time (dot: median)")
+    _letters([a_box, a_it, a_gap])
+    _legend_outside(fig, [a_it], ncol=min(len(names), 5))
+    fig.suptitle(f"Allocators of the proposed VSC, {maneuver_name(maneuver)}")
     return fig
 
 
-def _pareto_all(runs: Sequence[Run]):
+_solvers_figure = solvers_figure
+
+
+def pareto_figure(runs: Sequence[Any]):
+    """Median solve time vs max gap per allocator (colour) and maneuver (marker), from
+    kpis.json; one column wide. Allocators without a defined gap are left out (named in the
+    title)."""
+    runs = _as_runs(runs)
     pts: dict[str, list[tuple[float, float, str]]] = {}
     for r in runs:
         ns, gap = r.kpis.get("alloc_ns_median"), r.kpis.get("alloc_gap_max")
@@ -419,22 +620,26 @@ def _pareto_all(runs: Sequence[Run]):
                                                             r.maneuver))
     if not pts:
         return None
-    fig = _new_figure(6.0, 4.5)
+    fig = _new_figure(COL1_IN, 3.9)
     ax = fig.subplots()
     markers = "osD^v<>pPX*h"
     mans = sorted({m for v in pts.values() for _, _, m in v})
-    for i, (s, v) in enumerate(sorted(pts.items())):
+    for s_, v in sorted(pts.items()):
+        c = allocator_color(s_)
         for x, y, m in v:
-            ax.scatter([x], [y], color=f"C{i % 10}", marker=markers[mans.index(m) % 12], s=30)
-        ax.scatter([], [], color=f"C{i % 10}", label=s)
+            ax.scatter([x], [y], color=c, marker=markers[mans.index(m) % 12], s=18)
+        ax.scatter([], [], color=c, marker="s", label=allocator_name(s_))
     for j, m in enumerate(mans):
-        ax.scatter([], [], color="0.4", marker=markers[j % 12], label=m)
+        ax.scatter([], [], color="0.4", marker=markers[j % 12], label=maneuver_name(m))
     ax.set_xscale("log")
     ax.set_yscale("log")
-    ax.set(xlabel="median solve time [us]", ylabel=f"max objective gap (floor {GAP_FLOOR:g})",
-           title="Allocators: cost vs optimality, every maneuver")
-    ax.legend(loc="best", ncol=2)
+    ax.set(xlabel=r"median solve time [$\mu$s]", ylabel=f"max gap to exact (floor {GAP_FLOOR:g})",
+           title="cost vs optimality, every maneuver")
+    _legend_outside(fig, [ax], ncol=2)
     return fig
+
+
+_pareto_all = pareto_figure
 
 
 def _slip_bound_figure(slip_bound: Callable[[np.ndarray, np.ndarray], np.ndarray],
@@ -512,34 +717,23 @@ def make_figures(results_dir: str | Path, out_dir: str | Path = "paper_figs", *,
                 continue
             chosen = [f for f in found if f is not None]
             if name.endswith("_wheels"):
-                emit(name, lambda r=chosen[0], m=m: _wheels_figure(
-                    r, f"{m}: {r.label} per wheel (cf. seed Fig 55-58 b)"))
+                emit(name, lambda r=chosen[0], m=m: wheels_figure(
+                    r, f"{maneuver_name(m)}: {r.name}, per wheel (cf. seed Fig 55-58 b)"))
                 continue
             if name.startswith("fig41_"):
                 extra = _pick(runs, m, "none")
                 if extra is not None:
                     chosen.append(extra)
             key = name.rsplit("_" + m, 1)[0]
-            emit(name, lambda c=chosen, m=m, k=key: _comparison_figure(
-                c, f"{m}: {titles.get(k, k)}"))
+            emit(name, lambda c=chosen, m=m, k=key: comparison_figure(
+                c, f"{maneuver_name(m)}: {titles.get(k, k)}"))
 
         # multi-maneuver figures of the proposed VSC
         prop = [r for m in sorted(present) if (r := _pick(runs, m, "proposed")) is not None]
         if prop:
-            emit("fig59_twist", lambda: _per_maneuver_lines(
-                prop, [("half-shaft twist [deg]", _twist_draw)],
-                "Half-shaft twist, proposed VSC (cf. seed Fig 59)"))
-            emit("fig60_battery", lambda: _per_maneuver_lines(prop, [
-                ("battery current [A] (+ discharge)",
-                 lambda ax, r, c: _plot(ax, r.ts, "t", "I_batt", color=c, label=r.maneuver)),
-                ("SOC [%]",
-                 lambda ax, r, c: _plot(ax, r.ts, "t", "soc", 100.0, color=c, label=r.maneuver)),
-            ], "Battery current and SOC, proposed VSC (cf. seed Fig 60)"))
-            emit("fig70_roll", lambda: _per_maneuver_lines(prop, [
-                ("roll angle [deg]",
-                 lambda ax, r, c: _plot(ax, r.ts, "t", "phi", 180 / math.pi, color=c,
-                                        label=r.maneuver)),
-            ], "Roll angle, proposed VSC (cf. seed Fig 70)"))
+            emit("fig59_twist", lambda: twist_figure(prop))
+            emit("fig60_battery", lambda: battery_figure(prop))
+            emit("fig70_roll", lambda: roll_figure(prop))
         else:
             for n in ("fig59_twist", "fig60_battery", "fig70_roll"):
                 skip(n, "no proposed runs")
@@ -564,9 +758,9 @@ def make_figures(results_dir: str | Path, out_dir: str | Path = "paper_figs", *,
             if not any(_alloc_calls(r) is not None for r in pr):
                 continue
             any_alloc = True
-            emit(f"solvers_{m}", lambda pr=pr, m=m: _solvers_figure(pr, m))
+            emit(f"solvers_{m}", lambda pr=pr, m=m: solvers_figure(pr, m))
         if any_alloc:
-            emit("solvers_pareto", lambda: _pareto_all(
+            emit("solvers_pareto", lambda: pareto_figure(
                 [r for r in runs if r.controller == "proposed"]))
         else:
             skip("solvers", "no runs with allocation calls")

@@ -62,7 +62,9 @@ a finite ``alloc_ns``): ``alloc_calls``; solve time ``alloc_ns_median/_p99/_max`
 ``alloc_iter_median/_max``; ``alloc_flops_median/_max`` with ``alloc_flops_exact`` from
 ``meta["flops_exact"]`` (True = counted, False = estimated); ``alloc_viol_max`` (max bound
 violation), ``alloc_err_max`` (max ``||Bu - v||``), ``alloc_gap_median/_max`` (objective gap to
-the exact reference, NaN-free rows only); ``alloc_fallbacks`` (rows with ``alloc_fallback``
+the exact reference, over the calls where it is defined: ``experiments/gaps.py``) and
+``alloc_gap_calls`` (how many calls have a defined gap: 0 for an allocator of another
+criterion); ``alloc_fallbacks`` (rows with ``alloc_fallback``
 true); ``alloc_status_counts`` (dict status -> count). Without any call: ``alloc_calls`` = 0,
 ``alloc_fallbacks`` = 0, ``alloc_status_counts`` = {}, the rest None.
 
@@ -95,7 +97,8 @@ KPI_KEYS: tuple[str, ...] = (
     "rollover_margin", "path_dev_max_m",
     "alloc_calls", "alloc_ns_median", "alloc_ns_p99", "alloc_ns_max", "alloc_iter_median",
     "alloc_iter_max", "alloc_flops_median", "alloc_flops_max", "alloc_flops_exact",
-    "alloc_viol_max", "alloc_err_max", "alloc_gap_median", "alloc_gap_max", "alloc_fallbacks",
+    "alloc_viol_max", "alloc_err_max", "alloc_gap_median", "alloc_gap_max", "alloc_gap_calls",
+    "alloc_fallbacks",
     "alloc_status_counts", "duration_s", "window_s", "n_steps",
 )
 
@@ -219,6 +222,7 @@ def _alloc_kpis(ts: Mapping[str, np.ndarray], n: int, meta: Mapping[str, Any]) -
     out: dict[str, Any] = {k: None for k in KPI_KEYS if k.startswith("alloc_")}
     out["alloc_calls"] = 0
     out["alloc_fallbacks"] = 0
+    out["alloc_gap_calls"] = 0
     out["alloc_status_counts"] = {}
     fe = meta.get("flops_exact")
     out["alloc_flops_exact"] = None if fe is None else bool(fe)
@@ -268,6 +272,8 @@ def _alloc_kpis(ts: Mapping[str, np.ndarray], n: int, meta: Mapping[str, Any]) -
     stats("alloc_viol", None, "alloc_viol_max")
     stats("alloc_err", None, "alloc_err_max")
     stats("alloc_gap", "alloc_gap_median", "alloc_gap_max")
+    g = _fcol(ts, "alloc_gap", n)
+    out["alloc_gap_calls"] = int(np.isfinite(g[calls]).sum()) if g is not None else 0
     return out
 
 

@@ -33,6 +33,7 @@ from experiments.alloc_guard import (
     AllocatorTooSlow,
     watch_user_interrupt,
 )
+from experiments.gaps import defined_gap, gap_applies
 from experiments.maneuvers import Maneuver, load_maneuver
 from plant import engine as eng
 from plant import motor as mot
@@ -199,7 +200,8 @@ def _log_allocation(row: np.ndarray, out: Any, spec: RunSpec, guard: AllocatorGu
     row[_E["alloc_ns"]] = out.alloc_ns
     row[_E["alloc_iter"]] = out.alloc_iter
     row[_E["alloc_flops"]] = out.alloc_flops
-    viol, err, gap = problem_metrics(p.data, u, spec.exact_gap)
+    viol, err, gap = problem_metrics(p.data, u, spec.exact_gap and gap_applies(spec.solver))
+    gap = defined_gap(p.data, gap)  # NaN where no scale defines it (experiments/gaps.py)
     if guard is not None and guard.last_raw_viol > viol:
         viol = guard.last_raw_viol
     row[_E["alloc_viol"]] = viol

@@ -67,13 +67,10 @@ def run_pair(maneuver: str, controller: str, solver: str | None,
 
 
 def overlay_figure(row: dict[str, Any], path: Path) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from experiments.figures import subplots  # a bare Figure: no pyplot, no matplotlib.use
 
     sil, mil = row["_series"]
-    fig, axs = plt.subplots(2, 2, figsize=(10, 6), sharex=True)
+    fig, axs = subplots(2, 2, figsize=(10, 6), sharex=True)
     t = sil["t"]
     for ax, (c, lab, scale) in zip(axs.flat, [("vx", "speed [kph]", 3.6),
                                                ("r", "yaw rate [deg/s]", 180 / np.pi),
@@ -91,7 +88,6 @@ def overlay_figure(row: dict[str, Any], path: Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     with outputs.atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", dpi=120)
-    plt.close(fig)
     return path
 
 
