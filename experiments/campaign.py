@@ -1356,16 +1356,30 @@ def compute_stats(cols: Mapping[str, np.ndarray],
 
 def bootstrap_median_ci(d: np.ndarray, rng: np.random.Generator, n_boot: int = 1000,
                         level: float = 0.95) -> tuple[float, float]:
-    """Percentile bootstrap CI of the median of ``d`` (resampling the paired differences)."""
+    """BCa bootstrap CI of the median of ``d`` (the paired differences), by
+    ``scipy.stats.bootstrap`` (bias-corrected and accelerated: better coverage than the
+    percentile interval for the skewed KPI differences). Constant data: the point itself."""
+    import warnings
+
+    from scipy.stats import bootstrap
+
+    d = np.asarray(d, dtype=float)
     if d.size == 0:
         return math.nan, math.nan
-    if d.size == 1:
+    if d.size == 1 or np.all(d == d[0]):
         return float(d[0]), float(d[0])
-    idx = rng.integers(0, d.size, size=(n_boot, d.size))
-    meds = np.median(d[idx], axis=1)
-    a = (1.0 - level) / 2.0
-    lo, hi = np.quantile(meds, [a, 1.0 - a])
-    return float(lo), float(hi)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # BCa's degenerate-jackknife warning: handled below
+        res = bootstrap((d,), np.median, n_resamples=n_boot, confidence_level=level,
+                        method="BCa", random_state=rng, vectorized=True)
+    lo, hi = float(res.confidence_interval.low), float(res.confidence_interval.high)
+    if not (math.isfinite(lo) and math.isfinite(hi)):  # BCa undefined (ties): percentile
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            res = bootstrap((d,), np.median, n_resamples=n_boot, confidence_level=level,
+                            method="percentile", random_state=rng, vectorized=True)
+        lo, hi = float(res.confidence_interval.low), float(res.confidence_interval.high)
+    return lo, hi
 
 
 def paired_comparisons(cols: Mapping[str, np.ndarray], seed: int,
@@ -1376,7 +1390,7 @@ def paired_comparisons(cols: Mapping[str, np.ndarray], seed: int,
     For every pair (A, B) of configs with A before B in ``order`` (the campaign's configs:
     controllers then solvers, file order; without it alphabetical) and every KPI: the samples
     where both runs are ok and both values finite; ``d = B - A`` per sample; ``n``, ``median``
-    of d, its 95% percentile-bootstrap CI (``n_boot`` resamples,
+    of d, its 95% BCa bootstrap CI (scipy.stats.bootstrap) (``n_boot`` resamples,
     ``default_rng([seed, 1])``), and ``b_worse`` = share of samples with d > 0 (for margins,
     d < 0). A KPI None on one side (e.g. beta_dev_max_deg when never over Eq 7) counts as 0 for
     ``beta_dev_max_deg`` and is skipped otherwise."""
@@ -1419,16 +1433,15 @@ def paired_comparisons(cols: Mapping[str, np.ndarray], seed: int,
 
 
 def spearman(x: np.ndarray, y: np.ndarray) -> float:
-    """Spearman rank correlation over the finite pairs (NaN when either side is constant)."""
-    from scipy.stats import rankdata
+    """Spearman rank correlation (``scipy.stats.spearmanr``) over the finite pairs; NaN when
+    either side is constant or fewer than 3 pairs."""
+    from scipy.stats import spearmanr
 
+    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
     f = np.isfinite(x) & np.isfinite(y)
-    if f.sum() < 3:
+    if f.sum() < 3 or np.ptp(x[f]) == 0 or np.ptp(y[f]) == 0:
         return math.nan
-    rx, ry = rankdata(x[f]), rankdata(y[f])
-    if rx.std() == 0 or ry.std() == 0:
-        return math.nan
-    return float(np.corrcoef(rx, ry)[0, 1])
+    return float(spearmanr(x[f], y[f]).statistic)
 
 
 # ---------------------------------------------------------------------------------------

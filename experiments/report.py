@@ -68,7 +68,7 @@ EXTRA_COLUMNS = (
     ("rollover_margin", "roll-over margin [-]", "{:.2f}"),
     ("path_dev_max_m", "path dev max [m]", "{:.2f}"),
 )
-ALLOC_HEADERS = ("allocator", "calls", "time median [us]", "time p99 [us]", "iter median",
+ALLOC_HEADERS = ("run", "allocator", "calls", "time median [us]", "time p99 [us]", "iter median",
                  "iter max", "flops median", "bound viol max", "alloc err max",
                  "gap median", "gap max", "fallbacks", "not optimal")
 
@@ -310,16 +310,43 @@ def _not_optimal(r: Mapping[str, Any]) -> str:
     return ", ".join(parts) if parts else "0"
 
 
+# every column of the allocator table, defined (written under it in report.md)
+ALLOC_COLUMN_DEFS = (
+    ("run", "the run (controller[-solver][@powertrain])"),
+    ("allocator", "the allocator that run used: the proposed VSC's --solver; the stock fuzzy "
+     "VSCs (fuzzy1, fuzzy2, stock) always allocate brake torques with wheel_select"),
+    ("calls", "allocation calls in the KPI window (one per 1 ms control step while the VSC acts)"),
+    ("time median/p99 [us]", "solve time per call measured inside the allocator"),
+    ("iter", "iterations per call (the allocator's own count)"),
+    ("flops median", "floating-point operations per call; '~' = estimated, not counted"),
+    ("bound viol max", "largest violation of the slip bounds lb <= u <= ub, as returned"),
+    ("alloc err max", "largest |B u - v|_2: the distance between the demanded and the allocated "
+     "virtual control (net force Fx in N and yaw moment Mz in N m, mixed: the Eq 91 residual)"),
+    ("gap median/max", "relative objective gap (J(u) - J(u*)) / J(u*) of Eq 91 against the "
+     "exact optimum u*, over the calls where it is defined; '-' where it is not: an allocator "
+     "of another criterion (cvxpy_l1, cvxpy_linf, cvxpy_lex) or calls whose do-nothing cost "
+     "is zero (experiments/gaps.py)"),
+    ("fallbacks", "calls where the controller used its fallback (allocator failed)"),
+    ("not optimal", "calls by status other than optimal (max_iter: the iteration cap ended it)"),
+)
+
+
+def _allocator_of(r: Mapping[str, Any]) -> str:
+    """The allocator a run used (stock runs use wheel_select)."""
+    if r.get("controller") == "proposed":
+        return str(r.get("solver") or "active_set")
+    if r.get("controller") in ("fuzzy1", "fuzzy2", "stock"):
+        return "wheel_select"
+    return "-"
+
+
 def _alloc_table(rows: list[dict[str, Any]]) -> tuple[list[str], list[list[str]]]:
     body = []
     for r in _alloc_rows(rows):
         flops = _g(r.get("alloc_flops_median"))
         if flops != "-" and r.get("alloc_flops_exact") is not True:
             flops += "~"
-        name = str(r.get("solver") or "?")
-        if r.get("controller") != "proposed":
-            name = row_label(r)
-        body.append([name, str(int(_num(r.get("alloc_calls")) or 0)),
+        body.append([row_label(r), _allocator_of(r), str(int(_num(r.get("alloc_calls")) or 0)),
                      _us(r.get("alloc_ns_median")), _us(r.get("alloc_ns_p99")),
                      _g(r.get("alloc_iter_median")), _g(r.get("alloc_iter_max")), flops,
                      _g(r.get("alloc_viol_max")), _g(r.get("alloc_err_max")),
@@ -547,11 +574,37 @@ def _finding_seed_claims(rows: list[dict[str, Any]]) -> list[str]:
     return out
 
 
+CAR_KPIS = (("vx_err_max_kph", "Vx error max", "kph", "{:.2f}"),
+            ("r_err_rms_degs", "r error rms", "deg/s", "{:.2f}"),
+            ("beta_max_deg", "beta max", "deg", "{:.2f}"),
+            ("e_total_kj", "energy", "kJ", "{:.0f}"))
+
+
+def _finding_allocators_on_the_car(rows: list[dict[str, Any]]) -> list[str]:
+    """Per maneuver with two or more proposed runs: how the allocators differ in what the
+    car did (speed error, yaw tracking, sideslip, energy), not only in time and gap."""
+    out = []
+    for m, mr in _by_maneuver(rows).items():
+        prop = [r for r in mr if r.get("controller") == "proposed" and r.get("solver")]
+        if len(prop) < 2:
+            continue
+        parts = []
+        for key, what, unit, fmt in CAR_KPIS:
+            vals = [(str(r["solver"]), _num(r.get(key))) for r in prop]
+            if any(v is None for _, v in vals):
+                continue
+            parts.append(f"{what} " + " vs ".join(f"{fmt.format(v)}" for _, v in vals) + f" {unit}")
+        if parts:
+            out.append(f"{m}: the car with the proposed VSC, by allocator ("
+                       + " vs ".join(str(r["solver"]) for r in prop) + "): " + "; ".join(parts) + ".")
+    return out
+
+
 def findings(rows: Sequence[Mapping[str, Any]]) -> list[str]:
     """Statements computed from the rows (each a sentence; empty when nothing to say)."""
     rs = _rows(rows)
-    return (_finding_fastest(rs) + _finding_fixed_point(rs) + _finding_beta(rs)
-            + _finding_seed_claims(rs))
+    return (_finding_fastest(rs) + _finding_fixed_point(rs) + _finding_allocators_on_the_car(rs)
+            + _finding_beta(rs) + _finding_seed_claims(rs))
 
 
 # --------------------------------------------------------------------------- outputs
@@ -577,6 +630,9 @@ def write_report(out_dir: str | Path, rows: Sequence[Mapping[str, Any]],
         lines += ["### Drivetrain, battery, roll", "", _md_table(*_extra(mr)), ""]
         if _alloc_rows(mr):
             lines += ["### Allocators", "", _md_table(*_alloc_table(mr)), ""]
+    if any(_alloc_rows(mr) for mr in _by_maneuver(rs).values()):
+        lines += ["### The allocator columns", ""]
+        lines += [f"- **{k}**: {v}." for k, v in ALLOC_COLUMN_DEFS] + [""]
     f = findings(rs)
     lines += ["## Findings", ""]
     lines += [f"- {s}" for s in f] if f else ["- (no comparison possible with these runs)"]
