@@ -92,7 +92,8 @@ DIST_KINDS = ("normal", "uniform", "choice", "fixed")
 
 @dataclass(frozen=True)
 class Dist:
-    """One sampled quantity: ``normal`` (mean, std, clip = [lo, hi] clamps), ``uniform``
+    """One sampled quantity: ``normal`` (mean, std, clip = [lo, hi] truncates it:
+    ``scipy.stats.truncnorm``), ``uniform``
     (lo, hi), ``choice`` (values, optional weights), ``fixed`` (value)."""
 
     kind: str
@@ -115,14 +116,37 @@ class Dist:
             return self.hi > self.lo
         return len(set(self.values)) > 1
 
+    def ppf(self, q: np.ndarray) -> np.ndarray:
+        """The values at the quantiles ``q`` in [0, 1) (inverse CDF): how Latin hypercube
+        and Sobol points become samples. A normal with ``clip`` is the truncated normal
+        (``scipy.stats.truncnorm``): no probability mass piled on the bounds."""
+        q = np.asarray(q, dtype=float)
+        if self.kind == "normal":
+            from scipy.stats import norm, truncnorm
+
+            if self.std == 0:
+                return np.full(q.shape, self.mean)
+            if self.clip is not None:
+                a, b = ((self.clip[0] - self.mean) / self.std, (self.clip[1] - self.mean) / self.std)
+                return truncnorm.ppf(q, a, b, loc=self.mean, scale=self.std)
+            return norm.ppf(q, loc=self.mean, scale=self.std)
+        if self.kind == "uniform":
+            return self.lo + (self.hi - self.lo) * q
+        if self.kind == "fixed":
+            return np.full(q.shape, self.value, dtype=object if isinstance(self.value, str) else float)
+        w = np.asarray(self.weights if self.weights else [1.0] * len(self.values), dtype=float)
+        cdf = np.cumsum(w / w.sum())
+        idx = np.minimum(np.searchsorted(cdf, q, side="right"), len(self.values) - 1)
+        out = np.array(self.values, dtype=object)[idx]
+        return out if any(isinstance(v, str) for v in self.values) else out.astype(float)
+
     def sample(self, rng: np.random.Generator, n: int) -> np.ndarray:
         if self.kind == "fixed":
             return np.full(n, self.value, dtype=object if isinstance(self.value, str) else float)
         if self.kind == "normal":
-            x = self.mean + self.std * rng.standard_normal(n)
-            if self.clip is not None:
-                x = np.clip(x, self.clip[0], self.clip[1])
-            return x
+            if self.clip is not None and self.std > 0:  # truncated, not clamped
+                return self.ppf(rng.random(n))
+            return self.mean + self.std * rng.standard_normal(n)
         if self.kind == "uniform":
             return self.lo + (self.hi - self.lo) * rng.random(n)
         # choice: one uniform per sample (prefix-stable), mapped through the cumulative weights
@@ -137,7 +161,7 @@ class Dist:
         if self.kind == "fixed":
             return f"fixed {self.value}"
         if self.kind == "normal":
-            c = f", clip [{self.clip[0]:g}, {self.clip[1]:g}]" if self.clip else ""
+            c = f", truncated to [{self.clip[0]:g}, {self.clip[1]:g}]" if self.clip else ""
             return f"normal(mean {self.mean:g}, std {self.std:g}{c})"
         if self.kind == "uniform":
             return f"uniform({self.lo:g}, {self.hi:g})"
@@ -278,7 +302,8 @@ WHEELS = ("fl", "fr", "rl", "rr")
 
 _TOP = {"name", "description", "seed", "runs", "total_runs", "maneuvers", "controllers",
         "solvers", "powertrain", "mu_source", "exact_gap", "timeseries", "batch", "fast",
-        "vehicle", "friction", "driver", "noise", "criteria"}
+        "vehicle", "friction", "driver", "noise", "criteria", "sampling"}
+SAMPLING = ("random", "latin", "sobol")  # plain random, Latin hypercube, scrambled Sobol
 _CRITERIA = {"beta_dev_margin_deg": 0.5, "spin_beta_deg": 20.0}
 
 
@@ -301,6 +326,7 @@ class Campaign:
     criteria: dict[str, float] = field(default_factory=lambda: dict(_CRITERIA))
     description: str = ""
     source: str = ""
+    sampling: str = "random"  # random | latin | sobol (scipy.stats.qmc)
 
     @property
     def n_runs(self) -> int:
@@ -314,6 +340,8 @@ class Campaign:
              "noise": [[p, w, repr(d)] for p, w, d in self.noise],
              "powertrain": self.powertrain, "mu_source": self.mu_source,
              "exact_gap": self.exact_gap}
+        if self.sampling != "random":  # random keeps the fingerprints of existing campaigns
+            d["sampling"] = self.sampling
         return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
 
     def with_runs(self, runs: int) -> Campaign:
@@ -480,7 +508,10 @@ def parse_campaign(data: Mapping[str, Any], base_dir: str | Path = ".",
     desc = data.get("description", "")
     if not isinstance(desc, str):
         raise CampaignError("description: must be a string")
-    return Campaign(name=name, seed=seed, samples=samples, maneuvers=tuple(resolved),
+    sampling = data.get("sampling", "random")
+    if sampling not in SAMPLING:
+        raise CampaignError(f"sampling: must be one of {', '.join(SAMPLING)}, got {sampling!r}")
+    return Campaign(sampling=sampling, name=name, seed=seed, samples=samples, maneuvers=tuple(resolved),
                     maneuver_names=tuple(names), configs=configs, dists=dists,
                     noise=tuple(noise), powertrain=pt, mu_source=mu_source,
                     exact_gap=flags["exact_gap"], timeseries=flags["timeseries"],
@@ -549,6 +580,8 @@ def sample_parameters(c: Campaign) -> dict[str, np.ndarray]:
     ``friction.tire_bx_scale_<w>``, ``friction.tire_by_scale_<w>`` per wheel) and
     ``noise.<prefix>_<std|bias>_<unit>`` (TOML units)."""
     n = c.samples
+    if c.sampling != "random":
+        return _sample_qmc(c)
     out: dict[str, np.ndarray] = {}
     for sec, key, _lo, _hi in PARAMS:
         name = f"{sec}.{key}"
@@ -564,6 +597,44 @@ def sample_parameters(c: Campaign) -> dict[str, np.ndarray]:
         name = f"noise.{prefix}_{what}_{NOISE_UNITS[prefix][1]}"
         out[name] = d.sample(_stream(c.seed, name), n)
     return out
+
+
+def _quantities(c: Campaign) -> list[tuple[str, Dist]]:
+    """Every sampled quantity in the fixed order of :func:`sample_parameters`."""
+    out: list[tuple[str, Dist]] = []
+    for sec, key, _lo, _hi in PARAMS:
+        name = f"{sec}.{key}"
+        d = c.dists.get(name)
+        if d is None:
+            continue
+        out += [(f"{name}_{w}", d) for w in WHEELS] if key in PER_WHEEL else [(name, d)]
+    out += [(f"noise.{p}_{w}_{NOISE_UNITS[p][1]}", d) for p, w, d in c.noise]
+    return out
+
+
+def _sample_qmc(c: Campaign) -> dict[str, np.ndarray]:
+    """Latin hypercube or scrambled Sobol points (``scipy.stats.qmc``, seeded by the
+    campaign seed) over the quantities that vary, each mapped through its inverse CDF. Unlike
+    plain random sampling, the points depend on the run count (a larger campaign is not a
+    prefix-extension of a smaller one); Sobol balances best at a power of two."""
+    import warnings
+
+    from scipy.stats import qmc
+
+    qs = _quantities(c)
+    vary = [(k, d) for k, d in qs if d.varies]
+    rng = np.random.default_rng([c.seed, zlib.crc32(b"qmc")])
+    out: dict[str, np.ndarray] = {k: d.ppf(np.full(c.samples, 0.5)) for k, d in qs if not d.varies}
+    if vary:
+        eng = (qmc.LatinHypercube(d=len(vary), seed=rng) if c.sampling == "latin"
+               else qmc.Sobol(d=len(vary), scramble=True, seed=rng))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # Sobol's balance warning off powers of two
+            pts = eng.random(c.samples)
+        pts = np.clip(pts, 0.0, np.nextafter(1.0, 0.0))
+        for j, (k, d) in enumerate(vary):
+            out[k] = d.ppf(pts[:, j])
+    return {k: out[k] for k, _ in qs}
 
 
 def _param_column(name: str) -> str:
@@ -986,14 +1057,35 @@ class RunOutcome:
 
 
 class _Progress:
+    """The default comparison's rich progress bar on a terminal (runs done, failed, rate,
+    time left); a plain line every 10 s otherwise (logs, CI)."""
+
     def __init__(self, total: int, quiet: bool) -> None:
         self.total, self.quiet = total, quiet
         self.done = self.failed = 0
         self.t0 = self.last = time.perf_counter()
+        self._bar = None
+        if not quiet and total and sys.stderr.isatty():
+            from rich.progress import (
+                BarColumn,
+                MofNCompleteColumn,
+                Progress,
+                TextColumn,
+                TimeRemainingColumn,
+            )
+
+            self._bar = Progress(TextColumn("[bold]alloc-bench campaign"), BarColumn(),
+                                 MofNCompleteColumn(), TextColumn("{task.fields[failed]} failed"),
+                                 TimeRemainingColumn(), transient=True)
+            self._bar.start()
+            self._task = self._bar.add_task("runs", total=total, failed=0)
 
     def update(self, ok: bool) -> None:
         self.done += 1
         self.failed += 0 if ok else 1
+        if self._bar is not None:
+            self._bar.update(self._task, advance=1, failed=self.failed)
+            return
         now = time.perf_counter()
         if self.quiet or (now - self.last < 10.0 and self.done != self.total):
             return
@@ -1002,6 +1094,11 @@ class _Progress:
         eta = (self.total - self.done) / rate if rate > 0 else math.nan
         print(f"[campaign] {self.done}/{self.total} runs ({self.failed} failed), "
               f"{rate:.2f} runs/s, ETA {eta:.0f} s", file=sys.stderr, flush=True)
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.stop()
+            self._bar = None
 
 
 def _check_out(c: Campaign, out: Path) -> None:
@@ -1107,6 +1204,7 @@ def run_campaign(c: Campaign, out: str | Path, *, executor: str = "local", jobs:
         else:
             _run_dask(todo(), n_jobs, scheduler, client, on_row, flush, res)
     finally:
+        prog.close()
         flush(force=True)
         store.compact()
         store.write_index()

@@ -305,6 +305,15 @@ def _global_options(p: argparse.ArgumentParser, top: bool) -> None:
                        "'completion' extra: pip install 'alloc-bench[completion]') and exit")
 
 
+def _param_files(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--vehicle", default=None, metavar="FILE.toml",
+                   help="another car: a vehicle.toml like plant/data/vehicle.toml "
+                   "(default: the seed's SUV)")
+    p.add_argument("--vsc", default=None, metavar="FILE.toml",
+                   help="other controller gains: a vsc.toml like vsc/data/vsc.toml "
+                   "(default: the built-in gains)")
+
+
 def _mu_source(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mu-source", type=_choice(("true", "estimated"), "--mu-source"), default="true",
                    help="friction seen by the proposed VSC: the road's, or estimated (Fig 40)")
@@ -332,6 +341,7 @@ def build_parser(command: str | None) -> argparse.ArgumentParser:
         p.add_argument("--jobs", type=int, default=None, help="worker processes, >= 1 (default: cores)")
         p.add_argument("--out", default=None, help="results folder (default: results/<timestamp>/)")
         _mu_source(p)
+        _param_files(p)
         p.add_argument("--alloc-deadline-ms", type=float, default=None, help=_DEADLINE_HELP + " (default: 50)")
         return p
     p = _Parser(prog=f"alloc-bench {command}", description=SUBCOMMANDS[command], epilog=EPILOG)
@@ -352,6 +362,7 @@ def build_parser(command: str | None) -> argparse.ArgumentParser:
                        help="hybrid or conventional")
         p.add_argument("--out", default=None, help="results folder (default: results/<timestamp>/)")
         _mu_source(p)
+        _param_files(p)
         p.add_argument("--alloc-deadline-ms", type=float, default=None, help=_DEADLINE_HELP + " (default: 50)")
     elif command == "figures":
         p.add_argument("--from", dest="from_dir", default=None,
@@ -383,7 +394,8 @@ def build_parser(command: str | None) -> argparse.ArgumentParser:
 # options of the top-level parser that take a value (to find the subcommand among argv)
 _VALUE_OPTIONS = {"--plugin", "--solver", "--maneuver", "--controller", "--powertrain", "--jobs",
                   "--out", "--mu-source", "--alloc-deadline-ms", "--from", "--problems", "--count",
-                  "--seed", "--executor", "--scheduler", "--runs", "--print-completion"}
+                  "--seed", "--executor", "--scheduler", "--runs", "--print-completion",
+                  "--vehicle", "--vsc"}
 
 
 def split_command(argv: Sequence[str]) -> tuple[str | None, list[str]]:

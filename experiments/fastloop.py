@@ -538,6 +538,8 @@ def fast_path_supported(spec: RunSpec) -> bool:
     """True when :func:`simulate_fast` runs ``spec`` (the same results as ``simulate``)."""
     if spec.mil or spec.realtime or spec.mu_source != "true":
         return False
+    if spec.vehicle_file or spec.vsc_file:  # the compiled loop memoises the built-in files
+        return False
     if spec.controller == "proposed":
         if (spec.solver or "active_set") not in FAST_SOLVERS:
             return False

@@ -163,6 +163,8 @@ def run_inputs(sp: RunSpec, plugins: tuple[str, ...] = ()) -> dict[str, Any]:
         "powertrain": sp.powertrain, "allocator": sp.solver or "", "mu_source": sp.mu_source,
         "exact_gap": sp.exact_gap, "dt": sp.dt, "alloc_deadline_s": sp.alloc_deadline_s,
         "variation": repr(sp.variation), "parameter_files": params,
+        **({"vehicle_file": outputs.file_digest(sp.vehicle_file)} if sp.vehicle_file else {}),
+        **({"vsc_file": outputs.file_digest(sp.vsc_file)} if sp.vsc_file else {}),
         "plugins": {pl: _plugin_digest(pl) for pl in plugins},
         "version": outputs.package_version(),
     }
@@ -525,6 +527,28 @@ def _out_dir(arg: str | None) -> Path:
         raise _usage(str(exc)) from None
 
 
+def param_files(args: argparse.Namespace) -> dict[str, str | None]:
+    """``--vehicle``/``--vsc`` checked (the loaders parse them now: one line on a bad file) and
+    resolved: RunSpec fields ``vehicle_file``/``vsc_file``."""
+    from plant.params import load_vehicle
+    from vsc import params as vp
+    from vsc.allocation_step import load_allocation_params
+
+    out: dict[str, str | None] = {"vehicle_file": None, "vsc_file": None}
+    for flag, key, loaders in (("vehicle", "vehicle_file", (load_vehicle,)),
+                               ("vsc", "vsc_file", (vp.load_all, load_allocation_params))):
+        f = getattr(args, flag, None)
+        if not f:
+            continue
+        try:
+            for load in loaders:
+                load(f)
+        except ValueError as exc:
+            raise _usage(f"--{flag}: {exc}") from None
+        out[key] = str(Path(f).resolve())
+    return out
+
+
 def _deadline(args: argparse.Namespace) -> float:
     from experiments.alloc_guard import DEFAULT_DEADLINE_S
 
@@ -550,7 +574,9 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     for n in notes:
         print(f"alloc-bench: note: {n}", file=sys.stderr)
     dl = _deadline(args)
-    specs = [dataclasses.replace(sp, alloc_deadline_s=dl) for sp in specs]
+    pf = param_files(args)
+    specs = [dataclasses.replace(sp, alloc_deadline_s=dl,
+                                 **{k: v for k, v in pf.items() if v}) for sp in specs]
     out = _out_dir(args.out)
     jobs = check_jobs(args.jobs) or (os.cpu_count() or 1)
     plugins = tuple(args.plugin or ())
@@ -589,7 +615,8 @@ def cmd_run(args: argparse.Namespace) -> int:
             raise _usage(str(exc)) from None
     sp = RunSpec(maneuvers[0], args.controller,
                  solver if args.controller == "proposed" else None, args.powertrain,
-                 mu_source=args.mu_source, alloc_deadline_s=_deadline(args))
+                 mu_source=args.mu_source, alloc_deadline_s=_deadline(args),
+                 **{k: v for k, v in param_files(args).items() if v})
     why = impossible(sp)
     if why:
         raise _usage(f"run: --controller {sp.controller} --powertrain {sp.powertrain}"

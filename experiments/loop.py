@@ -52,6 +52,7 @@ from plant.vehicle import (
 )
 from vsc import controllers as vc
 from vsc import params as vp
+from vsc.allocation_step import load_allocation_params
 from vsc.reference import beta_max_kernel
 
 CONTROLLERS = ("proposed", "fuzzy1", "fuzzy2", "stock", "none")
@@ -109,6 +110,8 @@ class RunSpec:
     mil: bool = False  # model in the loop: every plant<->controller signal crosses the CAN bus
     realtime: bool = False  # pace each 1 ms step to the wall clock
     alloc_deadline_s: float = DEFAULT_DEADLINE_S  # per allocation call (experiments/alloc_guard.py)
+    vehicle_file: str | None = None  # another car: a vehicle.toml (default plant/data/vehicle.toml)
+    vsc_file: str | None = None  # other gains: a vsc.toml (default vsc/data/vsc.toml)
 
     def label(self) -> str:
         s = f"{self.maneuver}/{self.controller}"
@@ -139,7 +142,7 @@ def _controller(spec: RunSpec, m: Maneuver, veh: Vehicle, nominal_params):
         "b": p.chassis.wheelbase - p.chassis.a, "track": p.chassis.track, "r_w": p.wheel.r_w,
         "i_w": p.wheel.I_w, "h_cg": p.chassis.h_cg,
     })
-    blocks = vp.load_all()
+    blocks = vp.load_all(spec.vsc_file)
     dfront = veh.components.get("drive_f")
     drear = veh.components.get("drive_r")
     if dfront is not None and hasattr(dfront, "i_main"):
@@ -153,7 +156,9 @@ def _controller(spec: RunSpec, m: Maneuver, veh: Vehicle, nominal_params):
         kind = stock_choice(m)
     if kind == "proposed":
         alloc = get_allocator(spec.solver or "active_set")()
-        return vc.ProposedVSC(alloc, nominal, blocks, dt=spec.dt, mu_source=spec.mu_source)
+        ap = load_allocation_params(spec.vsc_file) if spec.vsc_file else None
+        return vc.ProposedVSC(alloc, nominal, blocks, alloc_params=ap, dt=spec.dt,
+                              mu_source=spec.mu_source)
     if kind in ("fuzzy1", "fuzzy2"):
         return vc.StockVSC(kind, get_allocator("wheel_select")(), nominal, blocks,
                            spec.powertrain, dt=spec.dt)
@@ -233,7 +238,7 @@ def _simulate(spec: RunSpec) -> RunResult:
     m = load_maneuver(spec.maneuver)
     var = spec.variation or Variation()
     var.check()
-    base = load_vehicle()
+    base = load_vehicle(spec.vehicle_file)
     ch = base.chassis
     plant_params = base.replace(chassis={"mass": ch.mass * var.mass_scale,
                                          "Izz": ch.Izz * var.izz_scale * var.mass_scale,

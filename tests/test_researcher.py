@@ -5,14 +5,14 @@ from __future__ import annotations
 
 import argparse
 import ast
-import io
 import contextlib
+import io
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from experiments.cli import build_parser, main, split_command, SUBCOMMANDS
+from experiments.cli import SUBCOMMANDS, build_parser, main, split_command
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = """name = "tiny_r15"
@@ -249,8 +249,9 @@ def _fake_run(m, i):
 
 
 def test_figures_sizes_fonts_small_multiples_and_short_legends():
-    from experiments.figures import COL1_IN, COL2_IN, STYLE, battery_figure, roll_figure, twist_figure
     from matplotlib import rc_context
+
+    from experiments.figures import COL1_IN, COL2_IN, STYLE, battery_figure, roll_figure, twist_figure
 
     runs = [_fake_run(f"man_{i}", i) for i in range(9)]
     with rc_context(STYLE):
@@ -302,3 +303,67 @@ def test_campaign_statistics_come_from_scipy():
     assert (lo, hi) == pytest.approx((ref.low, ref.high))
     x, y = rng.normal(size=30), rng.normal(size=30)
     assert cp.spearman(x, y) == pytest.approx(spearmanr(x, y).statistic)
+
+
+def _camp(tmp_path, extra: str) -> Path:
+    (tmp_path / "tiny_r15.toml").write_text(TINY)
+    p = tmp_path / "c.toml"
+    p.write_text('name = "c15"\nseed = 7\nruns = 16\nmaneuvers = ["tiny_r15.toml"]\n'
+                 'controllers = ["none"]\n' + extra)
+    return p
+
+
+def test_clipped_normal_is_truncated_not_clamped(tmp_path):
+    import experiments.campaign as cp
+
+    c = cp.load_campaign(_camp(tmp_path, '[vehicle]\nmass_scale = { dist = "normal", mean = 1.0, '
+                                         'std = 0.2, clip = [0.9, 1.1] }\n'))
+    x = cp.sample_parameters(c.with_runs(400))["vehicle.mass_scale"]
+    assert x.min() >= 0.9 and x.max() <= 1.1
+    assert np.mean((x == 0.9) | (x == 1.1)) < 0.01  # a clamp puts ~62% of the mass on the bounds
+
+
+@pytest.mark.parametrize("method", ["latin", "sobol"])
+def test_latin_and_sobol_sampling(tmp_path, method):
+    import experiments.campaign as cp
+
+    c = cp.load_campaign(_camp(tmp_path, f'sampling = "{method}"\n[vehicle]\n'
+                                         'mass_scale = { dist = "uniform", lo = 0.9, hi = 1.1 }\n'
+                                         'izz_scale = { dist = "uniform", lo = 0.8, hi = 1.2 }\n'))
+    s = cp.sample_parameters(c)
+    x = s["vehicle.mass_scale"]
+    assert len(x) == 16 and x.min() >= 0.9 and x.max() <= 1.1
+    # stratified: one point in each of the 16 equal bins of every coordinate (Latin, and
+    # Sobol at a power of two)
+    assert sorted(np.floor((x - 0.9) / 0.2 * 16).astype(int)) == list(range(16))
+    assert cp.sample_parameters(c)["vehicle.izz_scale"].tolist() == s["vehicle.izz_scale"].tolist()
+    with pytest.raises(cp.CampaignError, match="sampling"):
+        cp.load_campaign(_camp(tmp_path, 'sampling = "grid"\n'))
+
+
+# ----------------------------------------------------------------------------- another car
+
+def test_vehicle_and_vsc_files_from_the_command_line(tiny, tmp_path):
+    import experiments as ab
+
+    src = (ROOT / "plant" / "data" / "vehicle.toml").read_text()
+    heavy = tmp_path / "heavy.toml"
+    heavy.write_text(src.replace("mass = 2200.0 ", "mass = 2600.0 ", 1))
+    a = ab.simulate(str(tiny), "none")
+    b = ab.simulate(str(tiny), "none", vehicle_file=str(heavy))
+    fz = [f"Fz_{w}" for w in ("fl", "fr", "rl", "rr")]
+    assert b.timeseries[fz].iloc[0].sum() > a.timeseries[fz].iloc[0].sum() + 3000
+    out = tmp_path / "o"
+    rc, _, err = _run(["run", "--maneuver", str(tiny), "--controller", "none", "--vehicle",
+                       str(heavy), "--out", str(out), "-q"])
+    assert rc == 0, err
+    bad = tmp_path / "bad.toml"
+    bad.write_text(src.replace("mass = 2200.0 ", "mass = -1.0 ", 1))
+    rc, _, err = _run(["run", "--maneuver", str(tiny), "--controller", "none", "--vehicle",
+                       str(bad), "--out", str(tmp_path / "o2")])
+    assert rc == 2 and err.startswith("alloc-bench: ") and "--vehicle" in err and err.count("\n") == 1
+    vsc = tmp_path / "vsc.toml"
+    vsc.write_text((ROOT / "vsc" / "data" / "vsc.toml").read_text())
+    rc, _, err = _run(["run", "--maneuver", str(tiny), "--controller", "proposed", "--vsc",
+                       str(vsc), "--out", str(tmp_path / "o3"), "-q"])
+    assert rc == 0, err
