@@ -1825,7 +1825,7 @@ def cmd_campaign(args: Any) -> int:
                   file=sys.stderr)
         res = run_campaign(c, out, executor=args.executor, jobs=args.jobs,
                            scheduler=args.scheduler, plugins=tuple(args.plugin or ()),
-                           retry_failed=args.retry_failed, quiet=args.json)
+                           retry_failed=args.retry_failed, quiet=args.json or bool(getattr(args, "quiet", None)))
     except CampaignError as exc:
         raise UsageError(f"alloc-bench campaign: {exc}") from None
     except KeyboardInterrupt:

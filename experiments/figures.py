@@ -143,6 +143,14 @@ def subplots(*args: Any, figsize: tuple[float, float] | None = None, **kw: Any):
     return fig, fig.subplots(*args, **kw)
 
 
+def _no_minor_labels(ax) -> None:
+    """Log axes: label the decades only (minor labels collide at 7 pt)."""
+    from matplotlib.ticker import NullFormatter
+
+    ax.xaxis.set_minor_formatter(NullFormatter())
+    ax.yaxis.set_minor_formatter(NullFormatter())
+
+
 def _letters(axs) -> None:
     """Panel letters (a), (b), ... at the top left of every visible panel."""
     i = 0
@@ -596,6 +604,7 @@ def solvers_figure(runs: Sequence[Any], maneuver: str | None = None):
     a_it.set(xlabel="t [s]", ylabel="iterations", title="iterations")
     a_gap.set_xscale("log")
     a_gap.set_yscale("log")
+    _no_minor_labels(a_gap)
     a_gap.set(xlabel=r"solve time [$\mu$s]", ylabel=f"gap to exact (floor {GAP_FLOOR:g})",
               title="gap vs time (dot: median)")
     _letters([a_box, a_it, a_gap])
@@ -633,6 +642,7 @@ def pareto_figure(runs: Sequence[Any]):
         ax.scatter([], [], color="0.4", marker=markers[j % 12], label=maneuver_name(m))
     ax.set_xscale("log")
     ax.set_yscale("log")
+    _no_minor_labels(ax)
     ax.set(xlabel=r"median solve time [$\mu$s]", ylabel=f"max gap to exact (floor {GAP_FLOOR:g})",
            title="cost vs optimality, every maneuver")
     _legend_outside(fig, [ax], ncol=2)

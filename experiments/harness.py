@@ -583,7 +583,8 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     plan_runs(specs, out, plugins)  # name clashes and paths out of --out: refused first
     t0 = time.perf_counter()
     try:
-        rows, failures, not_done = run_campaign(specs, out, jobs, plugins, quiet=args.json)
+        quiet = args.json or bool(getattr(args, "quiet", None))
+        rows, failures, not_done = run_campaign(specs, out, jobs, plugins, quiet=quiet)
     except CampaignInterrupted as ci:
         _finish(ci.rows, out, args.json, ci.failures, ci.not_done)
         return 130
@@ -667,7 +668,7 @@ def cmd_figures(args: argparse.Namespace) -> int:
         except outputs.OutputError as exc:
             raise _usage(f"{exc} (the figures need {len(specs)} run(s) it does not hold)") from None
         print(f"alloc-bench: figures: {src} lacks {len(specs)} run(s) the figures need; running "
-              f"them now and writing them into {src} (--no-run draws only what it holds): "
+              f"them into {src} now (--no-run draws only what it holds): "
               + ", ".join(sp.label() for sp in specs[:8])
               + (" ..." if len(specs) > 8 else ""), file=sys.stderr)
         try:

@@ -115,10 +115,10 @@ def test_example_plugin_through_cli(tmp_path, short):
     (["run", "--maneuver", "no_such", "--controller", "none"], "lane_change_dry"),
     (["run", "--maneuver", "lane_change_dry", "--controller", "proposed", "--solver", "nope"],
      "active_set"),
-    (["run", "--maneuver", "lane_change_dry", "--controller", "magic"], "invalid choice"),
+    (["run", "--maneuver", "lane_change_dry", "--controller", "magic"], "choose from"),
     (["--solver", "nope"], "active_set"),
     (["--maneuver", "lane_change_dry", "--controller", "none", "--powertrain", "steam"],
-     "invalid choice"),
+     "choose from"),
     (["--jobs", "x"], "invalid int"),
 ])
 def test_bad_usage_exit_2_one_line(argv, needle, capsys):

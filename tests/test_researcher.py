@@ -367,3 +367,25 @@ def test_vehicle_and_vsc_files_from_the_command_line(tiny, tmp_path):
     rc, _, err = _run(["run", "--maneuver", str(tiny), "--controller", "proposed", "--vsc",
                        str(vsc), "--out", str(tmp_path / "o3"), "-q"])
     assert rc == 0, err
+
+
+def test_figures_no_run_never_writes_into_the_results_folder(tiny, tmp_path):
+    res = tmp_path / "res"
+    rc, _, _ = _run(["--maneuver", str(tiny), "--controller", "none", "--jobs", "1",
+                     "--out", str(res), "-q"])
+    assert rc == 0
+    before = sorted(p.relative_to(res) for p in res.rglob("*"))
+    rc, _, err = _run(["figures", "--from", str(res), "--out", str(tmp_path / "f"), "--no-run"])
+    assert rc == 0 and "--no-run" in err
+    assert sorted(p.relative_to(res) for p in res.rglob("*")) == before
+
+
+def test_loop_reports_no_gap_for_another_criterion(tiny):
+    import experiments as ab
+
+    res = ab.simulate(str(tiny), "proposed", "cvxpy_l1")
+    assert res.kpis["alloc_calls"] > 0
+    assert res.kpis["alloc_gap_calls"] == 0 and res.kpis["alloc_gap_max"] is None
+    assert res.kpis["alloc_err_max"] is not None
+    ok = ab.simulate(str(tiny), "proposed", "active_set").kpis
+    assert ok["alloc_gap_calls"] == ok["alloc_calls"] or ok["alloc_gap_calls"] > 0
