@@ -294,8 +294,9 @@ def _global_options(p: argparse.ArgumentParser, top: bool) -> None:
     p.add_argument("--plugin", action="append", metavar="FILE.py|MODULE",
                    help="load an allocator plugin first (repeatable)", **sup)
     p.add_argument("--json", action="store_true", help="machine-readable output on stdout", **sup)
-    p.add_argument("-v", "--verbose", action="count", help="more log output (-vv: debug)", **sup)
-    p.add_argument("-q", "--quiet", action="count", help="less output: errors only", **sup)
+    p.add_argument("-v", "--verbose", action="count", help="more log output (debug)", **sup)
+    p.add_argument("-q", "--quiet", action="count",
+                   help="less output: warnings only, no progress (-qq: errors only)", **sup)
     if top:
         p.add_argument("--version", action="version", version=_version(),
                        help="print the version and exit")
@@ -423,13 +424,36 @@ def split_command(argv: Sequence[str]) -> tuple[str | None, list[str]]:
     return None, argv
 
 
+class _LogFormat(logging.Formatter):
+    """``alloc-bench: message`` (info), ``alloc-bench: warning: message``; with -vv the
+    logger's name too."""
+
+    def format(self, record: logging.LogRecord) -> str:
+        msg = record.getMessage()
+        if record.levelno >= logging.WARNING:
+            msg = f"{record.levelname.lower()}: {msg}"
+        elif record.levelno < logging.INFO:
+            msg = f"debug: {record.name}: {msg}"
+        return f"alloc-bench: {msg}"
+
+
 def _setup_logging(args: argparse.Namespace) -> None:
-    level = logging.WARNING - 10 * int(getattr(args, "verbose", 0) or 0) \
+    """INFO by default (what the commands narrate: skipped runs, the cold start); ``-v``
+    DEBUG, ``-q`` WARNING, ``-qq`` ERROR. Library modules log; they never print."""
+    level = logging.INFO - 10 * int(getattr(args, "verbose", 0) or 0) \
         + 10 * int(getattr(args, "quiet", 0) or 0)
     level = min(max(level, logging.DEBUG), logging.CRITICAL)
-    logging.basicConfig(level=level, format="alloc-bench: %(levelname)s: %(name)s: %(message)s",
-                        force=True)
-    logging.getLogger().setLevel(level)
+    h = logging.StreamHandler(sys.stderr)
+    h.setFormatter(_LogFormat())
+    root = logging.getLogger()
+    for old in list(root.handlers):
+        if getattr(old, "_alloc_bench", False):
+            root.removeHandler(old)
+    h._alloc_bench = True  # type: ignore[attr-defined]
+    root.addHandler(h)
+    root.setLevel(level)
+    for noisy in ("numba", "distributed", "matplotlib", "asyncio", "fsspec", "PIL"):
+        logging.getLogger(noisy).setLevel(max(level, logging.WARNING))
 
 
 _PREFIX = re.compile(r"^alloc-bench(?: (\w+))?: ")
@@ -498,6 +522,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("alloc-bench: interrupted", file=sys.stderr)
         return 130
+    finally:  # main() may be called again (tests, notebooks): leave no handler behind
+        root = logging.getLogger()
+        for h in list(root.handlers):
+            if getattr(h, "_alloc_bench", False):
+                root.removeHandler(h)
 
 
 def _print_completion(shell: str) -> int:

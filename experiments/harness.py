@@ -15,6 +15,7 @@ usage (raised as UsageError by the CLI); 130 interrupted (completed runs stay on
 from __future__ import annotations
 
 import argparse
+import logging
 import os
 import sys
 import time
@@ -26,6 +27,8 @@ from typing import Any
 
 from experiments import outputs
 from experiments.loop import CONTROLLERS, RunSpec, SimulationError, simulate
+
+log = logging.getLogger(__name__)
 
 
 def _usage(msg: str) -> Exception:
@@ -348,7 +351,7 @@ def _warn_run(d: Path, label: str) -> None:
     except (OSError, ValueError):
         return
     if w:
-        print(f"alloc-bench: warning: {label}: {w}", file=sys.stderr, flush=True)
+        log.warning("%s: %s", label, w)
 
 
 def run_campaign(specs: list[RunSpec], out: Path, jobs: int, plugins: tuple[str, ...] = (),
@@ -369,12 +372,12 @@ def run_campaign(specs: list[RunSpec], out: Path, jobs: int, plugins: tuple[str,
         else:
             todo.append(sp)
             if why:
-                print(f"alloc-bench: re-running {sp.label()}: {why}", file=sys.stderr)
+                log.info("re-running %s: %s", sp.label(), why)
     if skipped:
-        print(f"alloc-bench: skipped {skipped} run(s) already complete in {out} from the same "
-              "inputs (same run hash); use another --out to redo them", file=sys.stderr)
-    if todo and not quiet and numba_cache_cold():
-        print(f"alloc-bench: {COLD_START_NOTE}", file=sys.stderr, flush=True)
+        log.info("skipped %d run(s) already complete in %s from the same inputs (same run "
+                 "hash); use another --out to redo them", skipped, out)
+    if todo and numba_cache_cold():
+        log.info(COLD_START_NOTE)
     prog = _Progress(len(todo), quiet)
     finished: list[RunSpec] = []
     not_done: list[RunSpec] = []

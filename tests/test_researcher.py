@@ -114,10 +114,31 @@ def test_verbosity_sets_logging_level():
     from experiments.cli import _setup_logging
 
     _setup_logging(argparse.Namespace(verbose=1, quiet=None))
-    assert logging.getLogger().level == logging.INFO
+    assert logging.getLogger().level == logging.DEBUG
     _setup_logging(argparse.Namespace(verbose=None, quiet=1))
+    assert logging.getLogger().level == logging.WARNING
+    _setup_logging(argparse.Namespace(verbose=None, quiet=2))
     assert logging.getLogger().level == logging.ERROR
     _setup_logging(argparse.Namespace(verbose=None, quiet=None))
+    assert logging.getLogger().level == logging.INFO
+
+
+def test_library_logs_instead_of_printing(tiny, tmp_path, capsys, caplog):
+    """run_campaign (library code) says what it skips through logging, not print."""
+    import logging
+
+    from experiments.harness import run_campaign
+    from experiments.loop import RunSpec
+
+    out = tmp_path / "o"
+    sp = RunSpec(str(tiny), "none")
+    run_campaign([sp], out, 1, quiet=True)
+    capsys.readouterr()
+    with caplog.at_level(logging.INFO, logger="experiments.harness"):
+        run_campaign([sp], out, 1, quiet=True)
+    cap = capsys.readouterr()
+    assert cap.out == "" and "skipped" not in cap.err
+    assert any("skipped 1 run(s)" in r.getMessage() for r in caplog.records)
 
 
 def test_completion_script_from_shtab():
