@@ -41,6 +41,7 @@ from allocators import AllocationProblem, RegistryError, available, get
 from allocators.checks import allocation_error, bound_violation, objective_gap, residuals
 from allocators.exact import solve_exact
 from allocators.testing import random_problems, seed_like_sequence
+from experiments.gaps import defined_gap, gap_applies
 
 SHIFT_US = 10.0
 PENALTY_US = 10_000.0
@@ -86,13 +87,15 @@ def _row(name: str, probs: list[AllocationProblem], refs: list[np.ndarray]) -> d
     ok = np.zeros(len(probs), dtype=bool)
     viol = np.zeros(len(probs))
     err = np.zeros(len(probs))
-    gap = np.zeros(len(probs))
+    gap = np.full(len(probs), np.nan)
+    applies = gap_applies(name)  # the Eq 91 gap means nothing for another criterion
     statuses: dict[str, int] = {}
     for i, (p, r, uref) in enumerate(zip(probs, results, refs, strict=True)):
         statuses[str(r.status)] = statuses.get(str(r.status), 0) + 1
         viol[i] = bound_violation(p, r.u)
         err[i] = allocation_error(p, r.u)
-        gap[i] = objective_gap(p, r.u, uref)
+        if applies:
+            gap[i] = defined_gap(p.data, objective_gap(p, r.u, uref))
         good = r.ok and viol[i] <= alloc.bound_tol + 1e-12
         if good and alloc.converges:
             width = float(np.max(p.ub - p.lb))
@@ -119,8 +122,8 @@ def _row(name: str, probs: list[AllocationProblem], refs: list[np.ndarray]) -> d
         "flops_exact": bool(all(r.flops_exact for r in results)),
         "viol_max": float(np.max(viol)),
         "err_max": float(np.max(err)),
-        "gap_median": float(np.median(gap)),
-        "gap_max": float(np.max(gap)),
+        "gap_median": float(np.median(gap[np.isfinite(gap)])) if np.isfinite(gap).any() else None,
+        "gap_max": float(np.max(gap[np.isfinite(gap)])) if np.isfinite(gap).any() else None,
         "sgm_us": shifted_geometric_mean(penalised),
         "sgm": float("nan"),  # relative, filled in by run_static
     }
@@ -143,6 +146,10 @@ def run_static(solvers: list[str], count: int = 300, seed: int = 0,
     return rows
 
 
+def _e(x: float | None) -> str:
+    return "-" if x is None else f"{x:.1e}"
+
+
 def format_static_table(rows: list[dict[str, Any]]) -> str:
     """A fixed-width text table of :func:`run_static` rows (flops: ``~`` marks an estimate)."""
     head = ("allocator", "exact", "ok%", "t_med", "t_p99", "t_max", "it_med", "it_max",
@@ -157,7 +164,7 @@ def format_static_table(rows: list[dict[str, Any]]) -> str:
             f"{r['time_us_median']:.1f}", f"{r['time_us_p99']:.1f}", f"{r['time_us_max']:.1f}",
             f"{r['iter_median']:g}" if known else "-",
             f"{r['iter_max']:d}" if known else "-", fl, f"{r['viol_max']:.1e}",
-            f"{r['err_max']:.3g}", f"{r['gap_median']:.1e}", f"{r['gap_max']:.1e}",
+            f"{r['err_max']:.3g}", _e(r["gap_median"]), _e(r["gap_max"]),
             f"{r['sgm']:.2f}",
         ))
     widths = [max(len(h), *(len(t[i]) for t in table)) for i, h in enumerate(head)]
@@ -172,7 +179,7 @@ def format_static_table(rows: list[dict[str, Any]]) -> str:
         lines.append(
             f"{r0['calls']} {r0['problems']} problems (seed {r0['seed']}); times in us; "
             "ok% = status optimal and our checks pass; flops '~' = estimated; "
-            "gap = relative objective gap to exact; "
+            "gap = relative objective gap to exact, '-' where undefined (another criterion); "
             f"sgm = shifted geometric mean of time (shift {SHIFT_US:g} us, failures at "
             f"{PENALTY_US / 1e3:g} ms) relative to the fastest"
         )

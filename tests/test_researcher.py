@@ -410,3 +410,11 @@ def test_loop_reports_no_gap_for_another_criterion(tiny):
     assert res.kpis["alloc_err_max"] is not None
     ok = ab.simulate(str(tiny), "proposed", "active_set").kpis
     assert ok["alloc_gap_calls"] == ok["alloc_calls"] or ok["alloc_gap_calls"] > 0
+
+
+def test_static_reports_no_gap_for_another_criterion():
+    from experiments.static import format_static_table, run_static
+
+    rows = {r["allocator"]: r for r in run_static(["cvxpy_linf", "active_set"], count=5)}
+    assert rows["cvxpy_linf"]["gap_max"] is None and rows["active_set"]["gap_max"] is not None
+    assert "cvxpy_linf" in format_static_table(list(rows.values()))
