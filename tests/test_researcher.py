@@ -418,3 +418,20 @@ def test_static_reports_no_gap_for_another_criterion():
     rows = {r["allocator"]: r for r in run_static(["cvxpy_linf", "active_set"], count=5)}
     assert rows["cvxpy_linf"]["gap_max"] is None and rows["active_set"]["gap_max"] is not None
     assert "cvxpy_linf" in format_static_table(list(rows.values()))
+
+
+def test_cold_numba_cache_is_announced(tiny, tmp_path, monkeypatch, caplog):
+    import logging
+
+    from numba.core import config
+
+    from experiments import harness
+    from experiments.loop import RunSpec
+
+    monkeypatch.setattr(config, "CACHE_DIR", str(tmp_path / "empty_cache"))
+    assert harness.numba_cache_cold()
+    monkeypatch.setattr(harness, "numba_cache_cold", lambda: True)
+    with caplog.at_level(logging.INFO, logger="experiments.harness"):
+        harness.run_campaign([RunSpec(str(tiny), "none")], tmp_path / "o", 1, quiet=True)
+    assert any("compiling the plant and allocators, once, about 30 s" in r.getMessage()
+               for r in caplog.records)
