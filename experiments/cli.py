@@ -399,6 +399,18 @@ _VALUE_OPTIONS = {"--plugin", "--solver", "--maneuver", "--controller", "--power
                   "--vehicle", "--vsc"}
 
 
+_FLAG_OPTIONS = {"--json", "--verbose", "--quiet", "--version", "--help", "--realtime",
+                 "--retry-failed", "--no-report", "--no-run"}
+
+
+def _abbrev_takes_value(a: str) -> bool:
+    """``--solv`` (argparse accepts unique prefixes) takes a value like ``--solver``."""
+    if not a.startswith("--") or "=" in a:
+        return False
+    hits = {o for o in _VALUE_OPTIONS | _FLAG_OPTIONS if o.startswith(a)}
+    return bool(hits) and hits <= _VALUE_OPTIONS
+
+
 def split_command(argv: Sequence[str]) -> tuple[str | None, list[str]]:
     """(subcommand or None for the default campaign, the other arguments). The subcommand is
     the first bare word not taken as an option's value; an unknown word is refused with the
@@ -410,17 +422,20 @@ def split_command(argv: Sequence[str]) -> tuple[str | None, list[str]]:
         if a == "--":
             break
         if a.startswith("-"):
-            if a in _VALUE_OPTIONS:
+            if a in _VALUE_OPTIONS or _abbrev_takes_value(a):
                 i += 1
             i += 1
             continue
+        if a == "help":  # `alloc-bench help [COMMAND]`
+            nxt = argv[i + 1].lower() if i + 1 < len(argv) else ""
+            return (nxt, ["--help"]) if nxt in SUBCOMMANDS else (None, ["--help"])
         if a in SUBCOMMANDS:
             return a, argv[:i] + argv[i + 1:]
         low = a.lower()
         if low in SUBCOMMANDS:
             return low, argv[:i] + argv[i + 1:]
         raise UsageError(f"alloc-bench: unknown command {a!r}{_suggest(a, list(SUBCOMMANDS))}; "
-                         f"commands: {', '.join(SUBCOMMANDS)} (none: the default campaign)")
+                         f"commands: {', '.join(SUBCOMMANDS)}, help (none: the default campaign)")
     return None, argv
 
 

@@ -435,3 +435,8 @@ def test_cold_numba_cache_is_announced(tiny, tmp_path, monkeypatch, caplog):
         harness.run_campaign([RunSpec(str(tiny), "none")], tmp_path / "o", 1, quiet=True)
     assert any("compiling the plant and allocators, once, about 30 s" in r.getMessage()
                for r in caplog.records)
+
+
+def test_abbreviated_options_do_not_look_like_commands():
+    assert split_command(["--solv", "osqp", "--man", "a"]) == (None, ["--solv", "osqp", "--man", "a"])
+    assert split_command(["--plug", "p.py", "list"]) == ("list", ["--plug", "p.py"])
