@@ -504,7 +504,7 @@ def _finish(rows: list[dict[str, Any]], out: Path, as_json: bool, failures, not_
                          default=outputs.to_jsonable, indent=1))
     else:
         if rows:
-            print(report.format_terminal_tables(rows))
+            print_tables(rows)
         print(f"\nresults: {out}  (summary.csv, report.md)")
     for sp, err in failures:
         print(f"alloc-bench: run failed: {sp.label()}: {err}", file=sys.stderr)
@@ -515,6 +515,36 @@ def _finish(rows: list[dict[str, Any]], out: Path, as_json: bool, failures, not_
     if not_done:
         print("alloc-bench: not done: " + ", ".join(sp.label() for sp in not_done), file=sys.stderr)
     return len(flagged)
+
+
+def print_tables(rows: list[dict[str, Any]]) -> None:
+    """The report's tables on the terminal as ``rich`` tables (per maneuver: seed-style KPIs,
+    then the allocators), then the findings; wide enough not to wrap when piped."""
+    from rich.console import Console
+    from rich.markup import escape
+    from rich.table import Table
+
+    from experiments import report
+
+    con = Console(width=None if sys.stdout.isatty() else 240, highlight=False, soft_wrap=False)
+    rs = report._rows(rows)
+    for m, mr in report._by_maneuver(rs).items():
+        for title, (head, body) in ((m, report._seed_style(mr, m, with_seed=False)),
+                                    (f"{m}: allocators", report._alloc_table(mr))):
+            if not body:
+                continue
+            t = Table(title=escape(title), title_justify="left", header_style="bold")
+            for i, h in enumerate(head):
+                t.add_column(escape(h), justify="left" if i <= (1 if "allocators" in title else 0)
+                             else "right", overflow="fold")
+            for b in body:
+                t.add_row(*(escape(str(c)) for c in b))
+            con.print(t)
+    f = report.findings(rs)
+    if f:
+        con.print("Findings:")
+        for line in f:
+            con.print(escape(f"- {line}"))
 
 
 def _row_label(r: dict[str, Any]) -> str:

@@ -226,9 +226,10 @@ def test_load_results_tidy(tiny, tmp_path):
     import experiments as ab
 
     out = tmp_path / "o"
-    rc, _, _ = _run(["--maneuver", str(tiny), "--controller", "none,fuzzy1", "--jobs", "1",
-                     "--out", str(out), "-q"])
+    rc, text, _ = _run(["--maneuver", str(tiny), "--controller", "none,fuzzy1", "--jobs", "1",
+                        "--out", str(out), "-q"])
     assert rc == 0
+    assert "┃ run" in text and "wheel_select" in text  # rich.table, allocator named per run
     df = ab.load_results(out)
     assert list(df.columns[:4]) == ["maneuver", "controller", "powertrain", "solver"]
     assert len(df) == 2 and set(df.controller) == {"none", "fuzzy1"}
