@@ -1554,9 +1554,33 @@ def _fmt(x: Any) -> str:
     return str(x)
 
 
+def _styled_figures(cols: Mapping[str, np.ndarray], criteria: Mapping[str, float], figs: Path,
+                    c: Campaign | None) -> list[Path]:
+    """:func:`_figures` in the paper style of ``experiments.figures`` (fonts >= 7 pt, two
+    columns wide, one colour per allocator, readable names)."""
+    from matplotlib import rc_context
+
+    from experiments.figures import STYLE
+
+    with rc_context(STYLE):
+        return _figures(cols, criteria, figs, c)
+
+
+def _cfg_name(controller: str, solver: str) -> str:
+    from experiments.figures import Run, display_name
+
+    return display_name(Run("", controller, solver or None, None, Path(".")))
+
+
+def _cfg_color(controller: str, solver: str):
+    from experiments.figures import Run
+
+    return Run("", controller, solver or None, None, Path(".")).color()
+
+
 def _figures(cols: Mapping[str, np.ndarray], criteria: Mapping[str, float], figs: Path,
              c: Campaign | None) -> list[Path]:
-    from experiments.figures import subplots  # a bare Figure: no pyplot, no matplotlib.use
+    from experiments.figures import COL2_IN, subplots  # a bare Figure: no pyplot
 
     files: list[Path] = []
     man, ctrl, sol = (np.asarray(cols[k]).astype(str) for k in ("maneuver", "controller", "solver"))
@@ -1573,19 +1597,20 @@ def _figures(cols: Mapping[str, np.ndarray], criteria: Mapping[str, float], figs
     def save(fig, name: str) -> None:
         path = figs / name
         with outputs.atomic_path(path) as tmp:
-            fig.savefig(tmp, format="png", dpi=90)
+            fig.savefig(tmp, format="png", dpi=150)
         files.append(path)
 
     for m in sorted(set(man)):
         cfgs = sorted({(a, b) for a, b, mm in zip(ctrl, sol, man, strict=True) if mm == m})
-        labels = [_cfg_label(*cf) for cf in cfgs]
+        labels = [_cfg_name(*cf) for cf in cfgs]
+        colors = [_cfg_color(*cf) for cf in cfgs]
         sels = [(man == m) & (ctrl == a) & (sol == b) for a, b in cfgs]
         # 1. KPI distributions per config
         shown = [k for k in MAIN_KPIS if k in cols]
         if shown:
             nc = 3
             nr = math.ceil(len(shown) / nc)
-            fig, axes = subplots(nr, nc, figsize=(4.2 * nc, 3.0 * nr), squeeze=False)
+            fig, axes = subplots(nr, nc, figsize=(COL2_IN, 2.1 * nr + 0.4), squeeze=False)
             for ax, k in zip(axes.flat, shown, strict=False):
                 data = []
                 for s in sels:
@@ -1594,16 +1619,19 @@ def _figures(cols: Mapping[str, np.ndarray], criteria: Mapping[str, float], figs
                         v = np.nan_to_num(v)
                     data.append(v[np.isfinite(v)])
                 if any(d.size for d in data):
-                    ax.boxplot([d if d.size else [np.nan] for d in data], whis=(5, 95))
-                    ax.set_xticks(range(1, len(labels) + 1), labels, rotation=20, fontsize=7)
-                ax.set_title(k, fontsize=9)
+                    bp = ax.boxplot([d if d.size else [np.nan] for d in data], whis=(5, 95),
+                                    patch_artist=True, medianprops={"color": "k"},
+                                    flierprops={"markersize": 2})
+                    for patch, col in zip(bp["boxes"], colors, strict=True):
+                        patch.set_facecolor(col)
+                    ax.set_xticks(range(1, len(labels) + 1), labels, rotation=25, ha="right")
+                ax.set_title(k)
             for ax in list(axes.flat)[len(shown):]:
                 ax.axis("off")
-            fig.suptitle(f"{m}: KPI distributions (box p25-p75, whiskers p5-p95)", fontsize=10)
-            fig.tight_layout()
+            fig.suptitle(f"{m}: KPI distributions (box p25-p75, whiskers p5-p95)")
             save(fig, f"{m}_kpi_distributions.png")
         # 2. loss-of-control / failure rate against friction and speed
-        fig, axes = subplots(1, 2, figsize=(10, 3.6))
+        fig, axes = subplots(1, 2, figsize=(COL2_IN, 2.9))
         for ax, pc, xl in ((axes[0], "p_mu_min", "lowest wheel mu"),
                            (axes[1], "p_speed0_kph", "initial speed [kph]")):
             if pc not in cols:
@@ -1614,7 +1642,7 @@ def _figures(cols: Mapping[str, np.ndarray], criteria: Mapping[str, float], figs
             edges = np.unique(np.quantile(xs, np.linspace(0, 1, 7))) if xs.size else []
             if len(edges) < 2:
                 edges = np.array([xs.min() - 1e-9, xs.max() + 1e-9]) if xs.size else []
-            for lab, s in zip(labels, sels, strict=True):
+            for lab, s, col in zip(labels, sels, colors, strict=True):
                 centers, rate = [], []
                 for e, (lo, hi) in enumerate(zip(edges[:-1], edges[1:], strict=True)):
                     last = e == len(edges) - 2  # half-open bins, the last one closed
@@ -1623,43 +1651,47 @@ def _figures(cols: Mapping[str, np.ndarray], criteria: Mapping[str, float], figs
                         bad = (~ok[b]) | loc[b]
                         centers.append(0.5 * (lo + hi))
                         rate.append(float(bad.mean()))
-                ax.plot(centers, rate, "o-", label=lab)
+                ax.plot(centers, rate, "o-", label=lab, color=col, markersize=3)
             ax.set_xlabel(xl)
             ax.set_ylabel("loss of control or failed run")
             ax.set_ylim(-0.02, 1.02)
             ax.grid(alpha=0.3)
-        axes[0].legend(fontsize=7)
+        h, lab_ = axes[0].get_legend_handles_labels()
+        if h:
+            fig.legend(h, lab_, loc="outside lower center", ncol=min(len(h), 4), frameon=False)
         fig.suptitle(f"{m}: failure rate (|beta| over Eq 7 by > "
                      f"{criteria['beta_dev_margin_deg']:g} deg, spin > "
-                     f"{criteria['spin_beta_deg']:g} deg, or run failed)", fontsize=9)
-        fig.tight_layout()
+                     f"{criteria['spin_beta_deg']:g} deg, or run failed)")
         save(fig, f"{m}_failure_vs_friction_speed.png")
         # 3. sensitivity: Spearman rank correlation of each KPI with each sampled parameter
-        if params and kpis:
+        # (the main KPIs, one panel per config stacked: readable at two columns)
+        skp = [k for k in MAIN_KPIS if k in kpis] or kpis
+        if params and skp:
             mats: list[np.ndarray] = []
             for s in sels:
-                mat = np.full((len(kpis), len(params)), np.nan)
-                for a, k in enumerate(kpis):
+                mat = np.full((len(skp), len(params)), np.nan)
+                for a, k in enumerate(skp):
                     y = np.asarray(cols[k], dtype=float)[s & ok]
                     for b, p in enumerate(params):
                         mat[a, b] = spearman(np.asarray(cols[p], dtype=float)[s & ok], y)
                 mats.append(mat)
             keep = np.flatnonzero(np.any(np.isfinite(np.array(mats)), axis=(0, 2)))
-            rows_k = [kpis[a] for a in keep]
+            rows_k = [skp[a] for a in keep]
             if not rows_k:
                 continue
-            fig, axes = subplots(1, len(sels), figsize=(1.0 + 0.55 * len(params) * len(sels)
-                                                            + 2.5, 0.28 * len(rows_k) + 1.8),
-                                     squeeze=False)
-            for ax, lab, mat in zip(axes[0], labels, mats, strict=True):
-                mat = mat[keep]
-                im = ax.imshow(mat, vmin=-1, vmax=1, cmap="RdBu_r", aspect="auto")
-                ax.set_xticks(range(len(params)), [p[2:] for p in params], rotation=60,
-                              fontsize=6, ha="right")
-                ax.set_yticks(range(len(rows_k)), rows_k if ax is axes[0][0] else [], fontsize=6)
-                ax.set_title(lab, fontsize=8)
-            fig.colorbar(im, ax=list(axes[0]), shrink=0.6, label="Spearman rho")
-            fig.suptitle(f"{m}: sensitivity of each KPI to each sampled parameter", fontsize=9)
+            fig, axes = subplots(len(sels), 1, figsize=(COL2_IN, (0.14 * len(rows_k) + 0.45)
+                                                        * len(sels) + 1.4), squeeze=False,
+                                 sharex=True)
+            for i, (ax, lab, mat) in enumerate(zip(axes[:, 0], labels, mats, strict=True)):
+                im = ax.imshow(mat[keep], vmin=-1, vmax=1, cmap="RdBu_r", aspect="auto")
+                ax.set_yticks(range(len(rows_k)), rows_k)
+                ax.set_title(lab)
+                ax.grid(False)
+                if i == len(sels) - 1:
+                    ax.set_xticks(range(len(params)), [p[2:] for p in params], rotation=60,
+                                  ha="right")
+            fig.colorbar(im, ax=list(axes[:, 0]), shrink=0.6, label="Spearman rho")
+            fig.suptitle(f"{m}: sensitivity of the main KPIs to each sampled parameter")
             save(fig, f"{m}_sensitivity.png")
     return files
 
@@ -1686,7 +1718,7 @@ def write_report(out: str | Path, c: Campaign | None = None, n_boot: int = 1000,
                            "alloc_ns_p95_of_p99", "alloc_ns_max"])
     if paired:
         outputs.write_csv(out / "paired.csv", paired)
-    figs = _figures(cols, criteria, out / "figs", c) if (figures and cols) else []
+    figs = _styled_figures(cols, criteria, out / "figs", c) if (figures and cols) else []
     L: list[str] = [f"# Campaign {meta.get('name', out.name)}", "",
                     outputs.provenance_line(outputs.provenance(meta.get("fingerprint"))), ""]
     probe = KpiStore(out, create=False)

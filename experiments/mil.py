@@ -84,7 +84,6 @@ def overlay_figure(row: dict[str, Any], path: Path) -> Path:
         ax.set_xlabel("time [s]")
     axs[0, 0].legend()
     fig.suptitle(f"SIL vs MIL: {row['maneuver']}, {row['controller']} {row['solver']}")
-    fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     with outputs.atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", dpi=120)
