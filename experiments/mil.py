@@ -67,26 +67,35 @@ def run_pair(maneuver: str, controller: str, solver: str | None,
 
 
 def overlay_figure(row: dict[str, Any], path: Path) -> Path:
+    from matplotlib import rc_context
+
+    from experiments.figures import COL2_IN, STYLE
+
+    with rc_context(STYLE):
+        return _overlay_figure(row, path, COL2_IN)
+
+
+def _overlay_figure(row: dict[str, Any], path: Path, width: float) -> Path:
     from experiments.figures import subplots  # a bare Figure: no pyplot, no matplotlib.use
 
     sil, mil = row["_series"]
-    fig, axs = subplots(2, 2, figsize=(10, 6), sharex=True)
+    fig, axs = subplots(2, 2, figsize=(width, 4.2), sharex=True)
     t = sil["t"]
-    for ax, (c, lab, scale) in zip(axs.flat, [("vx", "speed [kph]", 3.6),
+    for ax, (c, lab, scale) in zip(axs.flat, [("vx", "$V_x$ [km/h]", 3.6),
                                                ("r", "yaw rate [deg/s]", 180 / np.pi),
-                                               ("beta", "sideslip [deg]", 180 / np.pi),
-                                               ("T_em_r", "rear motor torque [Nm]", 1.0)], strict=True):
+                                               ("beta", r"sideslip $\beta$ [deg]", 180 / np.pi),
+                                               ("T_em_r", "rear motor torque [N m]", 1.0)], strict=True):
         ax.plot(t, sil[c] * scale, label="SIL", lw=1.4)
         ax.plot(t, mil[c] * scale, "--", label="MIL (CAN)", lw=1.0)
         ax.set_ylabel(lab)
-        ax.grid(alpha=0.3)
     for ax in axs[1]:
-        ax.set_xlabel("time [s]")
-    axs[0, 0].legend()
+        ax.set_xlabel("t [s]")
+    h, lab_ = axs[0, 0].get_legend_handles_labels()
+    fig.legend(h, lab_, loc="outside lower center", ncol=2, frameon=False)
     fig.suptitle(f"SIL vs MIL: {row['maneuver']}, {row['controller']} {row['solver']}")
     path.parent.mkdir(parents=True, exist_ok=True)
     with outputs.atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=120)
+        fig.savefig(tmp, format="png", dpi=150)
     return path
 
 
