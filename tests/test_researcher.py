@@ -142,7 +142,7 @@ def test_library_logs_instead_of_printing(tiny, tmp_path, capsys, caplog):
 
 
 def test_completion_script_from_shtab():
-    pytest.importorskip("shtab")  # the optional 'completion' extra
+    import shtab  # noqa: F401 - in the test extra (and the optional "completion" extra)
     rc, out, _ = _run(["--print-completion", "bash"])
     assert rc == 0 and "campaign" in out and "--solver" in out
 
