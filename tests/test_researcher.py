@@ -12,7 +12,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from experiments.cli import SUBCOMMANDS, build_parser, main, split_command
+from experiments import cli
+from experiments.cli import main
+
+
+def split_command(argv):
+    return cli.split_command(argv)
+
+
+def build_parser(command):
+    return cli.build_parser(command)
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = """name = "tiny_r15"
@@ -56,7 +65,7 @@ def test_version_and_help_exit_0():
 def test_unknown_command_lists_commands_with_did_you_mean():
     rc, _, err = _run(["lsit"])
     assert rc == 2 and err.count("\n") == 1
-    assert "did you mean 'list'" in err and all(c in err for c in SUBCOMMANDS)
+    assert "did you mean 'list'" in err and all(c in err for c in cli.SUBCOMMANDS)
 
 
 def test_global_options_before_or_after_the_subcommand():
@@ -69,7 +78,7 @@ def test_global_options_before_or_after_the_subcommand():
 
 
 def test_every_option_has_help():
-    for cmd in [None, *SUBCOMMANDS]:
+    for cmd in [None, *cli.SUBCOMMANDS]:
         for a in build_parser(cmd)._actions:
             assert a.help, f"{cmd}: {a.option_strings or a.dest} has no help"
 
