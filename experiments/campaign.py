@@ -29,6 +29,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import json
+import logging
 import math
 import os
 import sys
@@ -44,6 +45,8 @@ from typing import Any
 import numpy as np
 
 from experiments import outputs
+
+log = logging.getLogger(__name__)
 
 __all__ = [
     "CampaignError",
@@ -1167,9 +1170,8 @@ def run_campaign(c: Campaign, out: str | Path, *, executor: str = "local", jobs:
 
     n_todo = c.n_runs - len(done & _all_ids(c))
     res = RunOutcome(total=c.n_runs, skipped=c.n_runs - n_todo, damaged=dict(probe.damaged))
-    if probe.damaged and not quiet:
-        print(f"alloc-bench campaign: {probe.damage_note()} ({n_todo} runs to do)",
-              file=sys.stderr, flush=True)
+    if probe.damaged:
+        log.warning("campaign: %s (%d runs to do)", probe.damage_note(), n_todo)
     prog = _Progress(n_todo, quiet)
     t0 = time.perf_counter()
     buf: list[dict[str, Any]] = []

@@ -339,7 +339,7 @@ def _snapshot(d: Path) -> dict:
     return {str(p.relative_to(d)): p.read_bytes() for p in sorted(d.rglob("*")) if p.is_file()}
 
 
-def test_truncated_part_is_reported_kept_and_its_runs_rerun(tmp_path, capsys):
+def test_truncated_part_is_reported_kept_and_its_runs_rerun(tmp_path, capsys, caplog):
     """A truncated compacted part: was 0 rows, an empty report and no warning, and the part
     deleted at compaction. Now: named, kept byte for byte, its runs re-run and said so."""
     c, out = _done_campaign(tmp_path)
@@ -348,7 +348,7 @@ def test_truncated_part_is_reported_kept_and_its_runs_rerun(tmp_path, capsys):
     part.write_bytes(data[: len(data) // 2])
     torn = part.read_bytes()
     res = cp.run_campaign(c, out, jobs=1)
-    err = capsys.readouterr().err
+    err = capsys.readouterr().err + caplog.text  # a logged warning (issue 15: no print)
     assert part.name in err and "re-run" in err and "4 runs to do" in err
     assert res.complete and res.ok == 4 and part.name in res.damaged
     assert part.read_bytes() == torn  # nothing that holds data is deleted
