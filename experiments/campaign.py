@@ -29,6 +29,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import json
+import logging
 import math
 import os
 import sys
@@ -44,6 +45,8 @@ from typing import Any
 import numpy as np
 
 from experiments import outputs
+
+log = logging.getLogger(__name__)
 
 __all__ = [
     "CampaignError",
@@ -92,7 +95,8 @@ DIST_KINDS = ("normal", "uniform", "choice", "fixed")
 
 @dataclass(frozen=True)
 class Dist:
-    """One sampled quantity: ``normal`` (mean, std, clip = [lo, hi] clamps), ``uniform``
+    """One sampled quantity: ``normal`` (mean, std, clip = [lo, hi] truncates it:
+    ``scipy.stats.truncnorm``), ``uniform``
     (lo, hi), ``choice`` (values, optional weights), ``fixed`` (value)."""
 
     kind: str
@@ -115,14 +119,37 @@ class Dist:
             return self.hi > self.lo
         return len(set(self.values)) > 1
 
+    def ppf(self, q: np.ndarray) -> np.ndarray:
+        """The values at the quantiles ``q`` in [0, 1) (inverse CDF): how Latin hypercube
+        and Sobol points become samples. A normal with ``clip`` is the truncated normal
+        (``scipy.stats.truncnorm``): no probability mass piled on the bounds."""
+        q = np.asarray(q, dtype=float)
+        if self.kind == "normal":
+            from scipy.stats import norm, truncnorm
+
+            if self.std == 0:
+                return np.full(q.shape, self.mean)
+            if self.clip is not None:
+                a, b = ((self.clip[0] - self.mean) / self.std, (self.clip[1] - self.mean) / self.std)
+                return truncnorm.ppf(q, a, b, loc=self.mean, scale=self.std)
+            return norm.ppf(q, loc=self.mean, scale=self.std)
+        if self.kind == "uniform":
+            return self.lo + (self.hi - self.lo) * q
+        if self.kind == "fixed":
+            return np.full(q.shape, self.value, dtype=object if isinstance(self.value, str) else float)
+        w = np.asarray(self.weights if self.weights else [1.0] * len(self.values), dtype=float)
+        cdf = np.cumsum(w / w.sum())
+        idx = np.minimum(np.searchsorted(cdf, q, side="right"), len(self.values) - 1)
+        out = np.array(self.values, dtype=object)[idx]
+        return out if any(isinstance(v, str) for v in self.values) else out.astype(float)
+
     def sample(self, rng: np.random.Generator, n: int) -> np.ndarray:
         if self.kind == "fixed":
             return np.full(n, self.value, dtype=object if isinstance(self.value, str) else float)
         if self.kind == "normal":
-            x = self.mean + self.std * rng.standard_normal(n)
-            if self.clip is not None:
-                x = np.clip(x, self.clip[0], self.clip[1])
-            return x
+            if self.clip is not None and self.std > 0:  # truncated, not clamped
+                return self.ppf(rng.random(n))
+            return self.mean + self.std * rng.standard_normal(n)
         if self.kind == "uniform":
             return self.lo + (self.hi - self.lo) * rng.random(n)
         # choice: one uniform per sample (prefix-stable), mapped through the cumulative weights
@@ -137,7 +164,7 @@ class Dist:
         if self.kind == "fixed":
             return f"fixed {self.value}"
         if self.kind == "normal":
-            c = f", clip [{self.clip[0]:g}, {self.clip[1]:g}]" if self.clip else ""
+            c = f", truncated to [{self.clip[0]:g}, {self.clip[1]:g}]" if self.clip else ""
             return f"normal(mean {self.mean:g}, std {self.std:g}{c})"
         if self.kind == "uniform":
             return f"uniform({self.lo:g}, {self.hi:g})"
@@ -278,7 +305,8 @@ WHEELS = ("fl", "fr", "rl", "rr")
 
 _TOP = {"name", "description", "seed", "runs", "total_runs", "maneuvers", "controllers",
         "solvers", "powertrain", "mu_source", "exact_gap", "timeseries", "batch", "fast",
-        "vehicle", "friction", "driver", "noise", "criteria"}
+        "vehicle", "friction", "driver", "noise", "criteria", "sampling"}
+SAMPLING = ("random", "latin", "sobol")  # plain random, Latin hypercube, scrambled Sobol
 _CRITERIA = {"beta_dev_margin_deg": 0.5, "spin_beta_deg": 20.0}
 
 
@@ -301,6 +329,7 @@ class Campaign:
     criteria: dict[str, float] = field(default_factory=lambda: dict(_CRITERIA))
     description: str = ""
     source: str = ""
+    sampling: str = "random"  # random | latin | sobol (scipy.stats.qmc)
 
     @property
     def n_runs(self) -> int:
@@ -314,6 +343,8 @@ class Campaign:
              "noise": [[p, w, repr(d)] for p, w, d in self.noise],
              "powertrain": self.powertrain, "mu_source": self.mu_source,
              "exact_gap": self.exact_gap}
+        if self.sampling != "random":  # random keeps the fingerprints of existing campaigns
+            d["sampling"] = self.sampling
         return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
 
     def with_runs(self, runs: int) -> Campaign:
@@ -480,7 +511,10 @@ def parse_campaign(data: Mapping[str, Any], base_dir: str | Path = ".",
     desc = data.get("description", "")
     if not isinstance(desc, str):
         raise CampaignError("description: must be a string")
-    return Campaign(name=name, seed=seed, samples=samples, maneuvers=tuple(resolved),
+    sampling = data.get("sampling", "random")
+    if sampling not in SAMPLING:
+        raise CampaignError(f"sampling: must be one of {', '.join(SAMPLING)}, got {sampling!r}")
+    return Campaign(sampling=sampling, name=name, seed=seed, samples=samples, maneuvers=tuple(resolved),
                     maneuver_names=tuple(names), configs=configs, dists=dists,
                     noise=tuple(noise), powertrain=pt, mu_source=mu_source,
                     exact_gap=flags["exact_gap"], timeseries=flags["timeseries"],
@@ -549,6 +583,8 @@ def sample_parameters(c: Campaign) -> dict[str, np.ndarray]:
     ``friction.tire_bx_scale_<w>``, ``friction.tire_by_scale_<w>`` per wheel) and
     ``noise.<prefix>_<std|bias>_<unit>`` (TOML units)."""
     n = c.samples
+    if c.sampling != "random":
+        return _sample_qmc(c)
     out: dict[str, np.ndarray] = {}
     for sec, key, _lo, _hi in PARAMS:
         name = f"{sec}.{key}"
@@ -564,6 +600,44 @@ def sample_parameters(c: Campaign) -> dict[str, np.ndarray]:
         name = f"noise.{prefix}_{what}_{NOISE_UNITS[prefix][1]}"
         out[name] = d.sample(_stream(c.seed, name), n)
     return out
+
+
+def _quantities(c: Campaign) -> list[tuple[str, Dist]]:
+    """Every sampled quantity in the fixed order of :func:`sample_parameters`."""
+    out: list[tuple[str, Dist]] = []
+    for sec, key, _lo, _hi in PARAMS:
+        name = f"{sec}.{key}"
+        d = c.dists.get(name)
+        if d is None:
+            continue
+        out += [(f"{name}_{w}", d) for w in WHEELS] if key in PER_WHEEL else [(name, d)]
+    out += [(f"noise.{p}_{w}_{NOISE_UNITS[p][1]}", d) for p, w, d in c.noise]
+    return out
+
+
+def _sample_qmc(c: Campaign) -> dict[str, np.ndarray]:
+    """Latin hypercube or scrambled Sobol points (``scipy.stats.qmc``, seeded by the
+    campaign seed) over the quantities that vary, each mapped through its inverse CDF. Unlike
+    plain random sampling, the points depend on the run count (a larger campaign is not a
+    prefix-extension of a smaller one); Sobol balances best at a power of two."""
+    import warnings
+
+    from scipy.stats import qmc
+
+    qs = _quantities(c)
+    vary = [(k, d) for k, d in qs if d.varies]
+    rng = np.random.default_rng([c.seed, zlib.crc32(b"qmc")])
+    out: dict[str, np.ndarray] = {k: d.ppf(np.full(c.samples, 0.5)) for k, d in qs if not d.varies}
+    if vary:
+        eng = (qmc.LatinHypercube(d=len(vary), seed=rng) if c.sampling == "latin"
+               else qmc.Sobol(d=len(vary), scramble=True, seed=rng))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # Sobol's balance warning off powers of two
+            pts = eng.random(c.samples)
+        pts = np.clip(pts, 0.0, np.nextafter(1.0, 0.0))
+        for j, (k, d) in enumerate(vary):
+            out[k] = d.ppf(pts[:, j])
+    return {k: out[k] for k, _ in qs}
 
 
 def _param_column(name: str) -> str:
@@ -986,14 +1060,35 @@ class RunOutcome:
 
 
 class _Progress:
+    """The default comparison's rich progress bar on a terminal (runs done, failed, rate,
+    time left); a plain line every 10 s otherwise (logs, CI)."""
+
     def __init__(self, total: int, quiet: bool) -> None:
         self.total, self.quiet = total, quiet
         self.done = self.failed = 0
         self.t0 = self.last = time.perf_counter()
+        self._bar = None
+        if not quiet and total and sys.stderr.isatty():
+            from rich.progress import (
+                BarColumn,
+                MofNCompleteColumn,
+                Progress,
+                TextColumn,
+                TimeRemainingColumn,
+            )
+
+            self._bar = Progress(TextColumn("[bold]alloc-bench campaign"), BarColumn(),
+                                 MofNCompleteColumn(), TextColumn("{task.fields[failed]} failed"),
+                                 TimeRemainingColumn(), transient=True)
+            self._bar.start()
+            self._task = self._bar.add_task("runs", total=total, failed=0)
 
     def update(self, ok: bool) -> None:
         self.done += 1
         self.failed += 0 if ok else 1
+        if self._bar is not None:
+            self._bar.update(self._task, advance=1, failed=self.failed)
+            return
         now = time.perf_counter()
         if self.quiet or (now - self.last < 10.0 and self.done != self.total):
             return
@@ -1002,6 +1097,11 @@ class _Progress:
         eta = (self.total - self.done) / rate if rate > 0 else math.nan
         print(f"[campaign] {self.done}/{self.total} runs ({self.failed} failed), "
               f"{rate:.2f} runs/s, ETA {eta:.0f} s", file=sys.stderr, flush=True)
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.stop()
+            self._bar = None
 
 
 def _check_out(c: Campaign, out: Path) -> None:
@@ -1070,9 +1170,8 @@ def run_campaign(c: Campaign, out: str | Path, *, executor: str = "local", jobs:
 
     n_todo = c.n_runs - len(done & _all_ids(c))
     res = RunOutcome(total=c.n_runs, skipped=c.n_runs - n_todo, damaged=dict(probe.damaged))
-    if probe.damaged and not quiet:
-        print(f"alloc-bench campaign: {probe.damage_note()} ({n_todo} runs to do)",
-              file=sys.stderr, flush=True)
+    if probe.damaged:
+        log.warning("campaign: %s (%d runs to do)", probe.damage_note(), n_todo)
     prog = _Progress(n_todo, quiet)
     t0 = time.perf_counter()
     buf: list[dict[str, Any]] = []
@@ -1107,6 +1206,7 @@ def run_campaign(c: Campaign, out: str | Path, *, executor: str = "local", jobs:
         else:
             _run_dask(todo(), n_jobs, scheduler, client, on_row, flush, res)
     finally:
+        prog.close()
         flush(force=True)
         store.compact()
         store.write_index()
@@ -1356,16 +1456,30 @@ def compute_stats(cols: Mapping[str, np.ndarray],
 
 def bootstrap_median_ci(d: np.ndarray, rng: np.random.Generator, n_boot: int = 1000,
                         level: float = 0.95) -> tuple[float, float]:
-    """Percentile bootstrap CI of the median of ``d`` (resampling the paired differences)."""
+    """BCa bootstrap CI of the median of ``d`` (the paired differences), by
+    ``scipy.stats.bootstrap`` (bias-corrected and accelerated: better coverage than the
+    percentile interval for the skewed KPI differences). Constant data: the point itself."""
+    import warnings
+
+    from scipy.stats import bootstrap
+
+    d = np.asarray(d, dtype=float)
     if d.size == 0:
         return math.nan, math.nan
-    if d.size == 1:
+    if d.size == 1 or np.all(d == d[0]):
         return float(d[0]), float(d[0])
-    idx = rng.integers(0, d.size, size=(n_boot, d.size))
-    meds = np.median(d[idx], axis=1)
-    a = (1.0 - level) / 2.0
-    lo, hi = np.quantile(meds, [a, 1.0 - a])
-    return float(lo), float(hi)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # BCa's degenerate-jackknife warning: handled below
+        res = bootstrap((d,), np.median, n_resamples=n_boot, confidence_level=level,
+                        method="BCa", random_state=rng, vectorized=True)
+    lo, hi = float(res.confidence_interval.low), float(res.confidence_interval.high)
+    if not (math.isfinite(lo) and math.isfinite(hi)):  # BCa undefined (ties): percentile
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            res = bootstrap((d,), np.median, n_resamples=n_boot, confidence_level=level,
+                            method="percentile", random_state=rng, vectorized=True)
+        lo, hi = float(res.confidence_interval.low), float(res.confidence_interval.high)
+    return lo, hi
 
 
 def paired_comparisons(cols: Mapping[str, np.ndarray], seed: int,
@@ -1376,7 +1490,7 @@ def paired_comparisons(cols: Mapping[str, np.ndarray], seed: int,
     For every pair (A, B) of configs with A before B in ``order`` (the campaign's configs:
     controllers then solvers, file order; without it alphabetical) and every KPI: the samples
     where both runs are ok and both values finite; ``d = B - A`` per sample; ``n``, ``median``
-    of d, its 95% percentile-bootstrap CI (``n_boot`` resamples,
+    of d, its 95% BCa bootstrap CI (scipy.stats.bootstrap) (``n_boot`` resamples,
     ``default_rng([seed, 1])``), and ``b_worse`` = share of samples with d > 0 (for margins,
     d < 0). A KPI None on one side (e.g. beta_dev_max_deg when never over Eq 7) counts as 0 for
     ``beta_dev_max_deg`` and is skipped otherwise."""
@@ -1419,16 +1533,15 @@ def paired_comparisons(cols: Mapping[str, np.ndarray], seed: int,
 
 
 def spearman(x: np.ndarray, y: np.ndarray) -> float:
-    """Spearman rank correlation over the finite pairs (NaN when either side is constant)."""
-    from scipy.stats import rankdata
+    """Spearman rank correlation (``scipy.stats.spearmanr``) over the finite pairs; NaN when
+    either side is constant or fewer than 3 pairs."""
+    from scipy.stats import spearmanr
 
+    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
     f = np.isfinite(x) & np.isfinite(y)
-    if f.sum() < 3:
+    if f.sum() < 3 or np.ptp(x[f]) == 0 or np.ptp(y[f]) == 0:
         return math.nan
-    rx, ry = rankdata(x[f]), rankdata(y[f])
-    if rx.std() == 0 or ry.std() == 0:
-        return math.nan
-    return float(np.corrcoef(rx, ry)[0, 1])
+    return float(spearmanr(x[f], y[f]).statistic)
 
 
 # ---------------------------------------------------------------------------------------
@@ -1443,12 +1556,33 @@ def _fmt(x: Any) -> str:
     return str(x)
 
 
+def _styled_figures(cols: Mapping[str, np.ndarray], criteria: Mapping[str, float], figs: Path,
+                    c: Campaign | None) -> list[Path]:
+    """:func:`_figures` in the paper style of ``experiments.figures`` (fonts >= 7 pt, two
+    columns wide, one colour per allocator, readable names)."""
+    from matplotlib import rc_context
+
+    from experiments.figures import STYLE
+
+    with rc_context(STYLE):
+        return _figures(cols, criteria, figs, c)
+
+
+def _cfg_name(controller: str, solver: str) -> str:
+    from experiments.figures import Run, display_name
+
+    return display_name(Run("", controller, solver or None, None, Path(".")))
+
+
+def _cfg_color(controller: str, solver: str):
+    from experiments.figures import Run
+
+    return Run("", controller, solver or None, None, Path(".")).color()
+
+
 def _figures(cols: Mapping[str, np.ndarray], criteria: Mapping[str, float], figs: Path,
              c: Campaign | None) -> list[Path]:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from experiments.figures import COL2_IN, subplots  # a bare Figure: no pyplot
 
     files: list[Path] = []
     man, ctrl, sol = (np.asarray(cols[k]).astype(str) for k in ("maneuver", "controller", "solver"))
@@ -1465,20 +1599,20 @@ def _figures(cols: Mapping[str, np.ndarray], criteria: Mapping[str, float], figs
     def save(fig, name: str) -> None:
         path = figs / name
         with outputs.atomic_path(path) as tmp:
-            fig.savefig(tmp, format="png", dpi=90)
-        plt.close(fig)
+            fig.savefig(tmp, format="png", dpi=150)
         files.append(path)
 
     for m in sorted(set(man)):
         cfgs = sorted({(a, b) for a, b, mm in zip(ctrl, sol, man, strict=True) if mm == m})
-        labels = [_cfg_label(*cf) for cf in cfgs]
+        labels = [_cfg_name(*cf) for cf in cfgs]
+        colors = [_cfg_color(*cf) for cf in cfgs]
         sels = [(man == m) & (ctrl == a) & (sol == b) for a, b in cfgs]
         # 1. KPI distributions per config
         shown = [k for k in MAIN_KPIS if k in cols]
         if shown:
             nc = 3
             nr = math.ceil(len(shown) / nc)
-            fig, axes = plt.subplots(nr, nc, figsize=(4.2 * nc, 3.0 * nr), squeeze=False)
+            fig, axes = subplots(nr, nc, figsize=(COL2_IN, 2.1 * nr + 0.4), squeeze=False)
             for ax, k in zip(axes.flat, shown, strict=False):
                 data = []
                 for s in sels:
@@ -1487,16 +1621,19 @@ def _figures(cols: Mapping[str, np.ndarray], criteria: Mapping[str, float], figs
                         v = np.nan_to_num(v)
                     data.append(v[np.isfinite(v)])
                 if any(d.size for d in data):
-                    ax.boxplot([d if d.size else [np.nan] for d in data], whis=(5, 95))
-                    ax.set_xticks(range(1, len(labels) + 1), labels, rotation=20, fontsize=7)
-                ax.set_title(k, fontsize=9)
+                    bp = ax.boxplot([d if d.size else [np.nan] for d in data], whis=(5, 95),
+                                    patch_artist=True, medianprops={"color": "k"},
+                                    flierprops={"markersize": 2})
+                    for patch, col in zip(bp["boxes"], colors, strict=True):
+                        patch.set_facecolor(col)
+                    ax.set_xticks(range(1, len(labels) + 1), labels, rotation=25, ha="right")
+                ax.set_title(k)
             for ax in list(axes.flat)[len(shown):]:
                 ax.axis("off")
-            fig.suptitle(f"{m}: KPI distributions (box p25-p75, whiskers p5-p95)", fontsize=10)
-            fig.tight_layout()
+            fig.suptitle(f"{m}: KPI distributions (box p25-p75, whiskers p5-p95)")
             save(fig, f"{m}_kpi_distributions.png")
         # 2. loss-of-control / failure rate against friction and speed
-        fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+        fig, axes = subplots(1, 2, figsize=(COL2_IN, 2.9))
         for ax, pc, xl in ((axes[0], "p_mu_min", "lowest wheel mu"),
                            (axes[1], "p_speed0_kph", "initial speed [kph]")):
             if pc not in cols:
@@ -1507,7 +1644,7 @@ def _figures(cols: Mapping[str, np.ndarray], criteria: Mapping[str, float], figs
             edges = np.unique(np.quantile(xs, np.linspace(0, 1, 7))) if xs.size else []
             if len(edges) < 2:
                 edges = np.array([xs.min() - 1e-9, xs.max() + 1e-9]) if xs.size else []
-            for lab, s in zip(labels, sels, strict=True):
+            for lab, s, col in zip(labels, sels, colors, strict=True):
                 centers, rate = [], []
                 for e, (lo, hi) in enumerate(zip(edges[:-1], edges[1:], strict=True)):
                     last = e == len(edges) - 2  # half-open bins, the last one closed
@@ -1516,43 +1653,47 @@ def _figures(cols: Mapping[str, np.ndarray], criteria: Mapping[str, float], figs
                         bad = (~ok[b]) | loc[b]
                         centers.append(0.5 * (lo + hi))
                         rate.append(float(bad.mean()))
-                ax.plot(centers, rate, "o-", label=lab)
+                ax.plot(centers, rate, "o-", label=lab, color=col, markersize=3)
             ax.set_xlabel(xl)
             ax.set_ylabel("loss of control or failed run")
             ax.set_ylim(-0.02, 1.02)
             ax.grid(alpha=0.3)
-        axes[0].legend(fontsize=7)
+        h, lab_ = axes[0].get_legend_handles_labels()
+        if h:
+            fig.legend(h, lab_, loc="outside lower center", ncol=min(len(h), 4), frameon=False)
         fig.suptitle(f"{m}: failure rate (|beta| over Eq 7 by > "
                      f"{criteria['beta_dev_margin_deg']:g} deg, spin > "
-                     f"{criteria['spin_beta_deg']:g} deg, or run failed)", fontsize=9)
-        fig.tight_layout()
+                     f"{criteria['spin_beta_deg']:g} deg, or run failed)")
         save(fig, f"{m}_failure_vs_friction_speed.png")
         # 3. sensitivity: Spearman rank correlation of each KPI with each sampled parameter
-        if params and kpis:
+        # (the main KPIs, one panel per config stacked: readable at two columns)
+        skp = [k for k in MAIN_KPIS if k in kpis] or kpis
+        if params and skp:
             mats: list[np.ndarray] = []
             for s in sels:
-                mat = np.full((len(kpis), len(params)), np.nan)
-                for a, k in enumerate(kpis):
+                mat = np.full((len(skp), len(params)), np.nan)
+                for a, k in enumerate(skp):
                     y = np.asarray(cols[k], dtype=float)[s & ok]
                     for b, p in enumerate(params):
                         mat[a, b] = spearman(np.asarray(cols[p], dtype=float)[s & ok], y)
                 mats.append(mat)
             keep = np.flatnonzero(np.any(np.isfinite(np.array(mats)), axis=(0, 2)))
-            rows_k = [kpis[a] for a in keep]
+            rows_k = [skp[a] for a in keep]
             if not rows_k:
                 continue
-            fig, axes = plt.subplots(1, len(sels), figsize=(1.0 + 0.55 * len(params) * len(sels)
-                                                            + 2.5, 0.28 * len(rows_k) + 1.8),
-                                     squeeze=False)
-            for ax, lab, mat in zip(axes[0], labels, mats, strict=True):
-                mat = mat[keep]
-                im = ax.imshow(mat, vmin=-1, vmax=1, cmap="RdBu_r", aspect="auto")
-                ax.set_xticks(range(len(params)), [p[2:] for p in params], rotation=60,
-                              fontsize=6, ha="right")
-                ax.set_yticks(range(len(rows_k)), rows_k if ax is axes[0][0] else [], fontsize=6)
-                ax.set_title(lab, fontsize=8)
-            fig.colorbar(im, ax=list(axes[0]), shrink=0.6, label="Spearman rho")
-            fig.suptitle(f"{m}: sensitivity of each KPI to each sampled parameter", fontsize=9)
+            fig, axes = subplots(len(sels), 1, figsize=(COL2_IN, (0.14 * len(rows_k) + 0.45)
+                                                        * len(sels) + 1.4), squeeze=False,
+                                 sharex=True)
+            for i, (ax, lab, mat) in enumerate(zip(axes[:, 0], labels, mats, strict=True)):
+                im = ax.imshow(mat[keep], vmin=-1, vmax=1, cmap="RdBu_r", aspect="auto")
+                ax.set_yticks(range(len(rows_k)), rows_k)
+                ax.set_title(lab)
+                ax.grid(False)
+                if i == len(sels) - 1:
+                    ax.set_xticks(range(len(params)), [p[2:] for p in params], rotation=60,
+                                  ha="right")
+            fig.colorbar(im, ax=list(axes[:, 0]), shrink=0.6, label="Spearman rho")
+            fig.suptitle(f"{m}: sensitivity of the main KPIs to each sampled parameter")
             save(fig, f"{m}_sensitivity.png")
     return files
 
@@ -1579,7 +1720,7 @@ def write_report(out: str | Path, c: Campaign | None = None, n_boot: int = 1000,
                            "alloc_ns_p95_of_p99", "alloc_ns_max"])
     if paired:
         outputs.write_csv(out / "paired.csv", paired)
-    figs = _figures(cols, criteria, out / "figs", c) if (figures and cols) else []
+    figs = _styled_figures(cols, criteria, out / "figs", c) if (figures and cols) else []
     L: list[str] = [f"# Campaign {meta.get('name', out.name)}", "",
                     outputs.provenance_line(outputs.provenance(meta.get("fingerprint"))), ""]
     probe = KpiStore(out, create=False)
@@ -1718,7 +1859,7 @@ def cmd_campaign(args: Any) -> int:
                   file=sys.stderr)
         res = run_campaign(c, out, executor=args.executor, jobs=args.jobs,
                            scheduler=args.scheduler, plugins=tuple(args.plugin or ()),
-                           retry_failed=args.retry_failed, quiet=args.json)
+                           retry_failed=args.retry_failed, quiet=args.json or bool(getattr(args, "quiet", None)))
     except CampaignError as exc:
         raise UsageError(f"alloc-bench campaign: {exc}") from None
     except KeyboardInterrupt:

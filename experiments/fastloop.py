@@ -76,6 +76,7 @@ from allocators.exact import exact_full
 from allocators.fixed_point import projected_full, seed_full
 from allocators.pseudo_inverse import cgi_full
 from experiments import loop as lp
+from experiments.gaps import defined_gap
 from experiments.loop import EXTRA_COLUMNS, RunResult, RunSpec, SimulationError, Variation
 from experiments.maneuvers import load_maneuver
 from plant import engine as eng
@@ -127,7 +128,7 @@ def _invalidate_stale_cache() -> None:
                        "pseudo_inverse"),
         "plant": ("params", "tables", "tire", "wheel", "chassis", "body", "battery", "motor",
                   "driveline", "ehb", "engine", "vehicle"),
-        "experiments": ("loop", "fastloop"),
+        "experiments": ("loop", "fastloop", "gaps"),
     }
     files = [root / sub / f"{n}.py" for sub, names in deps.items() for n in names]
     invalidate_stale(__file__, files, ("fastloop",), "fastloop_deps.sha1")
@@ -562,7 +563,7 @@ def _metrics(data_log: np.ndarray, u_log: np.ndarray, k0: int, k1: int, exact_ga
         viol, err, gap = problem_metrics(data_log[k], u_log[k], exact_gap)
         ex[k, E_VIOL] = viol
         ex[k, E_ERR] = err
-        ex[k, E_GAP] = gap
+        ex[k, E_GAP] = defined_gap(data_log[k], gap)  # as loop.py (experiments/gaps.py)
 
 
 # --------------------------------------------------------------------------- Python API
@@ -570,6 +571,8 @@ def _metrics(data_log: np.ndarray, u_log: np.ndarray, k0: int, k1: int, exact_ga
 def fast_path_supported(spec: RunSpec) -> bool:
     """True when :func:`simulate_fast` runs ``spec`` (the same results as ``simulate``)."""
     if spec.mil or spec.realtime or spec.mu_source != "true":
+        return False
+    if spec.vehicle_file or spec.vsc_file:  # the compiled loop memoises the built-in files
         return False
     if spec.controller == "proposed":
         if (spec.solver or "active_set") not in FAST_SOLVERS:

@@ -15,6 +15,7 @@ usage (raised as UsageError by the CLI); 130 interrupted (completed runs stay on
 from __future__ import annotations
 
 import argparse
+import logging
 import os
 import sys
 import time
@@ -26,6 +27,8 @@ from typing import Any
 
 from experiments import outputs
 from experiments.loop import CONTROLLERS, RunSpec, SimulationError, simulate
+
+log = logging.getLogger(__name__)
 
 
 def _usage(msg: str) -> Exception:
@@ -61,6 +64,48 @@ def default_specs(maneuvers: list[str], solvers: list[str], controllers: list[st
                     if sp not in out:
                         out.append(sp)
     return out
+
+
+def impossible(sp: RunSpec) -> str | None:
+    """Why a run makes no sense (None when it does): the proposed VSC drives the two
+    motors of the hybrid (Chapter 5: it allocates slips that the motors and the brakes
+    realise), so it has no conventional variant; an allocator that needs the vehicle context
+    (``Allocator.needs_context``: ``wheel_select``) serves the stock VSCs, not the proposed
+    one, which poses a bare Eq 91 problem."""
+    if sp.controller != "proposed":
+        return None
+    if sp.powertrain != "hybrid":
+        return ("the proposed VSC needs the hybrid powertrain (it drives the two motors; "
+                "the stock VSCs are the brake-only ones)")
+    if sp.solver:
+        from allocators import RegistryError, get
+
+        try:
+            cls = get(sp.solver)
+        except RegistryError:
+            return None  # reported by the solver check
+        cls = getattr(cls, "func", cls)
+        if getattr(cls, "needs_context", False):
+            return (f"{sp.solver} needs the vehicle context of the stock VSCs (it serves "
+                    "fuzzy1, fuzzy2, stock), not the proposed VSC's allocation problem")
+    return None
+
+
+def drop_impossible(specs: list[RunSpec]) -> tuple[list[RunSpec], list[str]]:
+    """(the runs that make sense, one note per kind of skipped run)."""
+    keep: list[RunSpec] = []
+    notes: dict[str, list[str]] = {}
+    for sp in specs:
+        why = impossible(sp)
+        if why is None:
+            keep.append(sp)
+        else:
+            notes.setdefault(why, []).append(sp.label())
+    out = []
+    for why, labels in notes.items():
+        few = ", ".join(labels[:3]) + (f" and {len(labels) - 3} more" if len(labels) > 3 else "")
+        out.append(f"skipped {len(labels)} run(s) that cannot be made ({few}): {why}")
+    return keep, out
 
 
 def spec_dir(out: Path, sp: RunSpec, maneuver_name: str) -> Path:
@@ -121,6 +166,8 @@ def run_inputs(sp: RunSpec, plugins: tuple[str, ...] = ()) -> dict[str, Any]:
         "powertrain": sp.powertrain, "allocator": sp.solver or "", "mu_source": sp.mu_source,
         "exact_gap": sp.exact_gap, "dt": sp.dt, "alloc_deadline_s": sp.alloc_deadline_s,
         "variation": repr(sp.variation), "parameter_files": params,
+        **({"vehicle_file": outputs.file_digest(sp.vehicle_file)} if sp.vehicle_file else {}),
+        **({"vsc_file": outputs.file_digest(sp.vsc_file)} if sp.vsc_file else {}),
         "plugins": {pl: _plugin_digest(pl) for pl in plugins},
         "version": outputs.package_version(),
     } | ({"record_problems": True} if sp.record_problems else {})
@@ -214,6 +261,23 @@ def stored_state(d: Path, inputs: dict[str, Any]) -> tuple[bool, str]:
     return False, "inputs changed: " + (", ".join(changed) or "run hash")
 
 
+COLD_START_NOTE = ("compiling the plant and allocators, once, about 30 s (kept in numba's "
+                   "cache: later runs start at once)")
+
+
+def numba_cache_cold() -> bool:
+    """True when numba's on-disk cache holds no compiled plant step (the first run compiles
+    the plant, the VSC and the allocators: about 30 s on 2 cores)."""
+    from importlib import resources
+
+    from numba.core import config
+
+    here = Path(str(resources.files("plant"))).resolve()
+    cache = (Path(config.CACHE_DIR) / here.relative_to(here.anchor) if config.CACHE_DIR
+             else here / "__pycache__")
+    return not any(cache.glob("vehicle.*.nbi"))
+
+
 class _Progress:
     """A rich progress bar on a terminal; one plain line per finished run otherwise."""
 
@@ -296,7 +360,7 @@ def _warn_run(d: Path, label: str) -> None:
     except (OSError, ValueError):
         return
     if w:
-        print(f"alloc-bench: warning: {label}: {w}", file=sys.stderr, flush=True)
+        log.warning("%s: %s", label, w)
 
 
 def run_campaign(specs: list[RunSpec], out: Path, jobs: int, plugins: tuple[str, ...] = (),
@@ -317,10 +381,12 @@ def run_campaign(specs: list[RunSpec], out: Path, jobs: int, plugins: tuple[str,
         else:
             todo.append(sp)
             if why:
-                print(f"alloc-bench: re-running {sp.label()}: {why}", file=sys.stderr)
+                log.info("re-running %s: %s", sp.label(), why)
     if skipped:
-        print(f"alloc-bench: skipped {skipped} run(s) already complete in {out} from the same "
-              "inputs (same run hash); use another --out to redo them", file=sys.stderr)
+        log.info("skipped %d run(s) already complete in %s from the same inputs (same run "
+                 "hash); use another --out to redo them", skipped, out)
+    if todo and numba_cache_cold():
+        log.info(COLD_START_NOTE)
     prog = _Progress(len(todo), quiet)
     finished: list[RunSpec] = []
     not_done: list[RunSpec] = []
@@ -400,16 +466,24 @@ def _one_line(exc: BaseException) -> str:
 
 
 def _resolve_maneuvers(names: list[str] | None) -> list[str]:
+    """Built-in names (case-insensitive) or files; an unknown name gets a "did you mean"."""
+    from experiments.cli import _suggest
     from experiments.maneuvers import ManeuverError, builtin_maneuvers, load_maneuver
 
+    builtin = builtin_maneuvers()
     if not names:
-        return builtin_maneuvers()
+        return builtin
+    out = []
     for n in names:
+        is_file = n.endswith(".toml") or "/" in n or "\\" in n
+        if not is_file and n not in builtin and n.lower() in builtin:
+            n = n.lower()
         try:
             load_maneuver(n)
         except ManeuverError as exc:
-            raise _usage(str(exc)) from None
-    return names
+            raise _usage(str(exc) + ("" if is_file else _suggest(n, builtin))) from None
+        out.append(n)
+    return list(dict.fromkeys(out))
 
 
 def _finish(rows: list[dict[str, Any]], out: Path, as_json: bool, failures, not_done) -> int:
@@ -439,7 +513,7 @@ def _finish(rows: list[dict[str, Any]], out: Path, as_json: bool, failures, not_
                          default=outputs.to_jsonable, indent=1))
     else:
         if rows:
-            print(report.format_terminal_tables(rows))
+            print_tables(rows)
         print(f"\nresults: {out}  (summary.csv, report.md)")
     for sp, err in failures:
         print(f"alloc-bench: run failed: {sp.label()}: {err}", file=sys.stderr)
@@ -450,6 +524,36 @@ def _finish(rows: list[dict[str, Any]], out: Path, as_json: bool, failures, not_
     if not_done:
         print("alloc-bench: not done: " + ", ".join(sp.label() for sp in not_done), file=sys.stderr)
     return len(flagged)
+
+
+def print_tables(rows: list[dict[str, Any]]) -> None:
+    """The report's tables on the terminal as ``rich`` tables (per maneuver: seed-style KPIs,
+    then the allocators), then the findings; wide enough not to wrap when piped."""
+    from rich.console import Console
+    from rich.markup import escape
+    from rich.table import Table
+
+    from experiments import report
+
+    con = Console(width=None if sys.stdout.isatty() else 240, highlight=False, soft_wrap=False)
+    rs = report._rows(rows)
+    for m, mr in report._by_maneuver(rs).items():
+        for title, (head, body) in ((m, report._seed_style(mr, m, with_seed=False)),
+                                    (f"{m}: allocators", report._alloc_table(mr))):
+            if not body:
+                continue
+            t = Table(title=escape(title), title_justify="left", header_style="bold")
+            for i, h in enumerate(head):
+                t.add_column(escape(h), justify="left" if i <= (1 if "allocators" in title else 0)
+                             else "right", overflow="fold")
+            for b in body:
+                t.add_row(*(escape(str(c)) for c in b))
+            con.print(t)
+    f = report.findings(rs)
+    if f:
+        con.print("Findings:")
+        for line in f:
+            con.print(escape(f"- {line}"))
 
 
 def _row_label(r: dict[str, Any]) -> str:
@@ -463,6 +567,28 @@ def _out_dir(arg: str | None) -> Path:
         return outputs.check_out_dir(out)
     except outputs.OutputError as exc:
         raise _usage(str(exc)) from None
+
+
+def param_files(args: argparse.Namespace) -> dict[str, str | None]:
+    """``--vehicle``/``--vsc`` checked (the loaders parse them now: one line on a bad file) and
+    resolved: RunSpec fields ``vehicle_file``/``vsc_file``."""
+    from plant.params import load_vehicle
+    from vsc import params as vp
+    from vsc.allocation_step import load_allocation_params
+
+    out: dict[str, str | None] = {"vehicle_file": None, "vsc_file": None}
+    for flag, key, loaders in (("vehicle", "vehicle_file", (load_vehicle,)),
+                               ("vsc", "vsc_file", (vp.load_all, load_allocation_params))):
+        f = getattr(args, flag, None)
+        if not f:
+            continue
+        try:
+            for load in loaders:
+                load(f)
+        except ValueError as exc:
+            raise _usage(f"--{flag}: {exc}") from None
+        out[key] = str(Path(f).resolve())
+    return out
 
 
 def _deadline(args: argparse.Namespace) -> float:
@@ -483,17 +609,24 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     maneuvers = _resolve_maneuvers(args.maneuver)
     specs = default_specs(maneuvers, solvers, args.controller, args.powertrain,
                           getattr(args, "mu_source", "true"))
+    specs, notes = drop_impossible(specs)
     if not specs:
-        raise _usage("nothing to run: the --controller/--powertrain filters exclude every run")
+        raise _usage("nothing to run: the --controller/--powertrain filters exclude every run"
+                     + (f" ({notes[0]})" if notes else ""))
+    for n in notes:
+        print(f"alloc-bench: note: {n}", file=sys.stderr)
     dl = _deadline(args)
-    specs = [dataclasses.replace(sp, alloc_deadline_s=dl) for sp in specs]
+    pf = param_files(args)
+    specs = [dataclasses.replace(sp, alloc_deadline_s=dl,
+                                 **{k: v for k, v in pf.items() if v}) for sp in specs]
     out = _out_dir(args.out)
     jobs = check_jobs(args.jobs) or (os.cpu_count() or 1)
     plugins = tuple(args.plugin or ())
     plan_runs(specs, out, plugins)  # name clashes and paths out of --out: refused first
     t0 = time.perf_counter()
     try:
-        rows, failures, not_done = run_campaign(specs, out, jobs, plugins, quiet=args.json)
+        quiet = args.json or bool(getattr(args, "quiet", None))
+        rows, failures, not_done = run_campaign(specs, out, jobs, plugins, quiet=quiet)
     except CampaignInterrupted as ci:
         _finish(ci.rows, out, args.json, ci.failures, ci.not_done)
         return 130
@@ -506,16 +639,32 @@ def cmd_campaign(args: argparse.Namespace) -> int:
 def cmd_run(args: argparse.Namespace) -> int:
     from allocators import RegistryError, get
 
+    if "," in args.solver:
+        names = [s for s in args.solver.split(",") if s.strip()]
+        raise _usage(f"run: --solver takes one allocator (got {len(names)}: {args.solver}); "
+                     f"compare several with the default command: alloc-bench --solver {args.solver}")
+    if "," in args.maneuver:
+        raise _usage(f"run: --maneuver takes one maneuver (got {args.maneuver}); "
+                     f"run several with: alloc-bench --maneuver {args.maneuver}")
     maneuvers = _resolve_maneuvers([args.maneuver])
+    solver = args.solver
     if args.controller == "proposed":
+        from experiments.cli import resolve_solver
+
         try:
-            get(args.solver)
+            solver = resolve_solver(args.solver)
+            get(solver)
         except RegistryError as exc:
             raise _usage(str(exc)) from None
     sp = RunSpec(maneuvers[0], args.controller,
-                 args.solver if args.controller == "proposed" else None, args.powertrain,
+                 solver if args.controller == "proposed" else None, args.powertrain,
                  mu_source=args.mu_source, alloc_deadline_s=_deadline(args),
-                 record_problems=bool(getattr(args, "record_problems", False)))
+                 record_problems=bool(getattr(args, "record_problems", False)),
+                 **{k: v for k, v in param_files(args).items() if v})
+    why = impossible(sp)
+    if why:
+        raise _usage(f"run: --controller {sp.controller} --powertrain {sp.powertrain}"
+                     + (f" --solver {sp.solver}" if sp.solver else "") + f": {why}")
     out = _out_dir(args.out)
     plan_runs([sp], out, tuple(args.plugin or ()))
     try:
@@ -540,6 +689,13 @@ def cmd_figures(args: argparse.Namespace) -> int:
     except outputs.OutputError as exc:
         raise _usage(str(exc)) from None
     missing = missing_runs(src) if src.exists() else None
+    if getattr(args, "no_run", False):
+        if missing is None:
+            raise _usage(f"figures --from {src}: no such results folder (and --no-run)")
+        if missing:
+            print(f"alloc-bench: figures: {src} lacks {len(missing)} run(s) some figures need; "
+                  "--no-run: drawing only what it holds", file=sys.stderr)
+        missing = []
     if missing is None or missing:
         # run what the figures need (the default campaign narrowed to the missing runs)
         from experiments.maneuvers import builtin_maneuvers
@@ -554,8 +710,9 @@ def cmd_figures(args: argparse.Namespace) -> int:
             outputs.check_out_dir(src, "figures --from")
         except outputs.OutputError as exc:
             raise _usage(f"{exc} (the figures need {len(specs)} run(s) it does not hold)") from None
-        print(f"alloc-bench figures: {src} lacks {len(specs)} run(s) the figures need; running "
-              f"them into {src}: " + ", ".join(sp.label() for sp in specs[:8])
+        print(f"alloc-bench: figures: {src} lacks {len(specs)} run(s) the figures need; running "
+              f"them into {src} now (--no-run draws only what it holds): "
+              + ", ".join(sp.label() for sp in specs[:8])
               + (" ..." if len(specs) > 8 else ""), file=sys.stderr)
         try:
             rows, failures, _ = run_campaign(specs, src, os.cpu_count() or 1,
