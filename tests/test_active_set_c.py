@@ -2,6 +2,7 @@
 conformance, agreement with the numba kernel (double: to rounding; float: F32_TOL), the
 closed loop, the build cache, and a machine without a C compiler."""
 
+import json
 import os
 import subprocess
 import sys
@@ -173,10 +174,14 @@ def test_no_compiler_backend_absent_with_note():
     res = subprocess.run([sys.executable, "-m", "experiments.cli", "list"], capture_output=True, text=True,
                          env=env, cwd=ROOT, timeout=300)
     assert res.returncode == 0, res.stderr
-    names = [line.split()[0] for line in res.stdout.splitlines() if line.startswith("  ") and line.split()]
-    assert "active_set" in names and "active_set_c" not in names and "active_set_c_f32" not in names
     assert "(active_set_c: absent, no C compiler" in res.stdout
     assert "Traceback" not in res.stderr
+    res = subprocess.run([sys.executable, "-m", "experiments.cli", "list", "--json"], capture_output=True,
+                         text=True, env=env, cwd=ROOT, timeout=300)
+    out = json.loads(res.stdout)
+    names = [a["name"] for a in out["allocators"]]
+    assert "active_set" in names and "active_set_c" not in names and "active_set_c_f32" not in names
+    assert any(u["module"] == "active_set_c" and "no C compiler" in u["reason"] for u in out["unavailable"])
 
 
 @needs_cc
