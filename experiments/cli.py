@@ -42,7 +42,8 @@ CONTROLLERS = {
     "none": "no stability control",
 }
 POWERTRAINS = ("hybrid", "conventional")
-DEFAULT_SOLVERS = "fixed_point,fixed_point_newton,osqp"  # the printed method, the fixed-point winner (issue 13), a QP solver
+# the printed fixed-point method, the fixed-point winner of issue 13, a QP solver
+DEFAULT_SOLVERS = "fixed_point,fixed_point_newton,osqp"
 
 EPILOG = """examples:
   alloc-bench --solver fixed_point,osqp                  the seed's comparison, every maneuver

@@ -23,7 +23,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from experiments.kpis import KPI_KEYS, YIELD_MPA
+from experiments.kpis import KPI_KEYS
 from experiments.outputs import atomic_write_text, write_csv
 
 __all__ = [
@@ -512,99 +512,6 @@ def _count(pairs: list[bool]) -> str:
     return f"{sum(pairs)} of {len(pairs)}"
 
 
-def _finding_seed_claims(rows: list[dict[str, Any]]) -> list[str]:
-    out = []
-    mans = sorted({str(r.get("maneuver")) for r in rows})
-    # claim 1: without VSC beta exceeds Eq 7 on the asphalt maneuvers
-    c1 = [(m, _num(r.get("beta_dev_max_deg")) is not None) for m in ASPHALT if m in mans
-          for r in _find(rows, m, "none")[:1]]
-    if c1:
-        out.append(f"Seed claim 1 (no VSC exceeds Eq 7 on asphalt): holds on "
-                   f"{_count([x for _, x in c1])} asphalt maneuvers"
-                   + (f" (not on {', '.join(m for m, x in c1 if not x)})"
-                      if not all(x for _, x in c1) else "") + ".")
-    # claim 2: fuzzy1 lower r rms but higher beta max than fuzzy2
-    r_ok, b_ok, ms = [], [], []
-    for m in mans:
-        f1, f2 = _find(rows, m, "fuzzy1"), _find(rows, m, "fuzzy2")
-        if f1 and f2:
-            a1, a2 = _num(f1[0].get("r_err_rms_degs")), _num(f2[0].get("r_err_rms_degs"))
-            b1, b2 = _num(f1[0].get("beta_max_deg")), _num(f2[0].get("beta_max_deg"))
-            if None not in (a1, a2, b1, b2):
-                r_ok.append(a1 < a2)
-                b_ok.append(b1 > b2)
-                ms.append(m)
-    if ms:
-        out.append(f"Seed claim 2 (Fuzzy1: lower r error rms, higher beta max than Fuzzy2): "
-                   f"lower r rms on {_count(r_ok)}, higher beta max on {_count(b_ok)} "
-                   f"maneuvers.")
-    # claim 3: hybrid stock vs conventional stock
-    v_ratio, e_ok, ms = [], [], []
-    for m in mans:
-        h, c = _find(rows, m, "stock", "hybrid"), _find(rows, m, "stock", "conventional")
-        h = [r for r in h if r.get("powertrain") == "hybrid"]
-        c = [r for r in c if r.get("powertrain") == "conventional"]
-        if h and c:
-            vh, vc = _num(h[0].get("vx_err_max_kph")), _num(c[0].get("vx_err_max_kph"))
-            eh, ec = _num(h[0].get("e_total_kj")), _num(c[0].get("e_total_kj"))
-            if m.startswith("lane_change") and vh and vc is not None:
-                v_ratio.append((m, vc / vh))
-            if eh is not None and ec is not None:
-                e_ok.append(eh < ec)
-                ms.append(m)
-    if v_ratio:
-        out.append("Seed claim 3 (hybrid stock cuts the lane-change speed error): conventional/"
-                   "hybrid Vx error max ratio " + ", ".join(f"{m} {x:.1f}x" for m, x in v_ratio)
-                   + ".")
-    if e_ok:
-        out.append(f"Hybrid stock used less energy than conventional stock on {_count(e_ok)} "
-                   f"maneuvers.")
-    # claim 4: proposed vs stock conventional
-    solvers = sorted({str(r.get("solver")) for r in rows if r.get("controller") == "proposed"})
-    for s in solvers:
-        v_ok, e_ok, n = [], [], 0
-        for m in ASPHALT:
-            p = [r for r in _find(rows, m, "proposed") if str(r.get("solver")) == s]
-            c = [r for r in _find(rows, m, "stock") if r.get("powertrain") == "conventional"]
-            if not p or not c:
-                continue
-            n += 1
-            vp, vc = _num(p[0].get("vx_err_max_kph")), _num(c[0].get("vx_err_max_kph"))
-            ep, ec = _num(p[0].get("e_total_kj")), _num(c[0].get("e_total_kj"))
-            if vp is not None and vc is not None:
-                v_ok.append(vp < vc)
-            if ep is not None and ec is not None:
-                e_ok.append(ep < ec)
-        if n:
-            out.append(f"Seed claim 4 (proposed-{s} vs stock conventional on asphalt): lower "
-                       f"Vx error max on {_count(v_ok)}, less energy on {_count(e_ok)}.")
-    # claim 6/7: drivetrain, battery and roll-over limits, proposed runs
-    prop = [r for r in rows if r.get("controller") == "proposed"]
-    if prop:
-        checks = []
-        tw = [x for r in prop if (x := _num(r.get("twist_max_deg"))) is not None]
-        if tw:
-            checks.append(f"twist max {max(tw):.3f} deg (seed: under 0.5)")
-        st = [x for r in prop if (x := _num(r.get("shaft_stress_max_mpa"))) is not None]
-        if st:
-            under = "under" if max(st) < YIELD_MPA else "OVER"
-            checks.append(f"stress max {max(st):.1f} MPa ({under} {YIELD_MPA} MPa)")
-        ih = [x for r in prop if (x := _num(r.get("i_batt_max_a"))) is not None]
-        il = [x for r in prop if (x := _num(r.get("i_batt_min_a"))) is not None]
-        if ih and il:
-            okb = max(ih) <= BATT_DISCHARGE_A and min(il) >= -BATT_CHARGE_A
-            checks.append(f"battery current {min(il):.0f}..{max(ih):.0f} A "
-                          f"({'within' if okb else 'OUTSIDE'} -300..600 A)")
-        mg = [(row_label(r), r.get("maneuver"), x) for r in prop
-              if (x := _num(r.get("rollover_margin"))) is not None]
-        if mg:
-            worst = min(mg, key=lambda z: z[2])
-            checks.append(f"smallest roll-over margin {worst[2]:.2f} ({worst[1]})")
-        if checks:
-            out.append(f"Proposed VSC over {len(prop)} run(s): " + "; ".join(checks) + ".")
-    return out
-
-
 CAR_KPIS = (("vx_err_max_kph", "Vx error max", "kph", "{:.2f}"),
             ("r_err_rms_degs", "r error rms", "deg/s", "{:.2f}"),
             ("beta_max_deg", "beta max", "deg", "{:.2f}"),
@@ -635,7 +542,7 @@ def findings(rows: Sequence[Mapping[str, Any]]) -> list[str]:
     """Statements computed from the rows (each a sentence; empty when nothing to say)."""
     rs = _rows(rows)
     return (_finding_fastest(rs) + _finding_fixed_point(rs) + _finding_allocators_on_the_car(rs)
-            + _finding_beta(rs) + _finding_seed_claims(rs))
+            + _finding_beta(rs))
 
 
 # --------------------------------------------------------------------------- outputs
@@ -673,6 +580,12 @@ def write_report(out_dir: str | Path, rows: Sequence[Mapping[str, Any]],
     lines += ["## Findings", ""]
     lines += [f"- {s}" for s in f] if f else ["- (no comparison possible with these runs)"]
     lines.append("")
+    if any(r.get("maneuver") in ASPHALT for r in rs):
+        from experiments import claims  # the one source of the claim table (README too)
+
+        lines += ["## Seed claims", "",
+                  f"The SPEC's claims on the seed's maneuvers (proposed rows: `{claims.EXACT_SOLVER}`; "
+                  "criteria as in tests/test_claims.py).", "", claims.markdown(rs)]
     return atomic_write_text(Path(out_dir) / REPORT_NAME, "\n".join(lines))
 
 
