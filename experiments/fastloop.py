@@ -147,11 +147,12 @@ I_VX, I_R, I_BETA, I_DELTA, I_DSW = vc.I_VX, vc.I_R, vc.I_BETA, vc.I_DELTA, vc.I
 I_OM, I_S, I_AL, I_V, I_FZ, I_MU, I_THS, I_TB = (vc.I_OM, vc.I_S, vc.I_AL, vc.I_V, vc.I_FZ,
                                                  vc.I_MU, vc.I_THS, vc.I_TB)
 I_TMINF, I_TMAXF, I_TMINR, I_TMAXR = vc.I_TMINF, vc.I_TMAXF, vc.I_TMINR, vc.I_TMAXR
-I_WEMF, I_WEMR, I_TENGMAX = vc.I_WEMF, vc.I_WEMR, vc.I_TENGMAX
+I_WEMF, I_WEMR, I_TENGMAX, I_ERAT = vc.I_WEMF, vc.I_WEMR, vc.I_TENGMAX, vc.I_ERAT
 I_ACC, I_BRK, I_VTGT = vc.I_ACC, vc.I_BRK, vc.I_VTGT
 N_IN = vc.N_IN
 # measurement indices
 M_VX, M_WEMF, M_WEMR, M_TENG = MI["vx"], MI["omega_em_f"], MI["omega_em_r"], MI["T_eng"]
+M_GEAR = MI["gear"]
 M_OMFL, M_OMFR = MI["omega_fl"], MI["omega_fr"]
 # log columns
 _E = {n: i for i, n in enumerate(EXTRA_COLUMNS)}
@@ -388,9 +389,8 @@ def _loop(k0: int, k1: int, dt: float, ctrl_kind: int, alloc_code: int,
             inp[I_TMINF], inp[I_TMAXF] = mot.motor_torque_limits(y[M_WEMF], pk_mf)
             inp[I_TMINR], inp[I_TMAXR] = mot.motor_torque_limits(y[M_WEMR], pk_mr)
         if pk_eng.shape[0] > 0:
-            w_cage = 0.5 * (y[M_OMFL] + y[M_OMFR])
-            w_e = eng.engine_speed(y[M_TENG], w_cage, pk_eng)
-            inp[I_TENGMAX] = eng.engine_torque_limits(w_e, pk_eng)[1]
+            inp[I_TENGMAX] = eng.engine_torque_limits(y[M_WEMF], pk_eng)[1]  # loop.simulate
+            inp[I_ERAT] = eng.drive_torque_ratio(y[M_GEAR], pk_eng)
         tc0 = _readcyclecounter()
         if k == 0:  # ctrl.reset(inp)
             x_yaw[:] = 0.0
@@ -409,7 +409,7 @@ def _loop(k0: int, k1: int, dt: float, ctrl_kind: int, alloc_code: int,
             x_nom[0:3] = 0.0  # loop.KpiReference.reset
             x_nom[3] = inp[I_VX]
             x_abs[:] = 0.0  # vsc.abs_tcs.AbsTcs.reset
-            x_tcs[:] = 1.0
+            x_tcs[:] = np.inf
         # reference (vsc.controllers._reference, ReferenceGenerator.step)
         vx = inp[I_VX]
         mu_mean = 0.25 * (inp[I_MU] + inp[I_MU + 1] + inp[I_MU + 2] + inp[I_MU + 3])
@@ -719,7 +719,7 @@ def simulate_fast(spec: RunSpec) -> RunResult:
         blocks["mu_grid"], blocks["alpha_grid"], blocks["sb_table"], blocks["s_floor"],
         blocks["tire_table"], bp, cs["p_at"],
         x_yaw, x_us, x_ds, states["x_spd"], states["x_yws"], states["x_slip"],
-        states["x_obs"], states["x_dist"], np.zeros(4), np.zeros(N_X_ABS), np.ones(2),
+        states["x_obs"], states["x_dist"], np.zeros(4), np.zeros(N_X_ABS), np.full(2, np.inf),
         data, ua, W, ws, ai, af,
         ts, ex, status, ctrl_ticks, data_log, u_log)
     gap = bool(spec.exact_gap)

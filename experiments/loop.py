@@ -352,9 +352,10 @@ def _simulate(spec: RunSpec) -> RunResult:
             inp[vc.I_TMINF], inp[vc.I_TMAXF] = mot.motor_torque_limits(y[MI["omega_em_f"]], pk_mf)
             inp[vc.I_TMINR], inp[vc.I_TMAXR] = mot.motor_torque_limits(y[MI["omega_em_r"]], pk_mr)
         if pk_eng is not None:
-            w_cage = 0.5 * (y[MI["omega_fl"]] + y[MI["omega_fr"]])
-            w_e = eng.engine_speed(y[MI["T_eng"]], w_cage, pk_eng)
-            inp[vc.I_TENGMAX] = eng.engine_torque_limits(w_e, pk_eng)[1]
+            # the engine speed and gear the plant reports (the engine and transmission ECUs'
+            # own signals): the pedal's full-load torque, the TCS's ratio to the wheels
+            inp[vc.I_TENGMAX] = eng.engine_torque_limits(y[MI["omega_em_f"]], pk_eng)[1]
+            inp[vc.I_ERAT] = eng.drive_torque_ratio(y[MI["gear"]], pk_eng)
         if codec is not None:  # sensor frames: plant -> controller
             tb0 = time.perf_counter_ns()
             seen = codec.through_bus({**{nm: float(inp[i]) for nm, i in sens_in.items()},

@@ -38,9 +38,10 @@ front differential cage: ``eta_trans T ratio`` driving, ``T ratio / eta_trans`` 
 converter's speed ratio) on overrun. Engine inertia is neglected (quasi-static speed: a shift
 changes the engine speed at once).
 
-:func:`engine_speed` (3 arguments, no gear) is the stateless estimate the closed loop uses for
-the pedal's full-load torque: the gear the schedule settles in at that torque and speed.
-The plant itself uses the gear it holds (``*_in_gear`` functions).
+:func:`engine_speed` (3 arguments, no gear) is a stateless estimate: the gear the schedule
+settles in at that torque and speed. The plant uses the gear it holds (``*_in_gear``
+functions), and so does the closed loop (it reads the engine speed ``omega_em_f`` and the gear
+the plant reports for the pedal's full-load torque and the TCS's :func:`drive_torque_ratio`).
 
 State: the actual engine torque ``T`` [Nm], the gear (1..6) and the time since the last shift.
 """
@@ -199,6 +200,14 @@ def gear_ratio(gear: int, pk: np.ndarray) -> float:
     """Overall ratio engine / cage in ``gear`` (1..6): gear ratio x final drive."""
     g = min(max(gear, 1), N_GEAR)
     return pk[_GR + g - 1] * pk[_FD]
+
+
+@njit(cache=True)
+def drive_torque_ratio(gear: float, pk: np.ndarray) -> float:
+    """Torque ratio engine -> front wheels (both together) in ``gear``: ``eta_trans`` x the
+    overall ratio, as :func:`engine_axle_torque` gives it while driving (what a TCS needs to
+    put a wheel-torque cut into engine torque). ``gear`` as the plant reports it (float)."""
+    return pk[_ETR] * gear_ratio(int(gear), pk)
 
 
 @njit(cache=True)

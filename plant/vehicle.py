@@ -30,8 +30,9 @@ Measurements (``MEASUREMENT_NAMES``, SI, radians, ISO axes; ``*`` in fl, fr, rl,
   ``omega_em_f`` for the conventional car), ``V_batt, P_batt``, ``p_acc`` (accumulator, Pa gauge),
   ``T_eng`` (actual engine torque), and the energy integrals ``e_brake`` (brake heat), ``e_batt``
   (integral of V I), ``e_fuel`` (Eq 8 integrand), ``e_tire`` (slip losses) [J]. The
-  conventional car's gear (1..6) is the state ``gear`` (``Vehicle.state[S_GEAR]``), not a
-  measurement: the engine speed ``omega_em_f`` shows it.
+  conventional car's gear (1..6) is the state ``gear`` (``Vehicle.state[S_GEAR]``) and the
+  measurement ``gear`` (what the transmission controller broadcasts; 0 for the other
+  powertrains).
 
 ``Vehicle.run(commands)`` does a whole open-loop run in one njit call.
 """
@@ -129,7 +130,7 @@ MEASUREMENT_NAMES: tuple[str, ...] = (
     + _names("alpha") + _names("V") + _names("mu") + _names("T_hs") + _names("T_b")
     + _names("twist")
     + ("T_em_f_cmd", "T_em_r_cmd", "omega_em_f", "omega_em_r", "V_batt", "P_batt", "p_acc",
-       "T_eng", "e_brake", "e_batt", "e_fuel", "e_tire")
+       "T_eng", "e_brake", "e_batt", "e_fuel", "e_tire", "gear")
 )
 MI = {n: i for i, n in enumerate(MEASUREMENT_NAMES)}
 N_OUT = len(MEASUREMENT_NAMES)
@@ -147,6 +148,7 @@ O_AL, O_V, O_MU, O_THS, O_TB, O_TW = (MI[f"{n}_fl"] for n in
  O_EFUEL, O_ETIRE) = (MI[n] for n in ("T_em_f_cmd", "T_em_r_cmd", "omega_em_f", "omega_em_r",
                                       "V_batt", "P_batt", "p_acc", "T_eng", "e_brake",
                                       "e_batt", "e_fuel", "e_tire"))
+O_GEAR = MI["gear"]
 
 # work array rows (rows WK_EK.. hold the EHB's RK4 stages in their first 5 columns)
 WK_K1, WK_K2, WK_K3, WK_K4, WK_XT, WK_TBN, WK_EK = range(7)
@@ -426,6 +428,7 @@ def _outputs(t: float, x: np.ndarray, u: np.ndarray, cmd: np.ndarray, mode: int,
     out[O_EBATT] = x[S_EBATT]
     out[O_EFUEL] = x[S_EFUEL]
     out[O_ETIRE] = x[S_ETIRE]
+    out[O_GEAR] = x[S_GEAR] if mode == MODE_CONVENTIONAL else 0.0
 
 
 @njit(cache=True)

@@ -52,14 +52,49 @@ def test_abs_rear_axle_is_select_low():
 
 
 def test_tcs_cuts_and_restores_the_axle_with_the_spinning_wheel():
+    """The ceiling starts from the torque the half-shafts carry, falls at tcs_rate_cut while
+    the slip exceeds s_on, rises at tcs_rate_rec below s_off, all in N m at the wheels; the
+    excess over the ceiling is braked while the wheel spins."""
     at = AbsTcs(P)
+    gain, brake = np.ones(2), np.zeros(2)
+    spin = np.array([P.tcs_slip_on + 0.05, 0.0, 0.0, 0.0])
+    demand, measured = np.array([3000.0, 0.0]), np.array([1500.0, 0.0])
     for _ in range(20):
-        tcs_kernel(at.p, at.x_tcs, np.array([P.tcs_slip_on + 0.05, 0.0, 0.0, 0.0]),
-                   np.full(4, 10.0))
-    assert at.x_tcs[0] == pytest.approx(1.0 - 20e-3 / P.tcs_cut_time)
-    assert at.x_tcs[1] == 1.0
-    tcs_kernel(at.p, at.x_tcs, np.zeros(4), np.full(4, 10.0))
-    assert at.x_tcs[0] == pytest.approx(1.0 - 20e-3 / P.tcs_cut_time + 1e-3 / P.tcs_recover_time)
+        tcs_kernel(at.p, at.x_tcs, spin, np.full(4, 10.0), demand, measured, gain, brake)
+    c = 1500.0 - 20 * 1e-3 * P.tcs_rate_cut
+    assert at.x_tcs[0] == pytest.approx(c)
+    assert gain[0] == pytest.approx(c / 3000.0)
+    assert brake[0] == pytest.approx(0.5 * (1500.0 - c))
+    assert at.x_tcs[1] == np.inf and gain[1] == 1.0 and brake[1] == 0.0
+    tcs_kernel(at.p, at.x_tcs, np.zeros(4), np.full(4, 10.0), demand, measured, gain, brake)
+    assert at.x_tcs[0] == pytest.approx(c + 1e-3 * P.tcs_rate_rec)
+    assert brake[0] == 0.0
+
+
+def test_tcs_cut_is_a_wheel_torque_in_every_gear():
+    """Issue 11 (integration): the TCS acts in the wheel's frame. The same spin in 1st and in
+    3rd asks the same wheel torque of the engine (the engine request times the gear's torque
+    ratio); the former gain on the engine request gave 2.4x the wheel torque in 1st."""
+    from plant.engine import drive_torque_ratio, load_engine, pack_engine
+    from vsc.controllers import N_IN, I_ACC, I_ERAT, I_S, I_TENGMAX, I_THS, I_V, BrakePedal, driver_kernel
+
+    pk = pack_engine(load_engine())
+    wheel = {}
+    for gear in (1, 3):
+        at = AbsTcs(P)
+        inp = np.zeros(N_IN)
+        inp[I_V:I_V + 4] = 10.0
+        inp[I_S:I_S + 2] = P.tcs_slip_on + 0.1
+        inp[I_TENGMAX] = 300.0
+        inp[I_ERAT] = drive_torque_ratio(float(gear), pk)
+        inp[I_THS:I_THS + 2] = 400.0  # the half-shafts carry 800 N m
+        fric, out3 = np.zeros(4), np.zeros(3)
+        bp = BrakePedal(f_max=10000.0, linear=0.5, r_w=0.35).packed()
+        for _ in range(10):
+            driver_kernel(1.0, 0.0, 1.0, False, bp, at.p, at.x_abs, at.x_tcs, inp, fric, out3)
+        wheel[gear] = out3[2] * inp[I_ERAT]
+    assert wheel[1] == pytest.approx(800.0 - 10e-3 * P.tcs_rate_cut)
+    assert wheel[3] == pytest.approx(wheel[1])
 
 
 def test_hysteresis_is_checked():
@@ -114,11 +149,13 @@ accelerator = [0.0, 0.0, 1.0, 1.0]
     for pt in ("hybrid", "conventional"):
         ts = simulate(RunSpec(m, "none", powertrain=pt)).timeseries
         s = np.array([ts[f"s_{w}"] for w in ("fl", "fr", "rl", "rr")])
-        # after the first spin-up of the pedal step (peak 0.4-0.5, a wheel gains slip faster
+        # after the first spin-up of the pedal step (peak 0.3-0.5, a wheel gains slip faster
         # than an engine's torque falls), regulated near the threshold
         assert s.max() < 0.6, pt
         assert 0.1 < s[:, 1000:].max() < 0.25, pt
-        assert ts["vx"][-1] > ts["vx"][0] + 1.5, pt  # and it still accelerates (~0.1-0.2 g)
+        # and it still accelerates: the AWD hybrid at ~0.12 g; the FWD conventional car, whose
+        # front axle alone can give at most ~0.1 g on snow, at >= 0.04 g (measured 0.05 g)
+        assert ts["vx"][-1] > ts["vx"][0] + (1.5 if pt == "hybrid" else 1.0), pt
 
 
 def test_without_abs_and_tcs_the_same_car_locks_and_spins(tmp_path, monkeypatch):

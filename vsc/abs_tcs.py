@@ -22,16 +22,22 @@ models neither; a 2008 SUV has both as standard. Used by ``none`` and the stock 
   the brake pedal is released) once one of its wheels exceeds the ABS slip threshold or is
   under ABS control: the motor brakes both wheels through the open differential and the ABS
   cannot modulate it per wheel (usual practice of hybrid brake blending).
-* :func:`tcs_kernel` (traction control): per driven axle, a gain on the positive (tractive)
-  torque, cut at ``cut_rate`` while the larger drive slip of the axle's wheels exceeds
-  ``s_on`` and restored at ``rec_rate`` once it is below ``s_off`` (engine/motor torque
-  intervention of production TCS), and :func:`tcs_brake_kernel`: a brake torque on a wheel
+* :func:`tcs_kernel` (traction control): per driven axle, a ceiling on the tractive torque at
+  the wheels (the engine/motor torque intervention of production TCS), starting from the
+  drive torque the half-shafts carry, cut at ``tcs_rate_cut`` while the larger drive slip of
+  the axle's wheels exceeds ``s_on`` and restored at ``tcs_rate_rec`` below ``s_off``. It
+  acts in the wheel's frame: the loop gives the engine's torque ratio in the engaged gear
+  (``eng_ratio``), the motors' are the distributor's ``i_f``, ``i_r``. (Issue 11: a gain on
+  the engine's request, cut and restored at fixed rates, regulated the hybrid but let the
+  conventional car in 1st, 12x overall ratio and a 0.15 s torque lag, cycle between slip 0
+  and 0.8 on snow.) And :func:`tcs_brake_kernel`: a brake torque on a wheel
   that spins beyond ``s_on`` and faster than the other wheel of its axle (the brake
   intervention of production TCS, which stands in for a differential lock: through an open
   differential a cut of the axle torque alone cannot stop one unloaded wheel spinning).
 
 Parameter layout ``p`` (packed by :class:`AbsTcs`): see ``_P``; states ``x_abs`` = [ceiling x4,
-active x4, regeneration off front, rear], ``x_tcs`` = [gain front, gain rear].
+active x4, regeneration off front, rear], ``x_tcs`` = [ceiling front, ceiling rear] (N m at
+the wheels, ``inf`` = not cutting).
 """
 
 from __future__ import annotations
@@ -104,22 +110,50 @@ def regen_latch_kernel(p: np.ndarray, x: np.ndarray, brake: float, slip: np.ndar
 
 
 @njit(cache=True)
-def tcs_kernel(p: np.ndarray, x: np.ndarray, slip: np.ndarray, v: np.ndarray) -> None:
-    """Update the axle gains x = [g_front, g_rear] in [0, 1] from the drive slips."""
+def tcs_kernel(p: np.ndarray, x: np.ndarray, slip: np.ndarray, v: np.ndarray,
+               demand: np.ndarray, measured: np.ndarray, gain: np.ndarray,
+               brake: np.ndarray) -> None:
+    """Update the axle ceilings ``x`` = [C_front, C_rear] (tractive torque at the axle's wheels
+    [N m]; ``inf`` while the axle is not under TCS control) and write ``gain`` [0, 1], the share
+    of the driver's tractive request each axle's actuator gets.
+
+    Everything is in the wheel's frame, as the ECU's torque intervention of a production TCS
+    is: ``demand[a]`` is the driver's request at axle ``a``'s wheels (the actuator's request
+    times its torque ratio to the wheels, the engaged gear's for the engine), ``measured[a]``
+    the drive torque its half-shafts carry. A cut starts from the measured torque (a lagging
+    engine is still below its request: cutting only the request would let it keep rising), the
+    ceiling then falls at ``cut_rate`` while the slip exceeds ``s_on``, is held between
+    ``s_off`` and ``s_on`` and rises at ``rec_rate`` below ``s_off``, in N m/s at the wheels,
+    so the same slip asks the same wheel torque in every gear. Control ends when the driver
+    asks no more than the ceiling. While the slip exceeds ``s_on``, ``brake[a]`` [N m, per
+    wheel] brakes both wheels of the axle by half of what the half-shafts carry above the
+    ceiling: the fast part of the cut that a lagging engine (0.15 s) cannot give, as the
+    symmetric brake intervention of production TCS does."""
     dt = p[_DT]
     for a in range(2):
-        g = x[a]
+        d = demand[a]
         if p[_TON] == 0.0:
-            x[a] = 1.0
+            x[a] = np.inf
+            gain[a] = 1.0
+            brake[a] = 0.0
             continue
         s = max(slip[2 * a], slip[2 * a + 1])
         if max(v[2 * a], v[2 * a + 1]) < p[_VMIN]:
             s = 0.0
-        if s > p[_TSON]:
-            g = max(g - p[_TCUT] * dt, 0.0)
-        elif s < p[_TSOFF]:
-            g = min(g + p[_TREC] * dt, 1.0)
-        x[a] = g
+        c = x[a]
+        if s > p[_TSON] and d > 0.0:
+            if c == np.inf:  # a cut starts: from the torque the wheels carry
+                c = min(d, max(measured[a], 0.0))
+            c = max(c - p[_TCUT] * dt, 0.0)
+        elif c != np.inf and s < p[_TSOFF]:
+            c = c + p[_TREC] * dt
+            if d <= c:  # the driver asks no more than the ceiling: control ends
+                c = np.inf
+        x[a] = c
+        brake[a] = 0.0
+        if s > p[_TSON] and c != np.inf:
+            brake[a] = 0.5 * max(measured[a] - c, 0.0)
+        gain[a] = 1.0 if (c == np.inf or d <= c) else (c / d if d > 0.0 else 1.0)
 
 
 @njit(cache=True)
@@ -142,11 +176,11 @@ class AbsTcs:
         self.params = params
         self.p = packed(params, dt)
         self.x_abs = np.zeros(N_X_ABS)
-        self.x_tcs = np.ones(2)
+        self.x_tcs = np.full(2, np.inf)
 
     def reset(self) -> None:
         self.x_abs[:] = 0.0
-        self.x_tcs[:] = 1.0
+        self.x_tcs[:] = np.inf
 
     @property
     def abs_active(self) -> np.ndarray:
@@ -158,5 +192,5 @@ def packed(params: AbsTcsParams, dt: float) -> np.ndarray:
     q = params
     return np.array([1.0 if q.abs_on else 0.0, q.abs_slip_on, q.abs_slip_off, q.abs_rate_dec,
                      q.abs_rate_inc, q.v_min, 1.0 if q.tcs_on else 0.0, q.tcs_slip_on,
-                     q.tcs_slip_off, 1.0 / q.tcs_cut_time, 1.0 / q.tcs_recover_time,
+                     q.tcs_slip_off, q.tcs_rate_cut, q.tcs_rate_rec,
                      q.tcs_brake_gain, float(dt)])

@@ -72,16 +72,16 @@ INPUTS: tuple[str, ...] = (
     + tuple(f"Fz_{w}" for w in W4) + tuple(f"mu_{w}" for w in W4)
     + tuple(f"T_hs_{w}" for w in W4) + tuple(f"T_b_{w}" for w in W4)
     + ("t_em_min_f", "t_em_max_f", "t_em_min_r", "t_em_max_r", "omega_em_f", "omega_em_r",
-       "t_eng_max", "accel", "brake", "v_target")
+       "t_eng_max", "eng_ratio", "accel", "brake", "v_target")
 )
 IX = {n: i for i, n in enumerate(INPUTS)}
 I_VX, I_VY, I_R, I_AX, I_AY, I_BETA, I_DELTA, I_DSW, I_P = range(9)
 I_OM, I_S, I_AL, I_V, I_FZ, I_MU, I_THS, I_TB = (IX[f"{n}_fl"] for n in
                                                  ("omega", "s", "alpha", "V", "Fz", "mu",
                                                   "T_hs", "T_b"))
-I_TMINF, I_TMAXF, I_TMINR, I_TMAXR, I_WEMF, I_WEMR, I_TENGMAX, I_ACC, I_BRK, I_VTGT = (
+I_TMINF, I_TMAXF, I_TMINR, I_TMAXR, I_WEMF, I_WEMR, I_TENGMAX, I_ERAT, I_ACC, I_BRK, I_VTGT = (
     IX[n] for n in ("t_em_min_f", "t_em_max_f", "t_em_min_r", "t_em_max_r", "omega_em_f",
-                    "omega_em_r", "t_eng_max", "accel", "brake", "v_target"))
+                    "omega_em_r", "t_eng_max", "eng_ratio", "accel", "brake", "v_target"))
 
 
 def _reference(ref: ReferenceGenerator, inp: np.ndarray) -> tuple[float, float, float, float]:
@@ -307,21 +307,36 @@ def driver_kernel(acc: float, brk: float, tract_gain: float, hybrid: bool, bp: n
     torques [N m]. ``tract_gain``: the Section 2.4 intervention; the TCS (vsc.abs_tcs) cuts each
     driven axle's tractive torque by its own gain."""
     pedal_brakes_kernel(brk, bp, inp[I_MU:I_MU + 4], inp[I_FZ:I_FZ + 4], fric)
-    tcs_kernel(p_at, x_tcs, inp[I_S:I_S + 4], inp[I_V:I_V + 4])
+    # the TCS works in the wheel's frame: the driver's request and the half-shaft torques at
+    # each driven axle's wheels (the engine's ratio in the engaged gear, the motors' i_f, i_r)
+    demand = np.zeros(2)
+    measured = np.zeros(2)
+    gain = np.ones(2)
+    tcs_b = np.zeros(2)
+    if hybrid:
+        demand[0] = max(acc * tract_gain * inp[I_TMAXF], 0.0) * bp[6]
+        demand[1] = max(acc * tract_gain * inp[I_TMAXR], 0.0) * bp[7]
+        measured[1] = inp[I_THS + 2] + inp[I_THS + 3]
+    else:
+        demand[0] = max(acc * tract_gain * inp[I_TENGMAX], 0.0) * inp[I_ERAT]
+    measured[0] = inp[I_THS] + inp[I_THS + 1]
+    tcs_kernel(p_at, x_tcs, inp[I_S:I_S + 4], inp[I_V:I_V + 4], demand, measured, gain, tcs_b)
     if hybrid:
         # Eq 60's accelerator part; the brake part blended with the friction brakes
         regen_latch_kernel(p_at, x_abs, brk, inp[I_S:I_S + 4], inp[I_V:I_V + 4])
         blend_kernel(bp[5], brk, fric, inp[I_TMINF], inp[I_TMINR], bp[6], bp[7], x_abs[8:10],
                      fric, out3)
-        out3[0] = hybrid_motor_torque_kernel(acc * tract_gain * x_tcs[0], 0.0, inp[I_TMAXF],
+        out3[0] = hybrid_motor_torque_kernel(acc * tract_gain * gain[0], 0.0, inp[I_TMAXF],
                                              inp[I_TMINF]) + out3[0]
-        out3[1] = hybrid_motor_torque_kernel(acc * tract_gain * x_tcs[1], 0.0, inp[I_TMAXR],
+        out3[1] = hybrid_motor_torque_kernel(acc * tract_gain * gain[1], 0.0, inp[I_TMAXR],
                                              inp[I_TMINR]) + out3[1]
         out3[2] = 0.0
     else:
         out3[0] = 0.0
         out3[1] = 0.0
-        out3[2] = acc * tract_gain * x_tcs[0] * inp[I_TENGMAX]  # FWD: the front axle's TCS
+        out3[2] = acc * tract_gain * gain[0] * inp[I_TENGMAX]  # FWD: the front axle's TCS
+    for i in range(4):
+        fric[i] += tcs_b[i // 2]
     tcs_brake_kernel(p_at, inp[I_S:I_S + 4], inp[I_V:I_V + 4], fric)
 
 

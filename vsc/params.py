@@ -197,8 +197,8 @@ class AbsTcsParams:
     tcs_on: bool
     tcs_slip_on: float
     tcs_slip_off: float
-    tcs_cut_time: float
-    tcs_recover_time: float
+    tcs_rate_cut: float
+    tcs_rate_rec: float
     tcs_brake_gain: float
 
 
@@ -237,8 +237,8 @@ _SECTIONS: dict[type, tuple[str, tuple[str, ...], tuple[str, ...]]] = {
     FuzzyParams: ("fuzzy", ("e_r_max", "e_rdot_max", "beta_full", "m_max", "n_grid", "n_out"), ()),
     StockParams: ("stock", ("cut_time", "recover_time"), ()),
     AbsTcsParams: ("abs_tcs", ("abs_slip_on", "abs_slip_off", "abs_rate_dec", "abs_rate_inc",
-                               "v_min", "tcs_slip_on", "tcs_slip_off", "tcs_cut_time",
-                               "tcs_recover_time"), ("tcs_brake_gain",)),
+                               "v_min", "tcs_slip_on", "tcs_slip_off", "tcs_rate_cut",
+                               "tcs_rate_rec"), ("tcs_brake_gain",)),
 }
 
 
