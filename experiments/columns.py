@@ -57,7 +57,7 @@ COLUMNS: dict[str, tuple[str, str]] = {
     "e_batt": ("J", "battery energy, integral of V I since the start"),
     "e_fuel": ("J", "fuel energy since the start (Eq 8 integrand)"),
     "e_tire": ("J", "tire slip losses since the start"),
-    "gear": ("-", "gear engaged in the conventional car's 6-speed automatic (1..6, shifts show as steps); 0 for the other powertrains"),
+    "gear": ("-", "gear of the conventional car's automatic (1..6, steps at shifts); 0 otherwise"),
     "r_des": ("rad/s", "desired yaw rate of the nominal reference (Eq 4-5): what every controller's KPIs use"),
     "r_des_ctrl": ("rad/s", "the controller's own yaw-rate target (the proposed VSC raises k_us while |beta| > Eq 7)"),
     "vx_des": ("m/s", "desired speed (the driver's target or Eq 63)"),
