@@ -54,9 +54,9 @@ def test_claim2_fuzzy1_tracks_yaw_better_than_fuzzy2(runs):
                 < k(runs, m, "fuzzy2", "conventional", "r_err_rms_degs")), m
 
 
-@pytest.mark.xfail(strict=True, reason="on the wet lane change Fuzzy1 and Fuzzy2 track yaw "
-                   "alike (r rms 0.80 vs 0.79 deg/s); see reproduction.md")
 def test_claim2_fuzzy1_tracks_yaw_better_on_the_wet_lane_change(runs):
+    # holds since Fig 11's orientation fix and the gear-aware TCS, by a thin margin (r rms
+    # 0.79 vs 0.81 deg/s with the default k_us_source = "value"; 0.65 vs 0.94 with "plant")
     assert (k(runs, "lane_change_wet", "fuzzy1", "conventional", "r_err_rms_degs")
             < k(runs, "lane_change_wet", "fuzzy2", "conventional", "r_err_rms_degs"))
 
@@ -78,7 +78,7 @@ def test_claim3_hybrid_stock_beats_conventional_stock(runs):
 
 
 @pytest.mark.xfail(strict=True, reason="our hybrid stock cuts the lane-change speed error "
-                   "about 2x on asphalt (4.36 vs 2.22, 2.59 vs 1.32 kph), not several-fold (seed "
+                   "about 2.4x on asphalt (5.32 vs 2.22, 3.18 vs 1.32 kph), not several-fold (seed "
                    "13x on dry, 6x on wet): the same PID driver floors both cars; see "
                    "reproduction.md")
 def test_claim3_several_fold(runs):
@@ -102,7 +102,7 @@ def test_claim4_proposed_yaw_tracking_comparable(runs):
 
 
 @pytest.mark.xfail(strict=True, reason="on the wet J-turn, measured against the nominal Eq 4/5 "
-                   "target every controller's KPIs use, the proposed VSC's r rms is 5.6 vs 3.2 "
+                   "target every controller's KPIs use, the proposed VSC's r rms is 5.6 vs 3.1 "
                    "deg/s (stock Fuzzy2): while beta > Eq 7 it lowers its own target (Section "
                    "5.3.2); against that adapted target it is 0.4; see reproduction.md")
 def test_claim4_proposed_yaw_tracking_comparable_on_the_wet_j_turn(runs):
@@ -131,8 +131,9 @@ def test_claim5_slips_inside_the_bound(runs):
         assert r["slip_bound_viol_max"] < 0.05, m
 
 
-@pytest.mark.xfail(strict=True, reason="on snow our proposed VSC's peak slip is about 3%, "
-                   "not below 1% (seed Fig 67-68): the slip bound rule does not bind on snow")
+@pytest.mark.xfail(strict=True, reason="on snow our proposed VSC's peak slip is 2.9% / 2.7% "
+                   "(lane change / J-turn), not below 1% (seed Fig 67-68): no slip-bound rule "
+                   "gives both Eq 92's dry peak and 1% on App. B's snow curve; see reproduction.md")
 def test_claim5_snow_slip_below_one_percent(runs):
     for m in SNOW:
         assert runs[(m, "proposed", "hybrid")]["slip_max"] < 0.01, m
