@@ -156,6 +156,12 @@ accelerator = [0.0, 0.0, 1.0, 1.0]
         # and it still accelerates: the AWD hybrid at ~0.12 g; the FWD conventional car, whose
         # front axle alone can give at most ~0.1 g on snow, at >= 0.04 g (measured 0.05 g)
         assert ts["vx"][-1] > ts["vx"][0] + (1.5 if pt == "hybrid" else 1.0), pt
+        # the gear column shows the kickdown (2nd while coasting, 1st once floored); 0 = no box
+        g = ts["gear"]
+        if pt == "conventional":
+            assert g[400] == 2.0 and g[700] == 1.0
+        else:
+            assert not g.any()
 
 
 def test_without_abs_and_tcs_the_same_car_locks_and_spins(tmp_path, monkeypatch):
