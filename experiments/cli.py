@@ -484,7 +484,7 @@ def _setup_logging(args: argparse.Namespace) -> None:
     h._alloc_bench = True  # type: ignore[attr-defined]
     root.addHandler(h)
     root.setLevel(level)
-    for noisy in ("numba", "distributed", "matplotlib", "asyncio", "fsspec", "PIL"):
+    for noisy in ("numba", "distributed", "matplotlib", "asyncio", "fsspec", "PIL", "fontTools"):
         logging.getLogger(noisy).setLevel(max(level, logging.WARNING))
 
 

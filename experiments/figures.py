@@ -91,11 +91,17 @@ ALLOCATOR_NAMES = {
     "wheel_select": "wheel select", "osqp": "OSQP", "clarabel": "Clarabel", "proxqp": "ProxQP",
     "daqp": "DAQP", "quadprog": "quadprog", "piqp": "PIQP", "cvxpy_wls": "cvxpy WLS",
     "cvxpy_l1": "cvxpy L1", "cvxpy_linf": "cvxpy Linf", "cvxpy_lex": "cvxpy lex",
+    "fixed_point_newton": "projected Newton", "fixed_point_anderson": "fixed point (Anderson)",
+    "fixed_point_fista": "FISTA", "fixed_point_jacobi": "fixed point (Jacobi)",
+    "active_set_c": "active set (C)", "active_set_c_f32": "active set (C, float)",
+    "cvxpygen_qocogen": "cvxpygen QOCOGEN", "cvxpygen_osqp": "cvxpygen OSQP",
 }
 # one colour per allocator in every figure (tab20, in this order; others hashed into it)
-_ALLOC_ORDER = ("active_set", "fixed_point", "osqp", "clarabel", "proxqp", "daqp", "quadprog",
-                "piqp", "exact", "fixed_point_seed", "pinv_clip", "cgi", "cvxpy_wls", "cvxpy_l1",
-                "cvxpy_linf", "cvxpy_lex", "wheel_select")
+_ALLOC_ORDER = ("active_set", "fixed_point", "osqp", "fixed_point_newton", "clarabel", "proxqp", "daqp",
+                "quadprog", "piqp", "exact", "fixed_point_seed", "pinv_clip", "cgi", "cvxpy_wls",
+                "fixed_point_anderson", "fixed_point_fista", "cvxpygen_qocogen", "active_set_c",
+                "cvxpy_l1", "cvxpy_linf", "cvxpy_lex", "wheel_select", "fixed_point_jacobi",
+                "active_set_c_f32", "cvxpygen_osqp")
 
 
 def allocator_name(solver: str) -> str:

@@ -4,6 +4,8 @@ the report's maxima coming from sine_dwell_dry)."""
 
 from pathlib import Path
 
+import pytest
+
 from experiments import claims
 from experiments.report import write_report
 from experiments.reproduction import load_summary
@@ -12,11 +14,12 @@ ROOT = Path(__file__).resolve().parents[1]
 REF = ROOT / "results" / "reference"
 
 
-def test_readme_claim_table_is_the_generated_one():
+@pytest.mark.parametrize("doc", ["README.md", "docs/reproduction.md"])
+def test_documented_claim_tables_are_the_generated_one(doc):
     table = claims.markdown(load_summary(REF))
-    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    text = (ROOT / doc).read_text(encoding="utf-8")
     assert claims.rewrite_block(text, table) == text, (
-        "README's claim table is stale: python -m experiments.claims results/reference --readme README.md")
+        f"{doc}'s claim table is stale: python -m experiments.claims results/reference --readme {doc}")
 
 
 def test_report_section_is_the_same_table(tmp_path):
