@@ -228,12 +228,16 @@ class FixedPoint(Allocator):
     solution_tol = 1e-5
     finite_by_construction = True
 
+    _kernel = staticmethod(projected_full)  # the variants (fixed_point_variants.py) swap it
+    _tol_max = float("inf")  # here tol is a distance in u; the variants' is a relative gap (< 1)
+
     def __init__(self, tol: float = 1e-6, max_iter: int = 200, warm_start: bool = True) -> None:
         # tol: 1e-6 in slip units (a thousandth of a typical 1e-3 slip resolution); chosen.
         # max_iter: 200, the same real-time budget as fixed_point_seed; chosen.
         super().__init__()
-        if not tol > 0 or max_iter < 1:
-            raise ValueError("fixed_point: need tol > 0 and max_iter >= 1")
+        if not 0 < tol < self._tol_max or max_iter < 1:
+            bound = "" if self._tol_max == float("inf") else f" < {self._tol_max:g}"
+            raise ValueError(f"{self.name or type(self).__name__}: need 0 < tol{bound} and max_iter >= 1")
         self.tol = float(tol)
         self.max_iter = int(max_iter)
         self.warm_start = bool(warm_start)
@@ -248,5 +252,5 @@ class FixedPoint(Allocator):
             u = p.ud.copy()  # the kernel clips it into the box
             if self.warm_start:
                 self._u = u
-        code, it, fl = projected_full(p.data, u, _lambda_min_wu(p), self.tol, self.max_iter)
+        code, it, fl = self._kernel(p.data, u, _lambda_min_wu(p), self.tol, self.max_iter)
         return result_of(p, u.copy(), code, it, fl)

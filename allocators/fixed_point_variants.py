@@ -44,10 +44,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .base import Allocator
-from .fixed_point import _lambda_min_wu, result_of
+from .fixed_point import FixedPoint
 from .linalg import all_finite, chol_solve_subset, cost_packed, form_hf
-from .problem import AllocationProblem, AllocationResult
 from .registry import register
 
 MEMORY = 4  # Anderson memory (n = 4 wheels: a full Krylov space)
@@ -379,35 +377,18 @@ def newton_full(data, u, mu, tol, max_iter):
     return _done(u, 1), max_iter, fl
 
 
-class _Variant(Allocator):
-    exact = False
-    bound_tol = 0.0
+class _Variant(FixedPoint):
+    """The variants share fixed_point's warm start and reset; only the kernel and the meaning
+    of ``tol`` (a relative objective gap their stop rule proves) differ."""
+
     solution_tol = 1e-6
-    finite_by_construction = True  # the kernels check it (code 2: failed)
     _kernel = staticmethod(jacobi_full)
+    _tol_max = 1.0
 
     def __init__(self, tol: float = 1e-7, max_iter: int = 200, warm_start: bool = True) -> None:
         # tol: relative objective gap the stop rule proves (a tenth of the issue's 1e-6;
         # chosen). max_iter: the same real-time budget as fixed_point (200; chosen).
-        super().__init__()
-        if not 0 < tol < 1 or max_iter < 1:
-            raise ValueError(f"{self.name or type(self).__name__}: need 0 < tol < 1 and max_iter >= 1")
-        self.tol = float(tol)
-        self.max_iter = int(max_iter)
-        self.warm_start = bool(warm_start)
-        self._u: np.ndarray | None = None
-
-    def reset(self) -> None:
-        self._u = None
-
-    def _solve(self, p: AllocationProblem) -> AllocationResult:
-        u = self._u
-        if not self.warm_start or u is None or u.shape[0] != p.n:
-            u = p.ud.copy()  # the kernel clips it into the box
-            if self.warm_start:
-                self._u = u
-        code, it, fl = self._kernel(p.data, u, _lambda_min_wu(p), self.tol, self.max_iter)
-        return result_of(p, u.copy(), code, it, fl)
+        super().__init__(tol, max_iter, warm_start)
 
 
 @register("fixed_point_jacobi")
