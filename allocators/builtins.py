@@ -6,7 +6,16 @@ are declared dependencies, so this is for stripped-down installs) skips its back
 
 import importlib
 
-from . import active_set, active_set_c, exact, fixed_point, fixed_point_variants, pseudo_inverse, wheel_select  # noqa: F401
+from . import (  # noqa: F401
+    active_set,
+    active_set_c,
+    exact,
+    fixed_point,
+    fixed_point_newton_c,
+    fixed_point_variants,
+    pseudo_inverse,
+    wheel_select,
+)
 
 #: backend module -> the solver package it needs
 OPTIONAL_BACKENDS = {
@@ -25,6 +34,8 @@ OPTIONAL_BACKENDS = {
 SKIPPED: dict[str, str] = {}
 if active_set_c.MISSING:  # the embedded C allocators need a C compiler
     SKIPPED["active_set_c"] = active_set_c.MISSING
+if fixed_point_newton_c.MISSING:
+    SKIPPED["fixed_point_newton_c"] = fixed_point_newton_c.MISSING
 
 for _mod, _pkg in OPTIONAL_BACKENDS.items():
     try:

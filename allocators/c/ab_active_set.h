@@ -27,6 +27,9 @@
 #error "ab_active_set: AB_M and AB_N must be between 1 and 64"
 #endif
 
+/* the types shared with ab_fixed_point_newton.h (either header may come first) */
+#ifndef AB_TYPES_DEFINED
+#define AB_TYPES_DEFINED
 #ifdef AB_FLOAT
 typedef float ab_real;
 #else
@@ -50,6 +53,7 @@ typedef struct {
     ab_real lb[AB_N];
     ab_real ub[AB_N];        /* lb <= ub */
 } ab_problem;
+#endif /* AB_TYPES_DEFINED */
 
 /* Warm-start state kept between calls: u and the working set (0 free, -1 at lb, +1 at ub). */
 typedef struct {

@@ -1,6 +1,7 @@
-"""Compiling the embedded C allocator into a shared library on first use, cached by content.
+"""Compiling the embedded C allocators into shared libraries on first use, cached by content.
 
-The library for one problem size (m, n) and precision is compiled with the system C compiler
+One library per kernel (``KERNELS``: the active set, the projected Newton), problem size
+(m, n) and precision. The library for one kernel, problem size (m, n) and precision is compiled with the system C compiler
 (``$CC``, default ``cc``) as ``cc -std=c99 -O2 -ffp-contract=off -shared -fPIC`` into a cache
 directory: ``$ALLOC_BENCH_C_CACHE``, else ``$XDG_CACHE_HOME/alloc-bench/c``, else
 ``~/.cache/alloc-bench/c`` (never inside the package). Its file name is a hash of the C
@@ -25,14 +26,23 @@ import threading
 from pathlib import Path
 
 C_DIR = Path(__file__).resolve().parent
-SOURCES = ("ab_active_set.h", "ab_active_set.c")
+SOURCES = ("ab_active_set.h", "ab_active_set.c")  # the active set's (the default kernel)
+_VP = ctypes.c_void_p
+#: kernel -> (sources: header, C file; packed entry point and its ctypes argtypes; config entry)
+KERNELS: dict[str, tuple[tuple[str, str], str, tuple, str]] = {
+    "active_set": (SOURCES, "ab_solve_packed", (_VP, _VP, _VP, ctypes.c_int, _VP), "ab_config"),
+    "fixed_point_newton": (("ab_fixed_point_newton.h", "ab_fixed_point_newton.c"),
+                           "ab_fpn_solve_packed",
+                           (_VP, _VP, ctypes.c_double, ctypes.c_double, ctypes.c_int, _VP),
+                           "ab_fpn_config"),
+}
 CACHE_ENV = "ALLOC_BENCH_C_CACHE"
 CFLAGS = ("-std=c99", "-O2", "-ffp-contract=off")
 REALS = {"double": "", "float": "-DAB_FLOAT"}
 MAX_SIZE = 64  # the header's own limit on AB_M and AB_N
 
 _lock = threading.Lock()
-_loaded: dict[tuple[int, int, str], ctypes.CDLL] = {}
+_loaded: dict[tuple[int, int, str, str], ctypes.CDLL] = {}
 
 
 class BuildError(RuntimeError):
@@ -72,23 +82,31 @@ def check_size(m: int, n: int) -> None:
             raise ValueError(f"{label} = {k!r}: must be an integer from 1 to {MAX_SIZE}")
 
 
-def library_path(m: int, n: int, real: str = "double") -> Path:
-    """Where the library for (m, n, real) is (or will be) cached."""
+def _sources(kernel: str) -> tuple[str, str]:
+    if kernel not in KERNELS:
+        raise ValueError(f"kernel = {kernel!r}: expected one of {', '.join(KERNELS)}")
+    return KERNELS[kernel][0]
+
+
+def library_path(m: int, n: int, real: str = "double", kernel: str = "active_set") -> Path:
+    """Where the library for (m, n, real) of ``kernel`` is (or will be) cached."""
     check_size(m, n)
     if real not in REALS:
         raise ValueError(f"real = {real!r}: expected one of {', '.join(REALS)}")
+    sources = _sources(kernel)
     cc = compiler()
     h = hashlib.sha256()
-    for name in SOURCES:
+    for name in sources:
         h.update((C_DIR / name).read_bytes())
     cmd = compiler_command()
     h.update(repr((m, n, real, CFLAGS, cmd[1:], cc, _compiler_id(cc) if cc else None)).encode())
-    return cache_dir() / f"ab_active_set_{m}x{n}_{real}_{h.hexdigest()[:16]}.so"
+    stem = sources[1].removesuffix(".c")
+    return cache_dir() / f"{stem}_{m}x{n}_{real}_{h.hexdigest()[:16]}.so"
 
 
-def build(m: int, n: int, real: str = "double") -> Path:
+def build(m: int, n: int, real: str = "double", kernel: str = "active_set") -> Path:
     """Compile (if not cached) and return the library's path. Raises :class:`BuildError`."""
-    out = library_path(m, n, real)
+    out = library_path(m, n, real, kernel)
     if out.exists():
         return out
     cc = compiler()
@@ -100,7 +118,7 @@ def build(m: int, n: int, real: str = "double") -> Path:
     cmd = [cc, *compiler_command()[1:], *CFLAGS, "-shared", "-fPIC", f"-DAB_M={m}", f"-DAB_N={n}"]
     if REALS[real]:
         cmd.append(REALS[real])
-    cmd += [str(C_DIR / "ab_active_set.c"), "-o", tmp, "-lm"]
+    cmd += [str(C_DIR / _sources(kernel)[1]), "-o", tmp, "-lm"]
     try:
         res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
         if res.returncode != 0:
@@ -113,23 +131,24 @@ def build(m: int, n: int, real: str = "double") -> Path:
     return out
 
 
-def load(m: int, n: int, real: str = "double") -> ctypes.CDLL:
-    """The loaded library for (m, n, real), built on first use (thread-safe, one per process)."""
-    key = (m, n, real)
+def load(m: int, n: int, real: str = "double", kernel: str = "active_set") -> ctypes.CDLL:
+    """The loaded library for (m, n, real) of ``kernel``, built on first use (thread-safe, one
+    per process); its packed entry point has its ctypes signature set."""
+    key = (m, n, real, kernel)
     lib = _loaded.get(key)
     if lib is not None:
         return lib
     with _lock:
         lib = _loaded.get(key)
         if lib is None:
-            lib = ctypes.CDLL(str(build(m, n, real)))
-            f = lib.ab_solve_packed
-            f.argtypes = (ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int,
-                          ctypes.c_void_p)
+            _, entry, argtypes, config = KERNELS[kernel]
+            lib = ctypes.CDLL(str(build(m, n, real, kernel)))
+            f = getattr(lib, entry)
+            f.argtypes = argtypes
             f.restype = ctypes.c_int
             cm, cn = ctypes.c_int(), ctypes.c_int()
-            size = lib.ab_config(ctypes.byref(cm), ctypes.byref(cn))
+            size = getattr(lib, config)(ctypes.byref(cm), ctypes.byref(cn))
             if (cm.value, cn.value, size) != (m, n, 8 if real == "double" else 4):
-                raise BuildError(f"library {build(m, n, real)} is built for {cm.value}x{cn.value}")
+                raise BuildError(f"library {build(m, n, real, kernel)} is built for {cm.value}x{cn.value}")
             _loaded[key] = lib
     return lib
