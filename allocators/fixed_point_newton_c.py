@@ -26,7 +26,8 @@ MISSING: str | None = None if compiler() else "no C compiler ('cc' or $CC) on PA
 
 _STATUS = {0: Status.OPTIMAL, 1: Status.MAX_ITER}
 # numba's code 2 covers a non-positive pivot too; fixed_point.result_of words it so
-_REASON = {2: "non-finite iterate", -1: "library built for another size"}
+_REASON = {2: "non-finite iterate", 3: "zero divisor (L, mu or a diagonal of H; numba raises "
+            "ZeroDivisionError there)", -1: "library built for another size"}
 
 
 class FixedPointNewtonC(Allocator):

@@ -173,7 +173,7 @@ def test_no_compiler_backend_absent_with_note():
     res = subprocess.run([sys.executable, "-m", "experiments.cli", "list"], capture_output=True, text=True,
                          env=env, cwd=ROOT, timeout=300)
     assert res.returncode == 0, res.stderr
-    names = [line.split()[0] for line in res.stdout.splitlines() if line.startswith("  ") and line.split()]
+    names = [line.split()[0] for line in res.stdout.splitlines() if line.split()]
     assert "active_set" in names and "active_set_c" not in names and "active_set_c_f32" not in names
     assert "(active_set_c: absent, no C compiler" in res.stdout
     assert "Traceback" not in res.stderr

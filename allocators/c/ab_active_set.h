@@ -27,6 +27,13 @@
 #error "ab_active_set: AB_M and AB_N must be between 1 and 64"
 #endif
 
+/* status codes (the numba kernel's; AB_BAD_SIZE only from ab_solve_packed) */
+#define AB_OPTIMAL 0    /* every multiplier of the working set has the right sign */
+#define AB_MAX_ITER 1   /* iteration cap reached: u is feasible, not proven optimal */
+#define AB_PIVOT 2      /* non-positive Cholesky pivot (H not positive definite) */
+#define AB_NONFINITE 3  /* the answer is not finite */
+#define AB_BAD_SIZE (-1) /* packed problem of another size than AB_M x AB_N */
+
 /* the types shared with ab_fixed_point_newton.h (either header may come first) */
 #ifndef AB_TYPES_DEFINED
 #define AB_TYPES_DEFINED
@@ -35,13 +42,6 @@ typedef float ab_real;
 #else
 typedef double ab_real;
 #endif
-
-/* status codes (the numba kernel's; AB_BAD_SIZE only from ab_solve_packed) */
-#define AB_OPTIMAL 0    /* every multiplier of the working set has the right sign */
-#define AB_MAX_ITER 1   /* iteration cap reached: u is feasible, not proven optimal */
-#define AB_PIVOT 2      /* non-positive Cholesky pivot (H not positive definite) */
-#define AB_NONFINITE 3  /* the answer is not finite */
-#define AB_BAD_SIZE (-1) /* packed problem of another size than AB_M x AB_N */
 
 /* One problem. Matrices row-major: B[i*AB_N + j] is row i (virtual control), column j. */
 typedef struct {

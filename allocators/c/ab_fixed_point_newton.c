@@ -232,13 +232,16 @@ typedef struct {
     int wv_diag, wu_diag;
 } fpn_work;
 
-/* fixed_point_variants._stop: the guaranteed-gap stop test at u; writes x = clip(u - g/L) */
+/* fixed_point_variants._stop: the guaranteed-gap stop test at u; writes x = clip(u - g/L).
+ * Returns 1 stop, 0 go on, -1 a zero divisor (where numba raises ZeroDivisionError). */
 static int stop_test(const ab_problem *p, fpn_work *w, const ab_real u[N], ab_real g[N],
                      ab_real x[N], long long *flops)
 {
     long long fl = grad(w->H, w->f, u, g);
     ab_real s = R(0.0), bound, q = R(0.0), j;
     int i, k;
+    if (w->L == 0 || R(2.0) * w->mu == 0)
+        return -1;
     for (i = 0; i < N; i++) {
         ab_real d;
         x[i] = ab_clip(u[i] - g[i] / w->L, p->lb[i], p->ub[i]);
@@ -314,17 +317,28 @@ static int newton_full(const ab_problem *p, int wv_diag, int wu_diag, ab_real u[
     ab_real g[N], x[N], pstep[N], trial[N], rhs[N], sol[N], Lc[N][N];
     int idx[N];
     long long fl;
-    int i, a, k, bt;
+    int i, a, k, bt, zero_div = 0;
     w.wv_diag = wv_diag;
     w.wu_diag = wu_diag;
     w.tol = tol;
     fl = setup(p, &w, mu);
     for (i = 0; i < N; i++)
         u[i] = ab_clip(u[i], p->lb[i], p->ub[i]);
+    for (i = 0; i < N; i++)
+        if (w.H[i][i] == 0) { /* numba raises ZeroDivisionError at -g[i] / H[i, i] */
+            zero_div = 1;
+            break;
+        }
     for (k = 0; k < max_iter; k++) {
-        int nf = 0, accepted = 0;
+        int nf = 0, accepted = 0, stop;
         ab_real j0, alpha;
-        if (stop_test(p, &w, u, g, x, &fl)) {
+        stop = stop_test(p, &w, u, g, x, &fl);
+        if (stop < 0 || (!stop && zero_div)) {
+            *iters = k;
+            *flops = fl;
+            return AB_FPN_ZERO_DIVISOR;
+        }
+        if (stop) {
             for (i = 0; i < N; i++)
                 u[i] = x[i];
             *iters = k;

@@ -55,6 +55,8 @@ typedef struct {
 #define AB_FPN_OPTIMAL 0     /* the stop rule proved (J(u) - J*)/J* <= tol */
 #define AB_FPN_MAX_ITER 1    /* iteration cap reached: u is feasible, gap not proven */
 #define AB_FPN_FAILED 2      /* non-positive Cholesky pivot or a non-finite iterate */
+#define AB_FPN_ZERO_DIVISOR 3 /* L, mu or a diagonal entry of H is 0 (degenerate weights;
+                                 the numba kernel raises ZeroDivisionError there) */
 #define AB_FPN_BAD_SIZE (-1) /* packed problem of another size than AB_M x AB_N */
 
 /* Python defaults (allocators/fixed_point_variants.py: _Variant) */
@@ -80,7 +82,7 @@ void ab_fpn_init(ab_fpn_state *s, const ab_problem *p);
  * diagonal (as the numba kernel), else Gershgorin's bound (the stop rule then never proves
  * the gap when that bound and H's own are not positive: AB_FPN_MAX_ITER).
  * 0 < tol < 1 (default AB_FPN_TOL), max_iter >= 1 (default AB_FPN_MAX_ITERATIONS).
- * info may be NULL. Returns a status code. After AB_FPN_FAILED call ab_fpn_init. */
+ * info may be NULL. Returns a status code. After AB_FPN_FAILED or AB_FPN_ZERO_DIVISOR call ab_fpn_init. */
 int ab_fpn_solve(const ab_problem *p, ab_fpn_state *s, ab_real mu_wu, ab_real tol, int max_iter,
                  ab_fpn_info *info);
 
