@@ -2,8 +2,9 @@
 
 One library per kernel (``KERNELS``: the active set, the projected Newton), problem size
 (m, n) and precision, compiled with the system C compiler (``$CC``, default ``cc``) as
-``cc -std=c99 -O2 -ffp-contract=off -shared -fPIC`` into a cache directory: ``$ALLOC_BENCH_C_CACHE``, else ``$XDG_CACHE_HOME/alloc-bench/c``, else
-``~/.cache/alloc-bench/c`` (never inside the package). Its file name is a hash of the C
+``cc -std=c99 -O2 -ffp-contract=off -shared -fPIC`` into a cache directory:
+``$ALLOC_BENCH_C_CACHE``, else ``$XDG_CACHE_HOME/alloc-bench/c``, else ``~/.cache/alloc-bench/c``
+(never inside the package). Its file name is a hash of the C
 sources, the size, the precision, the flags and the compiler (path and ``--version``), so a
 changed source or compiler builds afresh. Compilation goes to a temporary file in the same
 directory that is renamed into place: concurrent threads and processes never load a half
