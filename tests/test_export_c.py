@@ -9,7 +9,7 @@ import pytest
 
 from allocators.c import build as cbuild
 from experiments.cli import main
-from experiments.export_c import FILES
+from experiments.export_c import FILES, FILES_BY_SOLVER
 
 ROOT = Path(__file__).resolve().parents[1]
 CC = cbuild.compiler()
@@ -43,10 +43,34 @@ def test_export_compiles_and_runs(tmp_path, capsys, m, n, flt):
     assert run.returncode == 0 and f"{m}x{n} {kind}: ok" in run.stdout, run.stdout[-1000:]
 
 
+@needs_cc
+@pytest.mark.parametrize("m,n,flt", [(2, 4, False), (3, 6, True)])
+def test_export_fixed_point_newton_compiles_and_runs(tmp_path, m, n, flt):
+    d, other = tmp_path / "ecu", tmp_path / "as"
+    size = ["--m", str(m), "--n", str(n)] + (["--float"] if flt else [])
+    assert main(["export-c", "--solver", "fixed_point_newton", *size, str(d)]) == 0
+    assert sorted(p.name for p in d.iterdir()) == sorted(FILES_BY_SOLVER["fixed_point_newton"])
+    h = (d / "ab_fixed_point_newton.h").read_text()
+    assert f"#define AB_M {m}\n" in h and f"#define AB_N {n}\n" in h and ("#define AB_FLOAT" in h) == flt
+    assert "ab_fpn_solve(const ab_problem *p" in (d / "README.md").read_text()
+    run = subprocess.run([str(_cc(d, "example_main.c", "ab_fixed_point_newton.c"))], capture_output=True,
+                         text=True)
+    assert run.returncode == 0 and "status 0" in run.stdout, run.stdout
+    # the C unit tests (they link the active set, exported at the same size) pass, no -D flags
+    assert main(["export-c", "--solver", "active_set", *size, str(other)]) == 0
+    for f in ("ab_active_set.h", "ab_active_set.c"):
+        shutil.copy(other / f, d)
+    shutil.copy(ROOT / "allocators" / "c" / "test_ab_fixed_point_newton.c", d)
+    exe = _cc(d, "test_ab_fixed_point_newton.c", "ab_fixed_point_newton.c", "ab_active_set.c", out="t")
+    run = subprocess.run([str(exe)], capture_output=True, text=True, timeout=60)
+    kind = "float" if flt else "double"
+    assert run.returncode == 0 and f"{m}x{n} {kind}: ok" in run.stdout, run.stdout[-1000:]
+
+
 @pytest.mark.parametrize("args,msg", [
     (["--m", "0"], "--m 0: must be from 1 to 64"),
     (["--n", "65"], "--n 65: must be from 1 to 64"),
-    (["--solver", "osqp"], "no C port; available: active_set"),
+    (["--solver", "osqp"], "no C port; available: active_set, fixed_point_newton"),
     (["--m", "two"], "invalid int value"),
 ])
 def test_bad_arguments_one_line(tmp_path, capsys, args, msg):
