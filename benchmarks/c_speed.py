@@ -1,10 +1,10 @@
-"""Pure-C time per solve of the embedded active set (issue 18), beside cvxpygen's QOCOGEN
-and OSQP code on the same problems in the same run.
+"""Pure-C time per solve of the embedded active set and projected Newton (issue 18), beside
+cvxpygen's QOCOGEN and OSQP code on the same problems in the same run.
 
     python benchmarks/c_speed.py [--count 2000] [--repeat 30] [--no-codegen]
 
 Two problem sets of the 2x4 allocation problem: the smooth seed-like sequence (as a closed
-loop produces it; the active set warm-started along it, OSQP warm-starting itself) and the
+loop produces it; the active set and the Newton warm-started along it, OSQP warm-starting itself) and the
 well-scaled generator set solved cold (the problems of the issue's own measurement). Each C
 program is compiled at ``-O2`` and loops over problems held in memory; the figure is the
 mean time per solve of the best of ``--repeat`` passes (and of the median pass). Every
@@ -66,13 +66,16 @@ def _err(problems, u: np.ndarray, ref: np.ndarray) -> str:
     return f"{du:>13.2e} {gap:>9.1e}"
 
 
-def bench_active_set(work: Path, problems, cold: bool, repeat: int, real: str) -> dict:
+def bench_active_set(work: Path, problems, cold: bool, repeat: int, real: str,
+                     kernel: str = "active_set") -> dict:
+    """Time the embedded ``kernel`` (``active_set`` or ``fixed_point_newton``: its default tol
+    1e-7 in double, 1e-5 in float, and max_iter; see ``c/bench_fixed_point_newton.c``)."""
     m, n = problems[0].B.shape
-    exe = work / f"bench_as_{real}"
+    exe = work / f"bench_{kernel}_{real}"
     if not exe.exists():
         flags = ["-DAB_FLOAT"] if real == "float" else []
         _run([compiler() or "cc", "-std=c99", "-O2", "-ffp-contract=off", f"-DAB_M={m}", f"-DAB_N={n}",
-              *flags, f"-I{C_DIR}", str(HERE / "bench_active_set.c"), str(C_DIR / "ab_active_set.c"),
+              *flags, f"-I{C_DIR}", str(HERE / f"bench_{kernel}.c"), str(C_DIR / f"ab_{kernel}.c"),
               "-lm", "-o", str(exe)])
     f = work / "problems.bin"
     with open(f, "wb") as fh:
@@ -185,6 +188,10 @@ def main() -> int:
                 print(f"{label:<26} {'active_set C ' + real:<20} {r['best'] / 1e3:>9.3f} "
                       f"{r['median'] / 1e3:>9.3f} {r['iters']:>6.2f} {_err(probs, r['u'], ref)} "
                       f"{'':>7}{mark}")
+            for real in ("double", "float"):
+                r = bench_active_set(work, probs, cold, args.repeat, real, "fixed_point_newton")
+                print(f"{label:<26} {'fp_newton C ' + real:<20} {r['best'] / 1e3:>9.3f} "
+                      f"{r['median'] / 1e3:>9.3f} {r['iters']:>6.2f} {_err(probs, r['u'], ref)}")
             for name, exe in cpg_exes.items():
                 if isinstance(exe, str):
                     print(f"{label:<26} {name:<20} not timed: {exe}")
