@@ -1,4 +1,5 @@
-"""``fixed_point_newton_c``: the embedded C port of ``fixed_point_newton`` run from Python.
+"""``fixed_point_newton_c`` / ``fixed_point_newton_c_f32``: the embedded C port of
+``fixed_point_newton`` run from Python (double; float, the ECU's single-precision build).
 
 The C source (``allocators/c/ab_fixed_point_newton.c``) is the numba kernel
 (``fixed_point_variants.newton_full`` and what it calls) line for line; the double build
@@ -12,6 +13,7 @@ list`` prints it).
 from __future__ import annotations
 
 from time import perf_counter_ns
+from typing import ClassVar
 
 import numpy as np
 
@@ -23,6 +25,13 @@ from .registry import register
 
 #: why the C allocator is absent (None: it is registered)
 MISSING: str | None = None if compiler() else "no C compiler ('cc' or $CC) on PATH"
+
+#: float build against the double one: max |u_f32 - u_f64| / box width, measured 1.4e-5 on
+#: seed_like_sequence(300) (tested), 7.6e-4 on seed_like_sequence(2000), 2.2e-3 on 300
+#: well-scaled problems (cond(H) > 1e4, where the cost is nearly flat)
+F32_TOL = 3e-3
+#: the float build's default tol: 1e-7 is below float rounding of the cost (chosen)
+F32_GAP_TOL = 1e-5
 
 _STATUS = {0: Status.OPTIMAL, 1: Status.MAX_ITER}
 # numba's code 2 covers a non-positive pivot too; fixed_point.result_of words it so
@@ -39,10 +48,13 @@ class FixedPointNewtonC(Allocator):
     bound_tol = 0.0
     solution_tol = 1e-6
     finite_by_construction = True  # the kernel checks it (code 2: failed)
+    real: ClassVar[str] = "double"
 
-    def __init__(self, tol: float = 1e-7, max_iter: int = 200, warm_start: bool = True) -> None:
-        # the defaults of fixed_point_variants._Variant (the numba allocator's)
+    def __init__(self, tol: float | None = None, max_iter: int = 200, warm_start: bool = True) -> None:
+        # the defaults of fixed_point_variants._Variant (the numba allocator's); float: F32_GAP_TOL
         super().__init__()
+        if tol is None:
+            tol = 1e-7 if self.real == "double" else F32_GAP_TOL
         if not 0 < tol < 1 or max_iter < 1:
             raise ValueError(f"{type(self).__name__}: need 0 < tol < 1 and max_iter >= 1")
         self.tol = float(tol)
@@ -57,7 +69,7 @@ class FixedPointNewtonC(Allocator):
 
     def _bind(self, m: int, n: int) -> None:
         """Library and persistent buffers for this size (addresses passed as ints)."""
-        self._fn = load(m, n, "double", "fixed_point_newton").ab_fpn_solve_packed
+        self._fn = load(m, n, self.real, "fixed_point_newton").ab_fpn_solve_packed
         self._data = np.empty(4 + m * n + m + m * m + n * n + 3 * n)
         self._u = np.empty(n)
         self._info = np.zeros(2, dtype=np.int64)
@@ -92,5 +104,15 @@ class FixedPointNewtonC(Allocator):
         return self.allocate(p)
 
 
+class FixedPointNewtonCF32(FixedPointNewtonC):
+    """Projected Newton (Bertsekas) in C99, single precision (the ECU's float build)."""
+
+    description = (f"fixed_point_newton as embedded C99 in float (ctypes), tol {F32_GAP_TOL:g}; on "
+                   f"seed-like problems u within {F32_TOL:g} of the box width of the double answer")
+    solution_tol = F32_TOL
+    real: ClassVar[str] = "float"
+
+
 if MISSING is None:
     register("fixed_point_newton_c")(FixedPointNewtonC)
+    register("fixed_point_newton_c_f32")(FixedPointNewtonCF32)

@@ -14,6 +14,7 @@ import pytest
 import allocators as A
 from allocators import Status
 from allocators.c import build as cbuild
+from allocators.fixed_point_newton_c import F32_TOL
 from allocators.generators import robustness_problems, well_scaled_problems
 from allocators.testing import check_allocator, seed_like_sequence
 
@@ -41,10 +42,25 @@ def test_c_unit_tests(tmp_path, flags):
 
 
 @needs_cc
-def test_conformance():
-    report = check_allocator(A.get("fixed_point_newton_c"))
+@pytest.mark.parametrize("name,tol", [("fixed_point_newton_c", 1e-7), ("fixed_point_newton_c_f32", 1e-5)])
+def test_conformance(name, tol):
+    report = check_allocator(A.get(name))
     assert "bounds held on the smooth sequence" in report.checks
-    assert report.gap_max <= 1e-7 * (1 + 1e-6)  # what the stop rule proves
+    assert report.gap_max <= tol * (1 + 1e-6)  # what the stop rule proves
+
+
+@needs_cc
+def test_float_agrees_to_stated_tolerance():
+    problems = seed_like_sequence(300)
+    dbl, flt = A.get("fixed_point_newton_c")(), A.get("fixed_point_newton_c_f32")()
+    active = 0
+    for p in problems:
+        a, f = dbl.allocate(p), flt.allocate(p)
+        assert f.status is Status.OPTIMAL
+        assert np.all(f.u >= p.lb) and np.all(f.u <= p.ub)  # back in the double box
+        assert float(np.max(np.abs(a.u - f.u))) <= F32_TOL * float(np.max(p.ub - p.lb))
+        active += int(np.any((a.u == p.lb) | (a.u == p.ub)))
+    assert active > 30  # the bounds matter in this sequence
 
 
 def _same_on_every_call(problems, **options):
@@ -176,5 +192,6 @@ def test_no_compiler_backend_absent_with_note():
     assert res.returncode == 0, res.stderr
     names = [line.split()[0] for line in res.stdout.splitlines() if line.split()]
     assert "fixed_point_newton" in names and "fixed_point_newton_c" not in names
+    assert "fixed_point_newton_c_f32" not in names
     assert "(fixed_point_newton_c: absent, no C compiler" in res.stdout
     assert "Traceback" not in res.stderr
