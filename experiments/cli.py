@@ -42,7 +42,8 @@ CONTROLLERS = {
     "none": "no stability control",
 }
 POWERTRAINS = ("hybrid", "conventional")
-DEFAULT_SOLVERS = "fixed_point,fixed_point_newton,osqp"  # the printed method, the fixed-point winner (issue 13), a QP solver
+# the printed fixed-point method, the fixed-point winner of issue 13, a QP solver
+DEFAULT_SOLVERS = "fixed_point,fixed_point_newton,osqp"
 
 EPILOG = """examples:
   alloc-bench --solver fixed_point,osqp                  the seed's comparison, every maneuver
@@ -483,7 +484,7 @@ def _setup_logging(args: argparse.Namespace) -> None:
     h._alloc_bench = True  # type: ignore[attr-defined]
     root.addHandler(h)
     root.setLevel(level)
-    for noisy in ("numba", "distributed", "matplotlib", "asyncio", "fsspec", "PIL"):
+    for noisy in ("numba", "distributed", "matplotlib", "asyncio", "fsspec", "PIL", "fontTools"):
         logging.getLogger(noisy).setLevel(max(level, logging.WARNING))
 
 

@@ -3,6 +3,7 @@ tests, the Python backend's conformance, bit-for-bit agreement with the numba ke
 (``fixed_point_newton``: u, status, iterations, flops on every call), the closed loop, the
 build cache keyed by kernel, and a machine without a C compiler."""
 
+import json
 import os
 import subprocess
 import sys
@@ -190,8 +191,13 @@ def test_no_compiler_backend_absent_with_note():
     res = subprocess.run([sys.executable, "-m", "experiments.cli", "list"], capture_output=True, text=True,
                          env=env, cwd=ROOT, timeout=300)
     assert res.returncode == 0, res.stderr
-    names = [line.split()[0] for line in res.stdout.splitlines() if line.split()]
-    assert "fixed_point_newton" in names and "fixed_point_newton_c" not in names
-    assert "fixed_point_newton_c_f32" not in names
     assert "(fixed_point_newton_c: absent, no C compiler" in res.stdout
     assert "Traceback" not in res.stderr
+    res = subprocess.run([sys.executable, "-m", "experiments.cli", "list", "--json"], capture_output=True,
+                         text=True, env=env, cwd=ROOT, timeout=300)
+    out = json.loads(res.stdout)
+    names = [a["name"] for a in out["allocators"]]
+    assert "fixed_point_newton" in names
+    assert "fixed_point_newton_c" not in names and "fixed_point_newton_c_f32" not in names
+    assert any(u["module"] == "fixed_point_newton_c" and "no C compiler" in u["reason"]
+               for u in out["unavailable"])
