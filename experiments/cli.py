@@ -279,13 +279,13 @@ def _cmd_static(args: argparse.Namespace) -> int:
         raise UsageError("static: --count must be >= 1")
     if args.count > STATIC_MAX_COUNT:
         raise UsageError(f"static: --count {args.count} is more than {STATIC_MAX_COUNT} problems")
-    from experiments.static import format_static_table, run_static
+    from experiments.static import print_static_table, run_static
 
     rows = run_static(solvers, count=args.count, seed=args.seed, problems=args.problems)
     if args.json:
         print(json.dumps(rows, indent=2, default=float))
     else:
-        print(format_static_table(rows))
+        print_static_table(rows)
     return 0
 
 

@@ -33,6 +33,7 @@ Per allocator (one row):
 
 from __future__ import annotations
 
+import sys
 from typing import Any
 
 import numpy as np
@@ -150,11 +151,12 @@ def _e(x: float | None) -> str:
     return "-" if x is None else f"{x:.1e}"
 
 
-def format_static_table(rows: list[dict[str, Any]]) -> str:
-    """A fixed-width text table of :func:`run_static` rows (flops: ``~`` marks an estimate)."""
-    head = ("allocator", "exact", "ok%", "t_med", "t_p99", "t_max", "it_med", "it_max",
-            "flops_med", "viol_max", "err_max", "gap_med", "gap_max", "sgm")
-    lines = []
+STATIC_HEAD = ("allocator", "exact", "ok%", "t_med", "t_p99", "t_max", "it_med", "it_max",
+               "flops_med", "viol_max", "err_max", "gap_med", "gap_max", "sgm")
+
+
+def static_cells(rows: list[dict[str, Any]]) -> tuple[list[tuple[str, ...]], str]:
+    """The cells of :func:`run_static` rows (columns :data:`STATIC_HEAD`) and the legend line."""
     table = []
     for r in rows:
         known = r.get("iter_known", True)
@@ -167,20 +169,42 @@ def format_static_table(rows: list[dict[str, Any]]) -> str:
             f"{r['err_max']:.3g}", _e(r["gap_median"]), _e(r["gap_max"]),
             f"{r['sgm']:.2f}",
         ))
-    widths = [max(len(h), *(len(t[i]) for t in table)) for i, h in enumerate(head)]
-    def line(cells: tuple[str, ...]) -> str:
-        return "  ".join(c.rjust(w) if i else c.ljust(w)
-                         for i, (c, w) in enumerate(zip(cells, widths, strict=True)))
-
-    lines.append(line(head))
-    lines.extend(line(t) for t in table)
+    legend = ""
     if rows:
         r0 = rows[0]
-        lines.append(
+        legend = (
             f"{r0['calls']} {r0['problems']} problems (seed {r0['seed']}); times in us; "
             "ok% = status optimal and our checks pass; flops '~' = estimated; "
             "gap = relative objective gap to exact, '-' where undefined (another criterion); "
             f"sgm = shifted geometric mean of time (shift {SHIFT_US:g} us, failures at "
             f"{PENALTY_US / 1e3:g} ms) relative to the fastest"
         )
+    return table, legend
+
+
+def format_static_table(rows: list[dict[str, Any]]) -> str:
+    """A fixed-width text table of :func:`run_static` rows (flops: ``~`` marks an estimate)."""
+    table, legend = static_cells(rows)
+    widths = [max(len(h), *(len(t[i]) for t in table)) for i, h in enumerate(STATIC_HEAD)]
+
+    def line(cells: tuple[str, ...]) -> str:
+        return "  ".join(c.rjust(w) if i else c.ljust(w)
+                         for i, (c, w) in enumerate(zip(cells, widths, strict=True)))
+
+    lines = [line(STATIC_HEAD)] + [line(t) for t in table] + ([legend] if legend else [])
     return "\n".join(lines)
+
+
+def print_static_table(rows: list[dict[str, Any]]) -> None:
+    """:func:`run_static` rows as a ``rich`` table on stdout (the CLI's ``static``)."""
+    from rich.console import Console
+    from rich.markup import escape
+    from rich.table import Table
+
+    table, legend = static_cells(rows)
+    t = Table(box=None, caption=escape(legend) or None, caption_justify="left")
+    for i, h in enumerate(STATIC_HEAD):
+        t.add_column(h, justify="left" if i == 0 else "right", no_wrap=i == 0)
+    for cells in table:
+        t.add_row(*(escape(c) for c in cells))
+    Console(width=None if sys.stdout.isatty() else 200, soft_wrap=False).print(t)

@@ -73,3 +73,14 @@ def test_cli_static(capsys) -> None:
     assert main(["static", "--solver", "active_set,daqp", "--count", "15"]) == 0
     assert "daqp" in capsys.readouterr().out
     assert main(["static", "--solver", "nope", "--count", "5"]) == 2
+
+
+def test_static_command_prints_a_rich_table(capsys):
+    """issue 15: terminal tables are rich tables (static used to print fixed-width text)."""
+    from experiments.cli import main
+
+    assert main(["static", "--solver", "active_set,exact", "--count", "5"]) == 0
+    out = capsys.readouterr().out
+    head = next(line for line in out.splitlines() if "allocator" in line)
+    assert head.startswith(" allocator") and "gap_max" in head  # rich pads a cell, text did not
+    assert "5 recorded problems" in out
