@@ -165,3 +165,31 @@ def vc_I_BRK():
     from vsc import controllers as vc
 
     return vc.I_BRK
+
+
+def test_stock_first_call_is_warmed_up_not_a_deadline_miss(tmp_path, monkeypatch):
+    """On a cold numba cache the stock VSC's first wheel_select call compiled inside the run
+    and showed as a deadline miss in a fresh install's first campaign; the controller now makes
+    one untimed warm-up call in reset, as the proposed VSC does."""
+    import time
+
+    from allocators.wheel_select import WheelSelect
+    from experiments.loop import RunSpec, simulate
+
+    inner = WheelSelect.allocate
+    seen: set[int] = set()
+
+    def slow_first(self, p):  # stands in for compilation on the instance's first call
+        if id(self) not in seen:
+            seen.add(id(self))
+            time.sleep(0.08)
+        return inner(self, p)
+
+    monkeypatch.setattr(WheelSelect, "allocate", slow_first)
+    f = tmp_path / "turn.toml"
+    f.write_text('name = "turn"\nsurface = "wet"\nspeed_kph = 90.0\nduration_s = 2.0\n'
+                 '[steering]\nkind = "table"\nt = [0.0, 0.5, 0.7, 2.0]\ndeg = [0.0, 0.0, 60.0, 60.0]\n')
+    res = simulate(RunSpec(str(f), "fuzzy1", None, "conventional", exact_gap=False))
+    g = res.meta["alloc_guard"]
+    assert g["calls"] > 10  # the VSC did act
+    assert g["deadline_misses"] == 0

@@ -417,9 +417,17 @@ class StockVSC(NoVSC):
         super().reset(inp)
         self.fuzzy.reset()
         self.intervention.reset()
+        self._warm_up()
         self.allocator.reset()
         self._e_prev = 0.0
         self._first = True
+
+    def _warm_up(self) -> None:
+        """One untimed solve before the run (as the proposed VSC does), so that numba's
+        compilation or cache loading is not the first logged call nor a deadline miss."""
+        ctx = AllocationContext(turn=1, oversteer=True, delta=0.0)
+        self.allocator.allocate(AllocationProblem(self.B, np.array([0.0, 1.0]), self.Wv, self.Wu,
+                                                  -np.ones(4), self.ub, None, ctx))
 
     def step(self, inp: np.ndarray) -> ControlOutput:
         r = float(inp[I_R])
