@@ -25,17 +25,22 @@ _A, _B, _HALF_T = 1.3, 1.4, 0.785  # CG to axles, half track [m] (chosen: a comp
 COND_MAX = 1e8
 
 
-def _b_physical(rng: np.random.Generator) -> np.ndarray:
-    k = rng.uniform(2e4, 7e4, size=4)  # dFx/ds [N per unit slip]
-    ky = -0.15 * k * rng.uniform(-1.0, 1.0)  # a small lateral coupling (dFy/ds)
-    delta = rng.uniform(-0.1, 0.1)  # road-wheel steer [rad]
+def b_matrix(k: np.ndarray, ky: np.ndarray, delta: float) -> np.ndarray:
+    """Eq 93 in ISO 8855 axes: columns fl, fr, rl, rr; rows dFx/ds [N], dMz/ds [Nm]."""
     x = np.array([_A, _A, -_B, -_B])
     y = np.array([_HALF_T, -_HALF_T, _HALF_T, -_HALF_T])
     c = np.array([np.cos(delta), np.cos(delta), 1.0, 1.0])
     s = np.array([np.sin(delta), np.sin(delta), 0.0, 0.0])
     dfx = k * c - ky * s
     dfy = k * s + ky * c
-    return np.vstack([dfx, x * dfy - y * dfx])  # Eq 93: rows Fx [N], Mz [Nm]
+    return np.vstack([dfx, x * dfy - y * dfx])
+
+
+def _b_physical(rng: np.random.Generator) -> np.ndarray:
+    k = rng.uniform(2e4, 7e4, size=4)  # dFx/ds [N per unit slip]
+    ky = -0.15 * k * rng.uniform(-1.0, 1.0)  # a small lateral coupling (dFy/ds)
+    delta = rng.uniform(-0.1, 0.1)  # road-wheel steer [rad]
+    return b_matrix(k, ky, delta)
 
 
 def _cond(B: np.ndarray, Wv: np.ndarray, Wu: np.ndarray) -> float:

@@ -38,7 +38,7 @@ import numpy as np
 from .base import Allocator
 from .checks import bound_violation, objective_gap
 from .exact import solve_exact
-from .generators import physical_problems, well_scaled_problems
+from .generators import _A, _B, _HALF_T, b_matrix, physical_problems, well_scaled_problems
 from .problem import AllocationContext, AllocationError, AllocationProblem, AllocationResult, Status
 
 #: the suite's tolerances (the same for every allocator)
@@ -50,21 +50,9 @@ CLOSED_FORM_TOL = {True: 1e-7, False: 1e-3}  # |u - H^-1 f| relative, exact / ot
 EXAMPLES = 15
 
 # Synthetic geometry and weights (orders of magnitude of the seed's SUV; chosen)
-_A, _B, _HALF_T = 1.3, 1.4, 0.785  # CG to axles, half track [m]
 _FZ0 = 2200 * 9.81 / 4  # static wheel load [N]
 WV_SEED = np.diag([1.0e-8, 1.0e-6])  # Eq 94: force (1/1e4 N)^2, yaw 100x that: w_v1 << w_v2
 WU_SEED = 20.0 * np.eye(4)  # Eq 95: small effort weight (contraction ~0.99 for fixed point)
-
-
-def _b_matrix(k: np.ndarray, ky: np.ndarray, delta: float) -> np.ndarray:
-    """Eq 93 in ISO 8855 axes: columns fl, fr, rl, rr; rows dFx/ds, dMz/ds."""
-    x = np.array([_A, _A, -_B, -_B])
-    y = np.array([_HALF_T, -_HALF_T, _HALF_T, -_HALF_T])
-    c = np.array([np.cos(delta), np.cos(delta), 1.0, 1.0])
-    s = np.array([np.sin(delta), np.sin(delta), 0.0, 0.0])
-    dfx = k * c - ky * s
-    dfy = k * s + ky * c
-    return np.vstack([dfx, x * dfy - y * dfx])
 
 
 def seed_like_sequence(
@@ -100,7 +88,7 @@ def seed_like_sequence(
         fz = np.maximum(fz, 200.0)
         k = np.array([stiff[j][i] for j in range(4)]) * fz * (1 + 0.01 * rng.standard_normal(4))
         ky = -0.15 * k * np.tanh(ay[i] / 4.0)
-        B = _b_matrix(k, ky, float(delta[i]))
+        B = b_matrix(k, ky, float(delta[i]))
         v = np.array([fx_d[i], mz_d[i]]) * (1 + 0.02 * rng.standard_normal(2))
         ub = np.full(4, thr[i])
         lb = -ub
@@ -121,7 +109,7 @@ def random_problems(count: int = 300, seed: int = 0) -> list[AllocationProblem]:
         k = rng.uniform(2.0, 14.0, size=4) * fz
         ky = -0.15 * k * rng.uniform(-1, 1)
         delta = rng.uniform(-0.1, 0.1)
-        B = _b_matrix(k, ky, delta)
+        B = b_matrix(k, ky, delta)
         v = np.array([rng.uniform(-1.5e4, 1.5e4), rng.uniform(-8e3, 8e3)])
         ub = np.full(4, rng.uniform(0.04, 0.2))
         turn = int(np.sign(delta))
@@ -132,7 +120,7 @@ def random_problems(count: int = 300, seed: int = 0) -> list[AllocationProblem]:
 
 def degenerate_problems() -> list[AllocationProblem]:
     """A zero column and a rank-1 B (Wu positive definite keeps the optimum unique)."""
-    B0 = _b_matrix(np.array([6e4, 5e4, 4e4, 7e4]), np.zeros(4), 0.05)
+    B0 = b_matrix(np.array([6e4, 5e4, 4e4, 7e4]), np.zeros(4), 0.05)
     B_zero = B0.copy()
     B_zero[:, 2] = 0.0
     B_rank1 = np.outer([1.0, 0.5], [3e4, -2e4, 1e4, 4e4])
@@ -151,7 +139,7 @@ def well_conditioned_unconstrained(seed: int = 0) -> list[AllocationProblem]:
     rng = np.random.default_rng(seed)
     probs = []
     for _ in range(10):
-        B = _b_matrix(rng.uniform(3e4, 7e4, size=4), np.zeros(4), rng.uniform(-0.05, 0.05))
+        B = b_matrix(rng.uniform(3e4, 7e4, size=4), np.zeros(4), rng.uniform(-0.05, 0.05))
         v = np.array([rng.uniform(-5e3, 5e3), rng.uniform(-3e3, 3e3)])
         Wu = 2.0e3 * np.eye(4)
         ud = rng.uniform(-0.01, 0.01, size=4)
