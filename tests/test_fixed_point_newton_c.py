@@ -176,12 +176,13 @@ def test_build_cache_keyed_by_kernel(tmp_path, monkeypatch):
 
 @needs_cc
 def test_compiler_failure_is_a_failed_result(monkeypatch):
+    import allocators.active_set_c as shared  # the ctypes base that binds every C port
     import allocators.fixed_point_newton_c as mod
 
     def broken(*a, **k):
         raise cbuild.BuildError("C build failed (test)")
 
-    monkeypatch.setattr(mod, "load", broken)
+    monkeypatch.setattr(shared, "load", broken)
     r = mod.FixedPointNewtonC().allocate(seed_like_sequence(1)[0])
     assert r.status is Status.FAILED and "C build failed" in r.extras["reason"]
 
