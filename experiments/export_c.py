@@ -98,6 +98,23 @@ float answer can differ along directions where the cost is nearly flat.
 """
 
 
+_FILL_PROBLEM = """    for (i = 0; i < AB_M; i++) {
+        for (j = 0; j < AB_N; j++) /* an effectiveness matrix: each actuator moves each output */
+            p.B[i * AB_N + j] = (ab_real)(((i + j) % 2 ? -1.0 : 1.0) * (1.0 + 0.25 * j));
+        p.v[i] = (ab_real)(4.0 - 3.0 * i); /* the demand: more than the box gives */
+        for (j = 0; j < AB_M; j++)
+            p.Wv[i * AB_M + j] = (ab_real)(i == j ? 1.0 : 0.0);
+    }
+    for (i = 0; i < AB_N; i++) {
+        for (j = 0; j < AB_N; j++)
+            p.Wu[i * AB_N + j] = (ab_real)(i == j ? 0.01 : 0.0);
+        p.ud[i] = 0;
+        p.lb[i] = (ab_real)-0.5;
+        p.ub[i] = (ab_real)0.5;
+    }
+"""  # the examples' problem (C), shared by both ports
+
+
 def example_main(m: int, n: int) -> str:
     return f"""/* example_main.c: solve one {m} x {n} allocation problem, then again warm-started. */
 #include <stdio.h>
@@ -110,21 +127,7 @@ int main(void)
     ab_state s;
     ab_info info;
     int i, j, st;
-    for (i = 0; i < AB_M; i++) {{
-        for (j = 0; j < AB_N; j++) /* an effectiveness matrix: each actuator moves each output */
-            p.B[i * AB_N + j] = (ab_real)(((i + j) % 2 ? -1.0 : 1.0) * (1.0 + 0.25 * j));
-        p.v[i] = (ab_real)(4.0 - 3.0 * i); /* the demand: more than the box gives */
-        for (j = 0; j < AB_M; j++)
-            p.Wv[i * AB_M + j] = (ab_real)(i == j ? 1.0 : 0.0);
-    }}
-    for (i = 0; i < AB_N; i++) {{
-        for (j = 0; j < AB_N; j++)
-            p.Wu[i * AB_N + j] = (ab_real)(i == j ? 0.01 : 0.0);
-        p.ud[i] = 0;
-        p.lb[i] = (ab_real)-0.5;
-        p.ub[i] = (ab_real)0.5;
-    }}
-    ab_init(&s, &p);
+{_FILL_PROBLEM}    ab_init(&s, &p);
     st = ab_solve(&p, &s, 100, &info);
     printf("status %d after %d iterations:", st, info.iterations);
     for (i = 0; i < AB_N; i++)
@@ -201,21 +204,7 @@ int main(void)
     ab_fpn_state s;
     ab_fpn_info info;
     int i, j, st;
-    for (i = 0; i < AB_M; i++) {{
-        for (j = 0; j < AB_N; j++) /* an effectiveness matrix: each actuator moves each output */
-            p.B[i * AB_N + j] = (ab_real)(((i + j) % 2 ? -1.0 : 1.0) * (1.0 + 0.25 * j));
-        p.v[i] = (ab_real)(4.0 - 3.0 * i); /* the demand: more than the box gives */
-        for (j = 0; j < AB_M; j++)
-            p.Wv[i * AB_M + j] = (ab_real)(i == j ? 1.0 : 0.0);
-    }}
-    for (i = 0; i < AB_N; i++) {{
-        for (j = 0; j < AB_N; j++)
-            p.Wu[i * AB_N + j] = (ab_real)(i == j ? 0.01 : 0.0);
-        p.ud[i] = 0;
-        p.lb[i] = (ab_real)-0.5;
-        p.ub[i] = (ab_real)0.5;
-    }}
-    ab_fpn_init(&s, &p);
+{_FILL_PROBLEM}    ab_fpn_init(&s, &p);
     st = ab_fpn_solve(&p, &s, -1, TOL, AB_FPN_MAX_ITERATIONS, &info);
     printf("status %d after %d iterations:", st, info.iterations);
     for (i = 0; i < AB_N; i++)
