@@ -116,6 +116,15 @@ def _check_definite(name: str, a: np.ndarray, definite: bool) -> None:
         raise AllocationError(f"{name}: must be positive semidefinite (min eigenvalue {lam[0]:.3g})")
 
 
+#: what a problem whose H or f overflows once formed is told (layout's check codes)
+_FORMED_ERRORS = {
+    layout.H_NONFINITE: "H = B'WvB + Wu: overflows double precision (not finite once formed); "
+                        "rescale B, Wv or Wu",
+    layout.F_NONFINITE: "f = B'Wv v + Wu ud: overflows double precision (not finite once formed); "
+                        "rescale v, ud or the weights",
+}
+
+
 class AllocationProblem:
     """One box-constrained weighted least-squares allocation problem (validated on construction).
 
@@ -181,24 +190,16 @@ class AllocationProblem:
             if code == layout.WU_NONPOS:
                 raise AllocationError("Wu: must be positive definite (diagonal entry <= 0, or "
                                       f"below {layout.DEFINITE_RTOL:g} of the largest)")
-            if code == layout.H_NONFINITE:
-                raise AllocationError("H = B'WvB + Wu: overflows double precision (not finite "
-                                      "once formed); rescale B, Wv or Wu")
-            if code == layout.F_NONFINITE:
-                raise AllocationError("f = B'Wv v + Wu ud: overflows double precision (not "
-                                      "finite once formed); rescale v, ud or the weights")
+            if code in _FORMED_ERRORS:
+                raise AllocationError(_FORMED_ERRORS[code])
             if code == layout.NEEDS_EIG:
                 if data[2] == 0.0:
                     _check_definite("Wv", Wv, definite=False)
                 if data[3] == 0.0:
                     _check_definite("Wu", Wu, definite=True)
                 code, _ = layout.check_formed(data)
-                if code == layout.H_NONFINITE:
-                    raise AllocationError("H = B'WvB + Wu: overflows double precision (not "
-                                          "finite once formed); rescale B, Wv or Wu")
-                if code == layout.F_NONFINITE:
-                    raise AllocationError("f = B'Wv v + Wu ud: overflows double precision (not "
-                                          "finite once formed); rescale v, ud or the weights")
+                if code in _FORMED_ERRORS:
+                    raise AllocationError(_FORMED_ERRORS[code])
         data.flags.writeable = False
         o = layout.HEADER
         self.data = data
