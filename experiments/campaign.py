@@ -1562,7 +1562,7 @@ def _styled_figures(cols: Mapping[str, np.ndarray], criteria: Mapping[str, float
     columns wide, one colour per allocator, readable names)."""
     from matplotlib import rc_context
 
-    from experiments.figures import STYLE
+    from experiments.figure_style import STYLE
 
     with rc_context(STYLE):
         return _figures(cols, criteria, figs, c)
@@ -1582,7 +1582,7 @@ def _cfg_color(controller: str, solver: str):
 
 def _figures(cols: Mapping[str, np.ndarray], criteria: Mapping[str, float], figs: Path,
              c: Campaign | None) -> list[Path]:
-    from experiments.figures import COL2_IN, subplots  # a bare Figure: no pyplot
+    from experiments.figure_style import COL2_IN, subplots  # a bare Figure: no pyplot
 
     files: list[Path] = []
     man, ctrl, sol = (np.asarray(cols[k]).astype(str) for k in ("maneuver", "controller", "solver"))

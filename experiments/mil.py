@@ -69,14 +69,14 @@ def run_pair(maneuver: str, controller: str, solver: str | None,
 def overlay_figure(row: dict[str, Any], path: Path) -> Path:
     from matplotlib import rc_context
 
-    from experiments.figures import COL2_IN, STYLE
+    from experiments.figure_style import COL2_IN, STYLE
 
     with rc_context(STYLE):
         return _overlay_figure(row, path, COL2_IN)
 
 
 def _overlay_figure(row: dict[str, Any], path: Path, width: float) -> Path:
-    from experiments.figures import subplots  # a bare Figure: no pyplot, no matplotlib.use
+    from experiments.figure_style import subplots  # a bare Figure: no pyplot, no matplotlib.use
 
     sil, mil = row["_series"]
     fig, axs = subplots(2, 2, figsize=(width, 4.2), sharex=True)
