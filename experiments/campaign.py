@@ -1837,7 +1837,7 @@ def cmd_campaign(args: Any) -> int:
 
     Exit codes: 0 every run ok; 1 some runs failed or the campaign is incomplete (re-run to
     resume); 2 bad usage (a bad file: one line naming the field); 130 interrupted."""
-    from experiments.cli import UsageError
+    from experiments.errors import UsageError
 
     try:
         c = load_campaign(args.file, runs=args.runs)

@@ -22,6 +22,8 @@ import sys
 from collections.abc import Callable, Sequence
 from typing import Any, NoReturn
 
+from experiments.errors import UsageError
+
 STATIC_MAX_COUNT = 100_000  # chosen: each problem is kept in memory with its reference solution
 SUBCOMMANDS = {
     "run": "one maneuver with one controller (and allocator)",
@@ -57,10 +59,6 @@ EPILOG = """examples:
 
 _DEADLINE_HELP = ("per-call allocator deadline in ms (50 control periods); misses are counted, "
                   "a hopelessly slow allocator stops the run")
-
-
-class UsageError(Exception):
-    """A user's mistake on the command line: exit 2 with one line."""
 
 
 def _suggest(word: str, options: Sequence[str]) -> str:

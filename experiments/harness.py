@@ -26,15 +26,14 @@ from pathlib import Path
 from typing import Any
 
 from experiments import outputs
+from experiments.errors import UsageError
 from experiments.loop import CONTROLLERS, RunSpec, SimulationError, simulate
 
 log = logging.getLogger(__name__)
 
 
 def _usage(msg: str) -> Exception:
-    """The CLI's UsageError (exit 2, one line); imported late: cli imports this module."""
-    from experiments.cli import UsageError
-
+    """The CLI's UsageError (exit 2, one line)."""
     return UsageError(msg)
 
 

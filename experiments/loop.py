@@ -62,6 +62,7 @@ from vsc.reference import ReferenceGenerator, beta_max_kernel
 
 CONTROLLERS = ("proposed", "fuzzy1", "fuzzy2", "stock", "none")
 POWERTRAINS = ("hybrid", "conventional")
+DRIVERS = ("auto", "python", "compiled")
 
 
 class SimulationError(RuntimeError):
@@ -118,6 +119,9 @@ class RunSpec:
     record_problems: bool = False  # keep every call's packed problem (experiments/problem_log.py)
     vehicle_file: str | None = None  # another car: a vehicle.toml (default plant/data/vehicle.toml)
     vsc_file: str | None = None  # other gains: a vsc.toml (default vsc/data/vsc.toml)
+    # which driver runs the loop: "python" (any allocator, per-call timing of allocate),
+    # "compiled" (in-house allocators, the whole run in one compiled call) or "auto"
+    driver: str = "auto"
 
     def label(self) -> str:
         s = f"{self.maneuver}/{self.controller}"
@@ -250,6 +254,12 @@ def simulate(spec: RunSpec) -> RunResult:
 
     A real Ctrl-C interrupts; a KeyboardInterrupt raised by an allocator is its failure
     (experiments/alloc_guard.py)."""
+    if spec.driver not in DRIVERS:
+        raise ValueError(f"unknown driver {spec.driver!r}; known: {', '.join(DRIVERS)}")
+    if spec.driver == "compiled":
+        from experiments.fastloop import simulate_fast
+
+        return simulate_fast(spec)
     with watch_user_interrupt():
         try:
             return _simulate(spec)

@@ -101,7 +101,7 @@ def _overlay_figure(row: dict[str, Any], path: Path, width: float) -> Path:
 
 def cmd_mil(args: argparse.Namespace) -> int:
     from allocators import RegistryError, get
-    from experiments.cli import UsageError
+    from experiments.errors import UsageError
     from experiments.maneuvers import ManeuverError, builtin_maneuvers, load_maneuver
 
     if args.controller == "proposed":
