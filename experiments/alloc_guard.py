@@ -156,6 +156,7 @@ class AllocatorGuard:
         self.deadline_misses = 0
         self.reasons: list[dict[str, Any]] = []
         self.last_raw_viol = 0.0
+        self.last_call_ns = 0  # the time of the last ``inner.allocate`` call [ns]
         self._timed_calls = 0
         self._slow_ns: list[int] = []
 
@@ -227,6 +228,7 @@ class AllocatorGuard:
             return self._fail(p, f"{type(exc).__name__}: {exc}".splitlines()[0])
         finally:
             elapsed = time.perf_counter_ns() - t0
+            self.last_call_ns = elapsed
             if self.step >= 0:
                 self._timed_calls += 1
                 if elapsed > self.deadline_s * 1e9:
@@ -276,7 +278,7 @@ class AllocatorGuard:
         return res
 
 
-def stats_from_log(name: str, status: np.ndarray, alloc_ns: np.ndarray, deadline_s: float,
+def stats_from_log(name: str, status: np.ndarray, alloc_call_ns: np.ndarray, deadline_s: float,
                    warmup_calls: int = 1) -> tuple[dict[str, Any], str | None]:
     """The guard's counts for a run of the compiled loop (``experiments/fastloop.py``), whose
     in-house kernels return finite, clipped results by construction: failures are the
@@ -291,6 +293,6 @@ def stats_from_log(name: str, status: np.ndarray, alloc_ns: np.ndarray, deadline
         g.step = int(k)
         g.failed += 1
         g._reason(f"status {st[k]!r} (compiled loop: the allocator's reason is not recorded)")
-    ns = np.asarray(alloc_ns, dtype=np.float64)[called]
+    ns = np.asarray(alloc_call_ns, dtype=np.float64)[called]
     g.deadline_misses = int(np.count_nonzero(ns > deadline_s * 1e9))
     return g.stats(), g.warning()

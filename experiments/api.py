@@ -83,7 +83,7 @@ class Result:
 
 
 def simulate(maneuver: str | Path, controller: str = "proposed", solver: str | None = "active_set",
-             *, fast: bool = False, **options: Any) -> Result:
+             *, fast: bool = True, **options: Any) -> Result:
     """Run one maneuver (a built-in name or a ``.toml`` path) closed loop and compute its KPIs.
     ``solver`` is the proposed VSC's allocator (ignored by the other controllers); ``options``
     are :class:`~experiments.loop.RunSpec` fields. Bad arguments raise ``ValueError``."""
@@ -105,12 +105,9 @@ def simulate(maneuver: str | Path, controller: str = "proposed", solver: str | N
     if why:
         raise ValueError(f"simulate: {controller} with {sp.powertrain}"
                          + (f" and {solver}" if sp.solver else "") + f": {why}")
-    if fast:
-        from experiments.fastloop import fast_path_supported, simulate_fast
-
-        res = simulate_fast(sp) if fast_path_supported(sp) else _simulate(sp)
-    else:
-        res = _simulate(sp)
+    if not fast and "driver" not in options:  # fast: the compiled driver where it runs
+        sp = dataclasses.replace(sp, driver="python")
+    res = _simulate(sp)
     kpis = compute_kpis(res.timeseries, res.meta)
     return Result(res.meta.get("maneuver", str(maneuver)), controller, sp.solver, sp.powertrain,
                   _frame(res.timeseries), kpis, dict(res.meta), sp, res.wall_s)

@@ -73,7 +73,10 @@ COLUMNS: dict[str, tuple[str, str]] = {
     "Mz_des": ("N m", "demanded yaw moment of the high-level SMC"),
     "s_des_*": ("1", "wheel slip the allocation asks for (the result used)"),
     "slip_bound_*": ("1", "allocation slip bound u_thr (Eq 92 as defined in vsc/allocation_step)"),
-    "alloc_ns": ("ns", "wall time of the allocation call"),
+    "alloc_call_ns": ("ns", "wall time of the Python Allocator.allocate call (Python driver; "
+                      "NaN from the compiled driver)"),
+    "alloc_compute_ns": ("ns", "the allocator's own compute time: the in-house kernel's time, "
+                         "an external solver's reported solve time (-1: none reported)"),
     "alloc_iter": ("1", "iterations of the allocation call (the allocator's own definition)"),
     "alloc_flops": ("1", "floating-point operations of the allocation call"),
     "alloc_gap": ("1", "relative objective gap of the result to the exact reference"),

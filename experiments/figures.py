@@ -475,7 +475,7 @@ def _twist_draw(ax, r: Run) -> None:
 
 
 def _alloc_calls(run: Run) -> dict[str, np.ndarray] | None:
-    ns = _col(run.ts, "alloc_ns")
+    ns = _col(run.ts, "alloc_call_ns")
     if ns is None:
         return None
     m = np.isfinite(ns)
@@ -544,7 +544,7 @@ def pareto_figure(runs: Sequence[Any]):
     runs = _as_runs(runs)
     pts: dict[str, list[tuple[float, float, str]]] = {}
     for r in runs:
-        ns, gap = r.kpis.get("alloc_ns_median"), r.kpis.get("alloc_gap_max")
+        ns, gap = r.kpis.get("alloc_call_ns_median"), r.kpis.get("alloc_gap_max")
         if isinstance(ns, int | float) and isinstance(gap, int | float) and ns > 0:
             pts.setdefault(r.solver or r.label, []).append((ns / 1e3, max(gap, GAP_FLOOR),
                                                             r.maneuver))

@@ -58,7 +58,11 @@ Roll (Section 5.6): ``phi_max_deg`` = max |phi| [deg]; ``ay_max`` = max |ay| [m/
 Path: ``path_dev_max_m`` = max |y - y_des| over the window; None without a ``y_des`` column.
 
 Allocator figures (over every allocation call of the run, window or not: a call is a row with
-a finite ``alloc_ns``): ``alloc_calls``; solve time ``alloc_ns_median/_p99/_max`` [ns];
+a finite ``alloc_iter``): ``alloc_calls``; the time of the Python ``allocate`` call
+``alloc_call_ns_median/_p99/_max`` [ns] (Python driver only: None from the compiled driver) and
+the allocator's own compute time ``alloc_compute_ns_median/_p99/_max`` [ns] (the in-house
+kernel's time, an external solver's reported solve time; None where it reports none): two
+different clocks, never pooled;
 ``alloc_iter_median/_max``; ``alloc_flops_median/_max`` with ``alloc_flops_exact`` from
 ``meta["flops_exact"]`` (True = counted, False = estimated); ``alloc_viol_max`` (max bound
 violation), ``alloc_err_max`` (max ``||Bu - v||``), ``alloc_gap_median/_max`` (objective gap to
@@ -95,7 +99,8 @@ KPI_KEYS: tuple[str, ...] = (
     "slip_des_bound_viol_max", "twist_max_deg", "shaft_stress_max_mpa", "shaft_stress_margin",
     "i_batt_max_a", "i_batt_min_a", "soc_swing", "phi_max_deg", "ay_max", "rollover_ay",
     "rollover_margin", "path_dev_max_m",
-    "alloc_calls", "alloc_ns_median", "alloc_ns_p99", "alloc_ns_max", "alloc_iter_median",
+    "alloc_calls", "alloc_call_ns_median", "alloc_call_ns_p99", "alloc_call_ns_max",
+    "alloc_compute_ns_median", "alloc_compute_ns_p99", "alloc_compute_ns_max", "alloc_iter_median",
     "alloc_iter_max", "alloc_flops_median", "alloc_flops_max", "alloc_flops_exact",
     "alloc_viol_max", "alloc_err_max", "alloc_gap_median", "alloc_gap_max", "alloc_gap_calls",
     "alloc_fallbacks",
@@ -226,10 +231,10 @@ def _alloc_kpis(ts: Mapping[str, np.ndarray], n: int, meta: Mapping[str, Any]) -
     out["alloc_status_counts"] = {}
     fe = meta.get("flops_exact")
     out["alloc_flops_exact"] = None if fe is None else bool(fe)
-    ns = _fcol(ts, "alloc_ns", n)
-    if ns is None:
+    it = _fcol(ts, "alloc_iter", n)
+    if it is None:
         return out
-    calls = np.isfinite(ns)
+    calls = np.isfinite(it)
     ncall = int(np.count_nonzero(calls))
     out["alloc_calls"] = ncall
     fb = _col(ts, "alloc_fallback", n)
@@ -252,10 +257,15 @@ def _alloc_kpis(ts: Mapping[str, np.ndarray], n: int, meta: Mapping[str, Any]) -
         out["alloc_status_counts"] = dict(sorted(counts.items()))
     if ncall == 0:
         return out
-    x = ns[calls]
-    out["alloc_ns_median"] = float(np.median(x))
-    out["alloc_ns_p99"] = float(np.percentile(x, 99))
-    out["alloc_ns_max"] = float(np.max(x))
+    for clock in ("alloc_call_ns", "alloc_compute_ns"):
+        c = _fcol(ts, clock, n)
+        if c is None:
+            continue
+        x = c[calls & np.isfinite(c) & (c >= 0)]  # compute_ns -1: the solver reports none
+        if x.size:
+            out[f"{clock}_median"] = float(np.median(x))
+            out[f"{clock}_p99"] = float(np.percentile(x, 99))
+            out[f"{clock}_max"] = float(np.max(x))
 
     def stats(name: str, median: str | None, mx: str) -> None:
         c = _fcol(ts, name, n)

@@ -5,20 +5,41 @@ time series (one row per control step, the SPEC's columns) and its KPIs. The con
 acts on the measurements of the previous step (one-step delay, as a sampled controller does),
 the plant holds the commands for the step (zero-order hold).
 
+One loop, two drivers (issue 14). A step is the same short sequence of compiled kernels:
+
+    loop_inputs      driver (steering table or Eq 11-13 path driver; pedals or Eq 10), the
+                     KPI window, the controller's inputs from the last measurement
+    control_pre      vsc.controllers: every block up to the allocation problem
+    allocation       the allocator, on the packed problem the step wrote
+    control_post     vsc.controllers: fallback rule, observer, slip SMC, distributor, ABS
+    fill_commands    the plant's commands (zero-order hold)
+    plant step       plant.vehicle
+    loop_log         the KPI reference and the time-series row
+
+The **Python driver** (:func:`_simulate_python`) calls them from Python, with any allocator
+(external solvers and plugins included) called through ``Allocator.allocate`` behind the
+guard (experiments/alloc_guard.py), and the CAN bus of MIL runs and realtime pacing between
+them. The **compiled driver** (experiments/compiled_loop.py) calls the same kernels inside one
+compiled loop, with the in-house allocators' own compiled step (allocators/kernels.py). The
+logs are the same bit for bit, except the timing columns: ``alloc_call_ns`` is the time of the
+Python ``allocate`` call (Python driver only), ``alloc_compute_ns`` the allocator's own
+compute time (the in-house kernel's time; an external solver's reported solve time, where it
+reports one), ``ctrl_ns`` the controller's time per step.
+
 KPI window (``kpi_window``): the same for every controller on a maneuver, so energies compare
 (the seed takes them "while VSC is active"; a controller-dependent window would compare
 different lengths of road). It opens at the first step at which the driver leaves steady
 straight cruising: |handwheel| > 1 deg, or the brake pedal above 1%, or the accelerator
 released by more than 5% from its cruising value; and stays open to the end of the run.
 
-KPI reference (``KpiReference``): one per maneuver for every controller, the nominal Eq 4/5
-yaw rate (fixed k_us) and the driver's desired speed, logged as ``r_des`` and ``vx_des``; the
-controller's own yaw target is ``r_des_ctrl`` (the proposed VSC's differs while it raises k_us,
-Section 5.3.2).
+KPI reference: one per maneuver for every controller, the nominal Eq 4/5 yaw rate (fixed
+k_us) and the driver's desired speed, logged as ``r_des`` and ``vx_des``; the controller's
+own yaw target is ``r_des_ctrl`` (the proposed VSC's differs while it raises k_us, Section
+5.3.2).
 
 Per allocation call the loop also logs the gap to the ``exact`` reference on the same problem
 (``alloc_gap``, see ``allocators.checks.objective_gap``), the bound violation and the
-allocation error ``|Bu - v|``.
+allocation error ``|Bu - v|``, computed after the steps (they do not feed back).
 """
 
 from __future__ import annotations
@@ -29,6 +50,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+
+from numba import njit
 
 from allocators import get as get_allocator
 from allocators.checks import problem_metrics
@@ -42,7 +65,7 @@ from experiments.gaps import defined_gap, gap_applies
 from experiments.maneuvers import Maneuver, load_maneuver
 from plant import engine as eng
 from plant import motor as mot
-from plant.driver import PathDriver, SpeedDriver, load_driver
+from plant.driver import PathDriver, SpeedDriver, load_driver, path_driver_kernel, speed_driver_kernel
 from plant.params import load_vehicle, pack
 from plant.vehicle import (
     C_DSW,
@@ -58,6 +81,7 @@ from plant.vehicle import (
 from vsc import controllers as vc
 from vsc import params as vp
 from vsc.allocation_step import load_allocation_params
+from vsc.packed import Packed, view, view2
 from vsc.reference import ReferenceGenerator, beta_max_kernel
 
 CONTROLLERS = ("proposed", "fuzzy1", "fuzzy2", "stock", "none")
@@ -147,26 +171,6 @@ def stock_choice(m: Maneuver) -> str:
     return m.stock_vsc
 
 
-class KpiReference:
-    """The one reference per maneuver every controller's KPIs are measured against: the
-    nominal Eq 4/5 yaw target (k_us fixed: the Section 5.3.2 adaptation changes only the
-    proposed VSC's own internal target, logged as ``r_des_ctrl``) and the driver's desired
-    speed (Eq 63, or the speed the driver holds), from the inputs the controller sees."""
-
-    def __init__(self, ctrl: Any, dt: float) -> None:
-        r = ctrl.ref
-        self.ref = ReferenceGenerator(r.yaw.params, r.speed.params, r.yaw.vehicle, dt=dt,
-                                      adapt=False)
-
-    def reset(self, inp: np.ndarray) -> None:
-        self.ref.reset(float(inp[vc.I_VX]))
-
-    def step(self, inp: np.ndarray) -> tuple[float, float]:
-        """(r_des [rad/s], vx_des [m/s])"""
-        r_des, _rdot, vx_des, _bmax = vc._reference(self.ref, inp)
-        return r_des, vx_des
-
-
 def _controller(spec: RunSpec, m: Maneuver, veh: Vehicle, nominal_params):
     p = nominal_params
     nominal = vc.nominal_from({
@@ -199,19 +203,275 @@ def _controller(spec: RunSpec, m: Maneuver, veh: Vehicle, nominal_params):
     raise ValueError(f"unknown controller {spec.controller!r}; known: {', '.join(CONTROLLERS)}")
 
 
+
+# --------------------------------------------------------------------------- the loop's blocks
+
 # the controller input vector filled from the plant's measurements
 _DIRECT = [(vc.IX[n], MI[n]) for n in vc.INPUTS if n in MI]
 _IN_IDX = np.array([a for a, _ in _DIRECT], dtype=np.int64)
 _OUT_IDX = np.array([b for _, b in _DIRECT], dtype=np.int64)
 
 EXTRA_COLUMNS = (
-    "r_des", "vx_des", "beta_max", "beta_max_ctrl", "r_des_ctrl", "vsc_active", "accelerator", "brake", "kpi_window",
-    "Fx_des", "Mz_des",
+    "r_des", "vx_des", "beta_max", "beta_max_ctrl", "r_des_ctrl", "vsc_active", "accelerator",
+    "brake", "kpi_window", "Fx_des", "Mz_des",
 ) + tuple(f"s_des_{w}" for w in vc.W4) + tuple(f"slip_bound_{w}" for w in vc.W4) + (
-    "alloc_ns", "alloc_iter", "alloc_flops", "alloc_gap", "alloc_viol", "alloc_err",
-    "alloc_fallback",
+    "alloc_call_ns", "alloc_compute_ns", "alloc_iter", "alloc_flops", "alloc_gap", "alloc_viol",
+    "alloc_err", "alloc_fallback",
 )
 _E = {n: i for i, n in enumerate(EXTRA_COLUMNS)}
+E_RDES, E_VXDES, E_BMAX, E_BMAXC, E_RDESC, E_ACTIVE, E_ACC, E_BRK, E_WIN, E_FXDES, E_MZDES = (
+    _E[n] for n in ("r_des", "vx_des", "beta_max", "beta_max_ctrl", "r_des_ctrl", "vsc_active",
+                    "accelerator", "brake", "kpi_window", "Fx_des", "Mz_des"))
+E_SDES, E_SB = _E["s_des_fl"], _E["slip_bound_fl"]
+E_NS, E_CNS, E_ITER, E_FLOPS, E_GAP, E_VIOL, E_ERR, E_FB = (
+    _E[n] for n in ("alloc_call_ns", "alloc_compute_ns", "alloc_iter", "alloc_flops", "alloc_gap",
+                    "alloc_viol", "alloc_err", "alloc_fallback"))
+_BOOL_COLUMNS = ("vsc_active", "kpi_window", "alloc_fallback")
+
+# loop parameter blocks (vsc/packed.py)
+(L_MISC, L_SWT, L_SWR, L_PED, L_SPT, L_SPV, L_SD, L_PDP, L_PATH, L_NIDX, L_NBIAS, L_NSTD,
+ L_NZ, L_INIDX, L_OUTIDX, L_MF, L_MR, L_ENG, L_KYAW, L_KUS, L_KDS) = range(21)
+# L_MISC
+(LM_DT, LM_STEER, LM_RAD1, LM_HASPED, LM_SDBEFORE, LM_SDAFTER, LM_PATH, LM_HASMF, LM_HASENG,
+ LM_MUMEAN, LM_MUTRUE) = range(11)
+# loop state blocks
+L_FS, L_SDX, L_PDX, L_FIFO, L_KYAWX, L_KUSX, L_KDSX = range(7)
+# L_FS: [v_hold, latched, cruise_acc, have_cruise, window_open, acc, brk, dsw, target]
+FS_VHOLD, FS_LATCH, FS_CRUISE, FS_HAVECR, FS_WIN, FS_ACC, FS_BRK, FS_DSW, FS_TGT = range(9)
+M_X, M_Y, M_PSI, M_VX, M_VY = (MI[n] for n in ("x", "y", "psi", "vx", "vy"))
+M_WEMF, M_WEMR, M_GEAR = MI["omega_em_f"], MI["omega_em_r"], MI["gear"]
+
+
+@njit(cache=True)
+def loop_inputs(k: int, LP: np.ndarray, LO: np.ndarray, LX: np.ndarray, LXO: np.ndarray,
+                y: np.ndarray, inp: np.ndarray) -> None:
+    """The driver (open-loop steering or the Eq 11-13 path driver; pedal tables or the Eq 10
+    speed driver), the KPI window, and the controller's input vector from the previous
+    step's measurement ``y`` (one-step delay, as a sampled controller)."""
+    misc = view(LP, LO, L_MISC)
+    dt = misc[LM_DT]
+    t = k * dt
+    fs = view(LX, LXO, L_FS)
+    if misc[LM_PATH] != 0.0:
+        dsw = path_driver_kernel(view(LP, LO, L_PDP), view(LX, LXO, L_PDX),
+                                 view2(LP, LO, L_PATH), view(LX, LXO, L_FIFO), y[M_X], y[M_Y],
+                                 y[M_PSI], y[M_VX], y[M_VY], dt)
+    else:
+        dsw = np.interp(t, view(LP, LO, L_SWT), view(LP, LO, L_SWR)) * misc[LM_STEER]
+    ped = view2(LP, LO, L_PED)
+    ped_t = ped[0]
+    hold_code = 0  # maneuvers.Maneuver.speed_hold: 0 pedals, 1 initial, 2 reached
+    if misc[LM_HASPED] == 0.0:
+        hold_code = 1
+    elif t < ped_t[0] and misc[LM_SDBEFORE] != 0.0:
+        hold_code = 1
+    elif t > ped_t[ped_t.shape[0] - 1] and misc[LM_SDAFTER] != 0.0:
+        hold_code = 2
+    if hold_code != 0:
+        if hold_code == 2 and fs[FS_LATCH] == 0.0:
+            fs[FS_VHOLD] = y[M_VX]  # the speed reached when the pedal table ends
+            fs[FS_LATCH] = 1.0
+        target = (np.interp(t, view(LP, LO, L_SPT), view(LP, LO, L_SPV)) if hold_code == 1
+                  else fs[FS_VHOLD])
+        acc, brk = speed_driver_kernel(view(LP, LO, L_SD), view(LX, LXO, L_SDX), target,
+                                       y[M_VX], dt)
+    else:
+        acc = np.interp(t, ped_t, ped[1])
+        brk = np.interp(t, ped_t, ped[2])
+        target = math.nan
+    if fs[FS_WIN] == 0.0:
+        if fs[FS_HAVECR] == 0.0 and t >= 0.5:
+            fs[FS_CRUISE] = acc
+            fs[FS_HAVECR] = 1.0
+        if (abs(dsw) > misc[LM_RAD1] or brk > 0.01
+                or (fs[FS_HAVECR] != 0.0 and acc < fs[FS_CRUISE] - 0.05)):
+            fs[FS_WIN] = 1.0
+    fs[FS_ACC] = acc
+    fs[FS_BRK] = brk
+    fs[FS_DSW] = dsw
+    fs[FS_TGT] = target
+    ii = view(LP, LO, L_INIDX)
+    oi = view(LP, LO, L_OUTIDX)
+    for j in range(ii.shape[0]):
+        inp[int(ii[j])] = y[int(oi[j])]
+    inp[vc.I_DSW] = dsw
+    inp[vc.I_ACC] = acc
+    inp[vc.I_BRK] = brk
+    inp[vc.I_VTGT] = target
+    nidx = view(LP, LO, L_NIDX)
+    nz = nidx.shape[0]
+    if nz:  # sensor noise, drawn up front: all read, then all written (numpy's inp[idx] +=)
+        z = view2(LP, LO, L_NZ)[k]
+        bias = view(LP, LO, L_NBIAS)
+        std = view(LP, LO, L_NSTD)
+        tmp = np.empty(nz)
+        for j in range(nz):
+            tmp[j] = inp[int(nidx[j])] + (bias[j] + std[j] * z[j])
+        for j in range(nz):
+            inp[int(nidx[j])] = tmp[j]
+    if misc[LM_HASMF] != 0.0:
+        inp[vc.I_TMINF], inp[vc.I_TMAXF] = mot.motor_torque_limits(y[M_WEMF],
+                                                                   view(LP, LO, L_MF))
+        inp[vc.I_TMINR], inp[vc.I_TMAXR] = mot.motor_torque_limits(y[M_WEMR],
+                                                                   view(LP, LO, L_MR))
+    if misc[LM_HASENG] != 0.0:
+        # the engine speed and gear the plant reports (the engine and transmission ECUs'
+        # own signals): the pedal's full-load torque, the TCS's ratio to the wheels
+        pe = view(LP, LO, L_ENG)
+        inp[vc.I_TENGMAX] = eng.engine_torque_limits(y[M_WEMF], pe)[1]
+        inp[vc.I_ERAT] = eng.drive_torque_ratio(y[M_GEAR], pe)
+
+
+@njit(cache=True)
+def fill_commands(LX: np.ndarray, LXO: np.ndarray, out: np.ndarray, cmd: np.ndarray) -> None:
+    """The plant's command vector from the controller's output (zero-order hold)."""
+    cmd[C_DSW] = view(LX, LXO, L_FS)[FS_DSW]
+    cmd[C_TEMF] = out[vc.OUT_TEMF]
+    cmd[C_TEMR] = out[vc.OUT_TEMR]
+    for i in range(4):
+        cmd[C_TEHB + i] = out[vc.OUT_TEHB + i]
+    cmd[C_TENG] = out[vc.OUT_TENG]  # not on the Table 3 bus: passed directly (conventional)
+
+
+@njit(cache=True)
+def loop_log(k: int, LP: np.ndarray, LO: np.ndarray, LX: np.ndarray, LXO: np.ndarray,
+             inp: np.ndarray, out: np.ndarray, y: np.ndarray, ts: np.ndarray,
+             ex: np.ndarray) -> None:
+    """Step k's row of the time series, with the KPIs' nominal reference (Eq 4/5 with k_us
+    fixed, and the driver's desired speed) from the inputs the controller saw."""
+    misc = view(LP, LO, L_MISC)
+    if k == 0:
+        view(LX, LXO, L_KYAWX)[:] = 0.0
+        view(LX, LXO, L_KUSX)[0] = view(LP, LO, L_KUS)[0]
+        view(LX, LXO, L_KDSX)[0] = inp[vc.I_VX]
+    r_nom, _rd, vx_nom, _bm = vc.reference_kernel(
+        view(LP, LO, L_KYAW), view(LX, LXO, L_KYAWX), view(LP, LO, L_KUS),
+        view(LX, LXO, L_KUSX), view(LP, LO, L_KDS), view(LX, LXO, L_KDSX), False, inp,
+        misc[LM_DT])
+    for j in range(y.shape[0]):
+        ts[k, j] = y[j]
+    fs = view(LX, LXO, L_FS)
+    row = ex[k]
+    row[E_RDES] = r_nom
+    row[E_VXDES] = vx_nom
+    row[E_RDESC] = out[vc.OUT_RDES]
+    # the Eq 7 limit of the KPIs is the true road's: with an estimated mu the controller's
+    # own limit (logged as beta_max_ctrl) can differ
+    row[E_BMAX] = (out[vc.OUT_BMAX] if misc[LM_MUTRUE] != 0.0
+                   else beta_max_kernel(misc[LM_MUMEAN], inp[vc.I_VX]))
+    row[E_BMAXC] = out[vc.OUT_BMAX]
+    row[E_ACTIVE] = out[vc.OUT_ACTIVE]
+    row[E_ACC] = fs[FS_ACC]
+    row[E_BRK] = fs[FS_BRK]
+    row[E_WIN] = fs[FS_WIN]
+    row[E_FXDES] = out[vc.OUT_FXDES]
+    row[E_MZDES] = out[vc.OUT_MZDES]
+    for i in range(4):
+        row[E_SDES + i] = out[vc.OUT_SDES + i]
+        row[E_SB + i] = out[vc.OUT_SB + i]
+    row[E_FB] = out[vc.OUT_FALLBACK]
+
+
+@njit(cache=True, nogil=True)
+def alloc_metrics(data_log: np.ndarray, u_log: np.ndarray, status: np.ndarray,
+                  raw_viol: np.ndarray, k0: int, k1: int, exact_gap: bool,
+                  ex: np.ndarray) -> None:
+    """``allocators.checks.problem_metrics`` of the logged calls k0..k1-1: the bound violation
+    (at least the one the guard saw before it clipped), |Bu - v| and the gap to ``exact``
+    (NaN where no scale defines it, experiments/gaps.py). They do not feed back, so the
+    compiled driver runs them on a second thread beside the loop."""
+    for k in range(k0, k1):
+        if status[k] < 0:
+            continue
+        viol, err, gap = problem_metrics(data_log[k], u_log[k], exact_gap)
+        ex[k, E_VIOL] = max(viol, raw_viol[k])
+        ex[k, E_ERR] = err
+        ex[k, E_GAP] = defined_gap(data_log[k], gap)
+
+
+@dataclass
+class LoopSetup:
+    """Everything one run builds before its first step (the Python side of both drivers)."""
+
+    spec: RunSpec
+    maneuver: Maneuver
+    mu: np.ndarray
+    veh: Vehicle
+    ctrl: Any
+    guard: AllocatorGuard | None
+    y: np.ndarray
+    LP: np.ndarray
+    LO: np.ndarray
+    LX: np.ndarray
+    LXO: np.ndarray
+    n: int
+
+
+def _loop_blocks(spec: RunSpec, m: Maneuver, var: Variation, speed: float, veh: Vehicle,
+                 ctrl: Any, mu: np.ndarray, n: int) -> tuple[np.ndarray, ...]:
+    """The loop's packed parameter and state arrays (driver, maneuver tables, noise, the
+    motors' and engine's envelopes, the KPI reference)."""
+    sp, pp = load_driver()
+    sdrv = SpeedDriver(sp, spec.dt)
+    misc = np.zeros(LM_MUTRUE + 1)
+    misc[LM_DT] = spec.dt
+    misc[LM_STEER] = var.steer_scale
+    misc[LM_RAD1] = math.radians(1.0)
+    sw_t, sw_rad = m.steering_table()
+    ptab = m.pedal_table()
+    if ptab is None:
+        ped = np.zeros((3, 1))
+    else:
+        ped = np.array(ptab, dtype=np.float64)
+        misc[LM_HASPED] = 1.0
+        misc[LM_SDBEFORE] = float(m.speed_driver in ("before", "both"))
+        misc[LM_SDAFTER] = float(m.speed_driver in ("after", "both"))
+    if var.speed_kph is None:  # the [speed] profile, unless a variation sets another speed
+        sp_t, sp_v = m.speed_table()
+    else:
+        sp_t, sp_v = np.zeros(1), np.array([float(speed)])
+    pdrv_p, pdrv_x, path, fifo = np.zeros(1), np.zeros(1), np.zeros((1, 1)), np.zeros(0)
+    if m.driver == "path":
+        px, py = m.path()
+        sp_ = m.params()
+        pdrv = PathDriver(px, py, pp, dt=spec.dt, steering_ratio=m.steering_ratio,
+                          look_ahead=sp_.get("look_ahead_m"), delay=sp_.get("delay_s"))
+        pdrv_p, pdrv_x, path, fifo = pdrv.p, pdrv.x, pdrv.path, pdrv.fifo
+        misc[LM_PATH] = 1.0
+    noise_idx = np.array([vc.IX[nm] for nm, _, _ in var.noise], dtype=np.float64)
+    noise_std = np.array([sd for _, sd, _ in var.noise], dtype=np.float64)
+    noise_bias = np.array([b for _, _, b in var.noise], dtype=np.float64)
+    rng = np.random.default_rng(var.seed)
+    # the same stream as one standard_normal(size) per step
+    noise_z = (rng.standard_normal((n, noise_idx.size)) if noise_idx.size
+               else np.zeros((1, 1)))
+    comps = veh.components
+    one = np.zeros(1)
+    pk_mf = pack(comps["motor_f"]) if "motor_f" in comps else one
+    pk_mr = pack(comps["motor_r"]) if "motor_r" in comps else one
+    pk_eng = pack(comps["engine"]) if "engine" in comps else one
+    misc[LM_HASMF] = float("motor_f" in comps)
+    misc[LM_HASENG] = float("engine" in comps)
+    misc[LM_MUMEAN] = float(np.mean(mu))
+    misc[LM_MUTRUE] = float(spec.mu_source == "true")
+    r = ctrl.ref
+    kref = ReferenceGenerator(r.yaw.params, r.speed.params, r.yaw.vehicle, dt=spec.dt,
+                              adapt=False)
+    pk = Packed()
+    for arr in (misc, sw_t, sw_rad, ped, sp_t, sp_v, sdrv.p, pdrv_p, path, noise_idx,
+                noise_bias, noise_std, noise_z, _IN_IDX.astype(np.float64),
+                _OUT_IDX.astype(np.float64), pk_mf, pk_mr, pk_eng, kref.yaw._p,
+                kref.understeer._p, kref.speed._p):
+        pk.add(arr)
+    LP, LO = pk.build()
+    fs = np.zeros(FS_TGT + 1)
+    fs[FS_VHOLD] = speed
+    xk = Packed()
+    for arr in (fs, sdrv.x, pdrv_x, fifo, kref.yaw.state, kref.understeer.state,
+                kref.speed.state):
+        xk.add(arr)
+    LX, LXO = xk.build()
+    return LP, LO, LX, LXO
 
 
 def _guard_allocator(ctrl: Any, spec: RunSpec) -> AllocatorGuard | None:
@@ -225,50 +485,8 @@ def _guard_allocator(ctrl: Any, spec: RunSpec) -> AllocatorGuard | None:
     return guard
 
 
-def _log_allocation(row: np.ndarray, out: Any, spec: RunSpec, guard: AllocatorGuard | None,
-                    status: np.ndarray, k: int) -> bool:
-    """Log this step's allocation call into ``row``; returns whether its flops were exact.
-    ``alloc_viol`` is the violation of the result as the allocator returned it (before the
-    guard clipped it), so a repaired result still shows."""
-    if out.problem is None:
-        status[k] = ""
-        return True
-    p, u = out.problem, out.alloc_u
-    row[_E["alloc_ns"]] = out.alloc_ns
-    row[_E["alloc_iter"]] = out.alloc_iter
-    row[_E["alloc_flops"]] = out.alloc_flops
-    viol, err, gap = problem_metrics(p.data, u, spec.exact_gap and gap_applies(spec.solver))
-    gap = defined_gap(p.data, gap)  # NaN where no scale defines it (experiments/gaps.py)
-    if guard is not None and guard.last_raw_viol > viol:
-        viol = guard.last_raw_viol
-    row[_E["alloc_viol"]] = viol
-    row[_E["alloc_err"]] = err
-    row[_E["alloc_gap"]] = gap
-    row[_E["alloc_fallback"]] = float(out.alloc_fallback)
-    status[k] = out.alloc_status
-    return bool(out.alloc_flops_exact)
-
-
-def simulate(spec: RunSpec) -> RunResult:
-    """Run one maneuver closed loop. Raises SimulationError when the run cannot finish.
-
-    A real Ctrl-C interrupts; a KeyboardInterrupt raised by an allocator is its failure
-    (experiments/alloc_guard.py)."""
-    if spec.driver not in DRIVERS:
-        raise ValueError(f"unknown driver {spec.driver!r}; known: {', '.join(DRIVERS)}")
-    if spec.driver == "compiled":
-        from experiments.fastloop import simulate_fast
-
-        return simulate_fast(spec)
-    with watch_user_interrupt():
-        try:
-            return _simulate(spec)
-        except AllocatorTooSlow as exc:
-            raise SimulationError(f"{spec.label()}: {exc}") from None
-
-
-def _simulate(spec: RunSpec) -> RunResult:
-    t0 = time.perf_counter()
+def setup(spec: RunSpec, guarded: bool = True) -> LoopSetup:
+    """Build one run (vehicle, controller, driver, the loop's arrays); nothing stepped yet."""
     if spec.controller not in CONTROLLERS:
         raise ValueError(f"unknown controller {spec.controller!r}; known: {', '.join(CONTROLLERS)}")
     if spec.powertrain not in POWERTRAINS:
@@ -290,14 +508,135 @@ def _simulate(spec: RunSpec) -> RunResult:
     meas0 = veh.reset(speed=speed)
     y = np.array([meas0[name] for name in MEASUREMENT_NAMES])
     ctrl = _controller(spec, m, veh, base)
-    guard = _guard_allocator(ctrl, spec)
+    n = int(round(m.duration_s / spec.dt))
+    LP, LO, LX, LXO = _loop_blocks(spec, m, var, speed, veh, ctrl, mu, n)
+    guard = _guard_allocator(ctrl, spec) if guarded else None
+    return LoopSetup(spec, m, mu, veh, ctrl, guard, y, LP, LO, LX, LXO, n)
+
+
+def _fail_nonfinite(spec: RunSpec, y: np.ndarray, k: int) -> SimulationError:
+    bad = [MEASUREMENT_NAMES[i] for i in np.flatnonzero(~np.isfinite(y))[:5]]
+    return SimulationError(f"{spec.label()}: non-finite state at t = {(k + 1) * spec.dt:.3f} s "
+                           f"({', '.join(bad)})")
+
+
+def _mu_error(inp: np.ndarray) -> ValueError:
+    return ValueError("tire: mu must be finite and > 0, got "
+                      f"{[float(v) for v in inp[vc.I_MU:vc.I_MU + 4]]}")
+
+
+def simulate(spec: RunSpec) -> RunResult:
+    """Run one maneuver closed loop. Raises SimulationError when the run cannot finish.
+
+    ``spec.driver``: "python" (any allocator; per-call timing of ``Allocator.allocate``),
+    "compiled" (in-house allocators: the whole run in compiled code) or "auto" (compiled
+    where :func:`compiled_supported`, else python). Both drivers run the same kernels and
+    give the same logs bit for bit except the timing columns.
+
+    A real Ctrl-C interrupts; a KeyboardInterrupt raised by an allocator is its failure
+    (experiments/alloc_guard.py)."""
+    if spec.driver not in DRIVERS:
+        raise ValueError(f"unknown driver {spec.driver!r}; known: {', '.join(DRIVERS)}")
+    driver = spec.driver
+    if driver == "auto":
+        driver = "compiled" if compiled_supported(spec) else "python"
+    if driver == "compiled":
+        from experiments.compiled_loop import simulate_compiled
+
+        if not compiled_supported(spec):
+            raise ValueError(f"{spec.label()}: {compiled_unsupported_reason(spec)}; use "
+                             "driver='python'")
+        return simulate_compiled(spec)
+    with watch_user_interrupt():
+        try:
+            return _simulate_python(spec)
+        except AllocatorTooSlow as exc:
+            raise SimulationError(f"{spec.label()}: {exc}") from None
+
+
+def compiled_unsupported_reason(spec: RunSpec) -> str | None:
+    """Why the compiled driver cannot run ``spec`` (None when it can)."""
+    if spec.mil:
+        return "mil (the CAN bus is Python)"
+    if spec.realtime:
+        return "realtime pacing"
+    if spec.record_problems:
+        return "record_problems"
+    if spec.controller == "proposed":
+        from allocators.kernels import KERNEL_CODES
+
+        name = spec.solver or "active_set"
+        if name not in KERNEL_CODES:
+            return f"allocator {name!r} is not an in-house compiled kernel"
+    return None
+
+
+def compiled_supported(spec: RunSpec) -> bool:
+    """Whether the compiled driver runs ``spec``: every controller, both friction sources,
+    every maneuver kind, variations, with the in-house allocators; not MIL or realtime."""
+    try:
+        return compiled_unsupported_reason(spec) is None
+    except ImportError:
+        return False
+
+
+class RunLog:
+    """The arrays a run fills, and their conversion to the time series of RunResult."""
+
+    def __init__(self, n: int, ndata: int, record_problems: bool) -> None:
+        self.ts = np.empty((n, len(MEASUREMENT_NAMES)))
+        self.ex = np.full((n, len(EXTRA_COLUMNS)), np.nan)
+        self.status = np.full(n, -1, dtype=np.int64)
+        self.ctrl_ns = np.zeros(n, dtype=np.int64)
+        self.data_log = np.zeros((n, ndata))
+        self.u_log = np.zeros((n, 4))
+        self.raw_viol = np.zeros(n)
+
+    def series(self) -> dict[str, np.ndarray]:
+        out: dict[str, np.ndarray] = {name: self.ts[:, i]
+                                      for i, name in enumerate(MEASUREMENT_NAMES)}
+        for name, i in _E.items():
+            col = self.ex[:, i]
+            out[name] = np.nan_to_num(col, nan=0.0) > 0.5 if name in _BOOL_COLUMNS else col
+        names = np.array(("",) + vc.STATUS_NAMES, dtype=object)
+        out["alloc_status"] = names[self.status + 1].astype(str)
+        out["ctrl_ns"] = self.ctrl_ns
+        return out
+
+
+def run_meta(su: LoopSetup, driver: str) -> dict[str, Any]:
+    spec = su.spec
+    cp = su.veh.params.chassis
+    meta: dict[str, Any] = {
+        "maneuver": su.maneuver.name, "controller": spec.controller,
+        "controller_used": su.ctrl.name, "solver": spec.solver or "",
+        "powertrain": spec.powertrain, "mu_source": spec.mu_source,
+        "mass": cp.mass, "track": cp.track, "h_cg": cp.h_cg, "mu": [float(x) for x in su.mu],
+        "yield_mpa": 144.8, "dt": spec.dt, "mil": spec.mil, "realtime": spec.realtime,
+        "driver": driver,
+    }
+    drv = su.veh.components.get("drive_f")
+    if drv is not None:  # second Eq 114: tau = T r / J of the solid half-shaft
+        meta["shaft_radius"] = 0.5 * float(drv.d_hs)
+        meta["shaft_J"] = float(drv.J_polar)
+        meta["shaft_k"] = float(drv.k_hs)
+        meta["shaft_G"] = float(drv.G)
+    return meta
+
+
+def _simulate_python(spec: RunSpec) -> RunResult:
+    """The Python driver: the compiled kernels of the loop and the controller, the allocator
+    called from Python (behind the guard) on every step that needs it."""
+    t0 = time.perf_counter()
+    su = setup(spec)
+    ctrl, guard, veh, y = su.ctrl, su.guard, su.veh, su.y
+    LP, LO, LX, LXO = su.LP, su.LO, su.LX, su.LXO
+    kind, P, PO, X, XO = ctrl.kind, ctrl.P, ctrl.PO, ctrl.X, ctrl.XO
+    data, ctx, out = ctrl.data, ctrl.ctx, ctrl.out
+    n = su.n
+    log = RunLog(n, data.shape[0], spec.record_problems)
+    ts, ex, status = log.ts, log.ex, log.status
     problems: list[tuple[int, np.ndarray]] | None = [] if spec.record_problems else None
-    kref = KpiReference(ctrl, spec.dt)
-    noise_idx = np.array([vc.IX[nm] for nm, _, _ in var.noise], dtype=np.int64)
-    noise_std = np.array([sd for _, sd, _ in var.noise])
-    noise_bias = np.array([b for _, _, b in var.noise])
-    rng = np.random.default_rng(var.seed)
-    mu_true_mean = float(np.mean(mu))
     codec = None
     if spec.mil:
         from experiments.can import CanCodec
@@ -307,78 +646,20 @@ def _simulate(spec: RunSpec) -> RunResult:
         sens_names = [nm for nm in SENSOR_SIGNALS if nm not in ("accelerator", "brake")]
         sens_in = {nm: vc.IX[nm] for nm in sens_names}
         ratio = float(veh.params.steering.ratio)
-    ctrl_ns = np.zeros(n_steps := int(round(m.duration_s / spec.dt)), dtype=np.int64)
-    bus_ns = np.zeros(n_steps, dtype=np.int64)
-    late = np.zeros(n_steps, dtype=bool)
-    wall0 = time.perf_counter_ns()
-    sp, pp = load_driver()
-    sdrv = SpeedDriver(sp, spec.dt)
-    pdrv = None
-    if m.driver == "path":
-        px, py = m.path()
-        sp_ = m.params()
-        pdrv = PathDriver(px, py, pp, dt=spec.dt, steering_ratio=m.steering_ratio,
-                          look_ahead=sp_.get("look_ahead_m"), delay=sp_.get("delay_s"))
-    pk_mf = pack(veh.components["motor_f"]) if "motor_f" in veh.components else None
-    pk_mr = pack(veh.components["motor_r"]) if "motor_r" in veh.components else None
-    pk_eng = pack(veh.components["engine"]) if "engine" in veh.components else None
-
-    n = n_steps
-    ts = np.empty((n, len(MEASUREMENT_NAMES)))
-    ex = np.full((n, len(EXTRA_COLUMNS)), np.nan)
-    status = np.empty(n, dtype=object)
+    bus_ns = np.zeros(n, dtype=np.int64)
+    late = np.zeros(n, dtype=bool)
     inp = np.zeros(vc.N_IN)
     cmd = np.zeros(N_CMD)
-    v_hold = speed
-    latched = False
+    u0 = np.zeros(4)
     flops_exact = True
-    cruise_acc: float | None = None
-    window_open = False
-    first = True
+    exact_gap = bool(spec.exact_gap and gap_applies(spec.solver))
+    wall0 = time.perf_counter_ns()
+    perf = time.perf_counter_ns
     for k in range(n):
-        t = k * spec.dt
-        # driver
-        if pdrv is not None:
-            dsw = pdrv.update(y[MI["x"]], y[MI["y"]], y[MI["psi"]], y[MI["vx"]], y[MI["vy"]])
-        else:
-            dsw = m.steering_wheel_angle(t) * var.steer_scale
-        ped = m.pedals(t)
-        if ped is None:
-            hold = m.speed_hold(t)
-            if hold == "reached" and not latched:
-                v_hold = float(y[MI["vx"]])  # the speed reached when the pedal table ends
-                latched = True
-            # the [speed] profile, unless a variation sets another initial speed
-            target = (m.speed_target(t) if var.speed_kph is None else speed) \
-                if hold == "initial" else v_hold
-            acc, brk = sdrv.update(target, float(y[MI["vx"]]))
-        else:
-            acc, brk = ped
-            target = math.nan
-        if not window_open:
-            if cruise_acc is None and t >= 0.5:
-                cruise_acc = acc
-            if (abs(dsw) > math.radians(1.0) or brk > 0.01
-                    or (cruise_acc is not None and acc < cruise_acc - 0.05)):
-                window_open = True
-        # controller input from the previous measurement
-        inp[_IN_IDX] = y[_OUT_IDX]
-        inp[vc.I_DSW] = dsw
-        inp[vc.I_ACC] = acc
-        inp[vc.I_BRK] = brk
-        inp[vc.I_VTGT] = target
-        if noise_idx.size:
-            inp[noise_idx] += noise_bias + noise_std * rng.standard_normal(noise_idx.size)
-        if pk_mf is not None:
-            inp[vc.I_TMINF], inp[vc.I_TMAXF] = mot.motor_torque_limits(y[MI["omega_em_f"]], pk_mf)
-            inp[vc.I_TMINR], inp[vc.I_TMAXR] = mot.motor_torque_limits(y[MI["omega_em_r"]], pk_mr)
-        if pk_eng is not None:
-            # the engine speed and gear the plant reports (the engine and transmission ECUs'
-            # own signals): the pedal's full-load torque, the TCS's ratio to the wheels
-            inp[vc.I_TENGMAX] = eng.engine_torque_limits(y[MI["omega_em_f"]], pk_eng)[1]
-            inp[vc.I_ERAT] = eng.drive_torque_ratio(y[MI["gear"]], pk_eng)
+        loop_inputs(k, LP, LO, LX, LXO, y, inp)
         if codec is not None:  # sensor frames: plant -> controller
-            tb0 = time.perf_counter_ns()
+            tb0 = perf()
+            acc, brk = float(inp[vc.I_ACC]), float(inp[vc.I_BRK])
             seen = codec.through_bus({**{nm: float(inp[i]) for nm, i in sens_in.items()},
                                       "accelerator": acc, "brake": brk}, "sensors")
             for nm, i in sens_in.items():
@@ -386,93 +667,73 @@ def _simulate(spec: RunSpec) -> RunResult:
             inp[vc.I_ACC] = seen["accelerator"]
             inp[vc.I_BRK] = seen["brake"]
             inp[vc.I_DELTA] = seen["delta_sw"] / ratio  # the controller's own road-wheel angle
-            bus_ns[k] += time.perf_counter_ns() - tb0
-        if first:
+            bus_ns[k] += perf() - tb0
+        if k == 0:
             ctrl.reset(inp)
-            kref.reset(inp)
-            first = False
         if guard is not None:
             guard.step = k
-        tc0 = time.perf_counter_ns()
-        out = ctrl.step(inp)
-        ctrl_ns[k] = time.perf_counter_ns() - tc0
-        cmd[C_DSW] = dsw
-        cmd[C_TEMF] = out.T_em_f
-        cmd[C_TEMR] = out.T_em_r
-        cmd[C_TEHB:C_TEHB + 4] = out.T_ehb
-        cmd[C_TENG] = out.T_eng  # not on the Table 3 bus: passed directly (conventional only)
+        tc0 = perf()
+        call = vc.control_pre(kind, P, PO, X, XO, inp, data, ctx, out)
+        if call == 1:
+            p = ctrl.problem()
+            res = ctrl.allocator.allocate(p)
+            u = res.u
+            if u.dtype != np.float64 or not u.flags.c_contiguous:
+                u = np.ascontiguousarray(u, dtype=np.float64)
+            st = vc.STATUS_CODE.get(str(res.status), vc.ST_FAILED)
+            vc.control_post(kind, P, PO, X, XO, inp, True, u, st, out)
+            ctrl_ns = perf() - tc0
+            status[k] = st
+            log.data_log[k] = data
+            log.u_log[k] = u
+            row = ex[k]
+            row[E_NS] = guard.last_call_ns if guard is not None else res.solve_ns
+            row[E_CNS] = float(getattr(res, "compute_ns", -1))
+            row[E_ITER] = res.iterations
+            row[E_FLOPS] = res.flops
+            if guard is not None:
+                log.raw_viol[k] = guard.last_raw_viol
+            flops_exact = flops_exact and bool(res.flops_exact)
+            if problems is not None:
+                problems.append((k, data.copy()))
+        elif call == 0:
+            vc.control_post(kind, P, PO, X, XO, inp, False, u0, -1, out)
+            ctrl_ns = perf() - tc0
+        else:
+            raise _mu_error(inp)
+        log.ctrl_ns[k] = ctrl_ns
+        fill_commands(LX, LXO, out, cmd)
         if codec is not None:  # command frames: controller -> plant
-            tb0 = time.perf_counter_ns()
-            got = codec.through_bus({"T_em_f": out.T_em_f, "T_em_r": out.T_em_r,
-                                     "T_ehb_fl": out.T_ehb[0], "T_ehb_fr": out.T_ehb[1],
-                                     "T_ehb_rl": out.T_ehb[2], "T_ehb_rr": out.T_ehb[3]},
-                                    "commands")
+            tb0 = perf()
+            got = codec.through_bus({"T_em_f": float(cmd[C_TEMF]), "T_em_r": float(cmd[C_TEMR]),
+                                     **{f"T_ehb_{w}": float(cmd[C_TEHB + i])
+                                        for i, w in enumerate(vc.W4)}}, "commands")
             cmd[C_TEMF] = got["T_em_f"]
             cmd[C_TEMR] = got["T_em_r"]
             for i, w in enumerate(vc.W4):
                 cmd[C_TEHB + i] = got[f"T_ehb_{w}"]
-            bus_ns[k] += time.perf_counter_ns() - tb0
+            bus_ns[k] += perf() - tb0
         y = veh.step_array(cmd)
         if not np.isfinite(y).all():
-            bad = [MEASUREMENT_NAMES[i] for i in np.flatnonzero(~np.isfinite(y))[:5]]
-            raise SimulationError(f"{spec.label()}: non-finite state at t = {t + spec.dt:.3f} s "
-                                  f"({', '.join(bad)})")
-        ts[k] = y
+            raise _fail_nonfinite(spec, y, k)
         if spec.realtime:  # pace to the wall clock; a step that ends after its slot is late
             deadline = wall0 + (k + 1) * int(spec.dt * 1e9)
-            now = time.perf_counter_ns()
+            now = perf()
             if now > deadline:
                 late[k] = True
             else:
-                while time.perf_counter_ns() < deadline:
+                while perf() < deadline:
                     pass
-        row = ex[k]
-        row[_E["r_des"]], row[_E["vx_des"]] = kref.step(inp)
-        row[_E["r_des_ctrl"]] = out.r_des
-        # the Eq 7 limit of the KPIs is the true road's: with an estimated mu the controller's
-        # own limit (logged as beta_max_ctrl) can differ
-        row[_E["beta_max"]] = (out.beta_max if spec.mu_source == "true" else
-                               beta_max_kernel(mu_true_mean, float(inp[vc.I_VX])))
-        row[_E["beta_max_ctrl"]] = out.beta_max
-        row[_E["vsc_active"]] = float(out.vsc_active)
-        row[_E["accelerator"]] = acc
-        row[_E["brake"]] = brk
-        row[_E["kpi_window"]] = float(window_open)
-        row[_E["Fx_des"]] = out.Fx_des
-        row[_E["Mz_des"]] = out.Mz_des
-        row[_E["s_des_fl"]:_E["s_des_fl"] + 4] = out.s_des
-        row[_E["slip_bound_fl"]:_E["slip_bound_fl"] + 4] = out.slip_bound
-        flops_exact = _log_allocation(row, out, spec, guard, status, k) and flops_exact
-        if problems is not None and out.problem is not None:
-            problems.append((k, out.problem.data.copy()))
-    series: dict[str, np.ndarray] = {name: ts[:, i] for i, name in enumerate(MEASUREMENT_NAMES)}
-    for name, i in _E.items():
-        col = ex[:, i]
-        if name in ("vsc_active", "kpi_window", "alloc_fallback"):
-            series[name] = np.nan_to_num(col, nan=0.0) > 0.5
-        else:
-            series[name] = col
-    series["alloc_status"] = status.astype(str)
-    series["ctrl_ns"] = ctrl_ns
+        loop_log(k, LP, LO, LX, LXO, inp, out, y, ts, ex)
+    alloc_metrics(log.data_log, log.u_log, status, log.raw_viol, 0, n, exact_gap, ex)
+    series = log.series()
     if spec.mil:
         series["bus_ns"] = bus_ns
     if spec.realtime:
         series["late"] = late
-    cp = veh.params.chassis
-    meta: dict[str, Any] = {
-        "maneuver": m.name, "controller": spec.controller, "controller_used": ctrl.name,
-        "solver": spec.solver or "", "powertrain": spec.powertrain, "mu_source": spec.mu_source,
-        "mass": cp.mass, "track": cp.track, "h_cg": cp.h_cg, "mu": [float(x) for x in mu],
-        "yield_mpa": 144.8, "dt": spec.dt, "mil": spec.mil, "realtime": spec.realtime,
-    }
+    meta = run_meta(su, "python")
     if codec is not None:
         meta["can_clamps"] = {k2: v2 for k2, v2 in codec.clamp_counts.items() if v2}
-    drv = veh.components.get("drive_f")
-    if drv is not None:  # second Eq 114: tau = T r / J of the solid half-shaft
-        meta["shaft_radius"] = 0.5 * float(drv.d_hs)
-        meta["shaft_J"] = float(drv.J_polar)
-        meta["shaft_k"] = float(drv.k_hs)
-        meta["shaft_G"] = float(drv.G)
     meta["flops_exact"] = flops_exact
     alloc = getattr(ctrl, "allocator", None)
     if alloc is not None:
@@ -482,4 +743,3 @@ def _simulate(spec: RunSpec) -> RunResult:
         meta["alloc_guard"] = guard.stats()
         meta["alloc_warning"] = guard.warning()
     return RunResult(spec, series, meta, time.perf_counter() - t0, problems)
-

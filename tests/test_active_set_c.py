@@ -118,12 +118,12 @@ def test_closed_loop_kpis_equal(tmp_path):
     f.write_text(SHORT)
     a = simulate(RunSpec(str(f), "proposed", "active_set", exact_gap=False))
     c = simulate(RunSpec(str(f), "proposed", "active_set_c", exact_gap=False))
-    calls = np.isfinite(c.timeseries["alloc_ns"].astype(float))
+    calls = np.isfinite(c.timeseries["alloc_call_ns"].astype(float))
     assert calls.sum() > 100  # the C allocator ran on every control step of the VSC
     ka, kc = compute_kpis(a.timeseries, a.meta), compute_kpis(c.timeseries, c.meta)
     compared = 0
     for k, va in ka.items():
-        if k.startswith("alloc_ns") or not isinstance(va, float):
+        if k.startswith("alloc_call_ns") or not isinstance(va, float):
             continue
         assert abs(kc[k] - va) <= 1e-9 * max(1.0, abs(va)), k
         compared += 1

@@ -15,7 +15,7 @@ from experiments.fastloop import FAST_SOLVERS, fast_path_supported, simulate_fas
 from experiments.kpis import compute_kpis
 from experiments.loop import RunSpec, SimulationError, Variation, simulate
 
-TIMING = ("alloc_ns", "ctrl_ns")
+TIMING = ("alloc_call_ns", "ctrl_ns")
 
 SHORT = """
 name = "short_lane_change"
@@ -56,7 +56,7 @@ def _assert_same_run(a, b):
     assert set(ka) == set(kb)
     for k, va in ka.items():
         vb = kb[k]
-        if k.startswith("alloc_ns"):
+        if k.startswith("alloc_call_ns"):
             assert (va is None) == (vb is None), k
         elif isinstance(va, float) and isinstance(vb, float) and math.isfinite(va):
             assert vb == pytest.approx(va, rel=1e-6, abs=0.0), k
@@ -84,7 +84,7 @@ def test_every_fast_allocator(short_maneuver, solver):
     spec = RunSpec(short_maneuver, "proposed", solver)
     a, b = simulate(spec), simulate_fast(spec)
     _assert_same_run(a, b)
-    assert np.isfinite(b.timeseries["alloc_ns"]).all()
+    assert np.isfinite(b.timeseries["alloc_call_ns"]).all()
     assert (b.timeseries["alloc_status"] != "").all()
 
 

@@ -33,7 +33,7 @@ def base_ts(n: int = N) -> dict[str, np.ndarray]:
         for c in ("s", "s_des", "Fx", "Fy", "Fz", "omega", "T_ehb", "p", "twist", "T_hs"):
             ts[f"{c}_{w}"] = z.copy()
         ts[f"slip_bound_{w}"] = np.full(n, np.nan)
-    for c in ("alloc_ns", "alloc_iter", "alloc_flops", "alloc_gap", "alloc_viol", "alloc_err"):
+    for c in ("alloc_call_ns", "alloc_iter", "alloc_flops", "alloc_gap", "alloc_viol", "alloc_err"):
         ts[c] = np.full(n, np.nan)
     ts["alloc_status"] = np.array([""] * n, dtype=object)
     ts["alloc_fallback"] = np.zeros(n, dtype=bool)
@@ -159,7 +159,7 @@ def test_run_without_allocation():
     assert k["alloc_calls"] == 0
     assert k["alloc_fallbacks"] == 0
     assert k["alloc_status_counts"] == {}
-    for key in ("alloc_ns_median", "alloc_ns_p99", "alloc_iter_max", "alloc_gap_max",
+    for key in ("alloc_call_ns_median", "alloc_call_ns_p99", "alloc_iter_max", "alloc_gap_max",
                 "alloc_viol_max", "slip_bound_viol_max"):
         assert k[key] is None
     ts = base_ts()
@@ -167,14 +167,14 @@ def test_run_without_allocation():
         if c.startswith("alloc_") or c.startswith("slip_bound"):
             del ts[c]
     k = compute_kpis(ts, META)
-    assert k["alloc_calls"] == 0 and k["alloc_ns_median"] is None
+    assert k["alloc_calls"] == 0 and k["alloc_call_ns_median"] is None
 
 
 def test_allocation_statistics():
     ts = base_ts()
     calls = np.arange(N) % 10 == 0  # 101 calls
     idx = np.flatnonzero(calls)
-    ts["alloc_ns"][idx] = np.arange(1, idx.size + 1) * 1000.0  # 1..101 us
+    ts["alloc_call_ns"][idx] = np.arange(1, idx.size + 1) * 1000.0  # 1..101 us
     ts["alloc_iter"][idx] = np.arange(idx.size) % 7
     ts["alloc_flops"][idx] = 500.0
     ts["alloc_gap"][idx] = 1e-9
@@ -189,9 +189,9 @@ def test_allocation_statistics():
     ts["slip_bound_fl"][idx] = 0.1
     k = compute_kpis(ts, {**META, "flops_exact": False})
     assert k["alloc_calls"] == 101
-    assert k["alloc_ns_median"] == pytest.approx(51_000.0)
-    assert k["alloc_ns_p99"] == pytest.approx(np.percentile(np.arange(1, 102) * 1e3, 99))
-    assert k["alloc_ns_max"] == 101_000.0
+    assert k["alloc_call_ns_median"] == pytest.approx(51_000.0)
+    assert k["alloc_call_ns_p99"] == pytest.approx(np.percentile(np.arange(1, 102) * 1e3, 99))
+    assert k["alloc_call_ns_max"] == 101_000.0
     assert k["alloc_iter_max"] == 6 and k["alloc_iter_median"] == 3
     assert k["alloc_flops_median"] == 500.0 and k["alloc_flops_exact"] is False
     assert k["alloc_gap_median"] == pytest.approx(1e-9)

@@ -10,7 +10,7 @@ from experiments.maneuvers import builtin_maneuvers
 
 SPEC_COLUMNS = (
     "t x y psi vx vy r beta ax ay phi delta_sw delta r_des vx_des beta_max vsc_active "
-    "T_em_f T_em_r I_batt soc twist_f twist_r alloc_ns alloc_iter alloc_flops alloc_status "
+    "T_em_f T_em_r I_batt soc twist_f twist_r alloc_call_ns alloc_iter alloc_flops alloc_status "
     "alloc_gap alloc_viol"
 ).split() + [f"{p}_{w}" for p in ("s", "s_des", "Fx", "Fy", "Fz", "omega", "T_ehb", "p")
              for w in ("fl", "fr", "rl", "rr")]
@@ -61,7 +61,7 @@ def test_proposed_tracks_speed_and_yaw():
     assert np.max(np.abs(ts["vx_des"] - ts["vx"])[w]) * 3.6 < 3.0
     assert np.degrees(np.sqrt(np.mean((ts["r_des"] - ts["r"])[w] ** 2))) < 2.0
     # every allocation call was logged, and exact allocators have zero gap
-    calls = np.isfinite(ts["alloc_ns"])
+    calls = np.isfinite(ts["alloc_call_ns"])
     assert calls.all() and np.nanmax(ts["alloc_gap"]) <= 1e-9
     assert set(np.unique(ts["alloc_status"])) <= {"optimal", "max_iter"}
 

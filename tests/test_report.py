@@ -23,7 +23,7 @@ def kpis(**kw):
 
 
 def alloc(ns, gap, viol=0.0, exact=True, fallbacks=0, status=None):
-    return dict(alloc_calls=1000, alloc_ns_median=ns, alloc_ns_p99=3 * ns, alloc_ns_max=5 * ns,
+    return dict(alloc_calls=1000, alloc_call_ns_median=ns, alloc_call_ns_p99=3 * ns, alloc_call_ns_max=5 * ns,
                 alloc_iter_median=10, alloc_iter_max=40, alloc_flops_median=1200.0,
                 alloc_flops_max=5000.0, alloc_flops_exact=exact, alloc_viol_max=viol,
                 alloc_err_max=0.1, alloc_gap_median=gap / 10, alloc_gap_max=gap,
@@ -65,7 +65,7 @@ def test_summary_csv(tmp_path):
     assert len(data) == len(rows)
     cols = list(data[0])
     assert cols[:4] == ["maneuver", "controller", "powertrain", "solver"]
-    for k in ("vx_err_max_kph", "e_total_kj", "alloc_ns_p99", "alloc_gap_max",
+    for k in ("vx_err_max_kph", "e_total_kj", "alloc_call_ns_p99", "alloc_gap_max",
               "alloc_status_optimal", "alloc_status_max_iter"):
         assert k in cols
     assert "alloc_status_counts" not in cols

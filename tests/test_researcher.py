@@ -306,7 +306,7 @@ def test_report_defines_columns_names_allocators_and_compares_the_car(tmp_path):
     from experiments.report import findings, write_report
 
     base = {"maneuver": "sine_dwell_dry", "powertrain": "hybrid", "alloc_calls": 10,
-            "alloc_ns_median": 5e3, "r_err_rms_degs": 1.0, "beta_max_deg": 2.0}
+            "alloc_call_ns_median": 5e3, "r_err_rms_degs": 1.0, "beta_max_deg": 2.0}
     rows = [dict(base, controller="proposed", solver="fixed_point", vx_err_max_kph=4.95,
                  e_total_kj=822.0),
             dict(base, controller="proposed", solver="osqp", vx_err_max_kph=5.99, e_total_kj=734.0),

@@ -221,7 +221,7 @@ def test_report_names_the_fixed_point_winner():
     from experiments.report import findings
 
     rows = [{"maneuver": "lane_change_dry", "controller": "proposed", "solver": s,
-             "alloc_flops_median": fl, "alloc_ns_median": ns, "alloc_gap_max": g,
+             "alloc_flops_median": fl, "alloc_call_ns_median": ns, "alloc_gap_max": g,
              "alloc_iter_median": it}
             for s, fl, ns, g, it in (("fixed_point", 10932, 5800, 255.0, 200),
                                      ("fixed_point_newton", 798, 5700, 2.8e-23, 1),

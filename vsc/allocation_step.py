@@ -223,6 +223,22 @@ def allocation_terms(s0, alpha, fz, coef, delta, xw, yw, B, v0):
         v0[1] += xw[i] * fyb - yw[i] * fxb
 
 
+@njit(cache=True)
+def split_rows_kernel(s0, alpha, fz, coef, B, Bs, vs):
+    """The two "equal force per axle" rows (``w_split``) into rows 2-3 of ``Bs`` (4 x 4) and
+    ``vs`` (4,), whose rows 0-1 hold the problem's own: (dFx_fl, -dFx_fr, 0, 0) and
+    (0, 0, dFx_rl, -dFx_rr) with body-x partials from ``B[0]``, fitted to a zero force
+    difference by the same Taylor step as the other rows."""
+    fx, _fy = tire.forces(s0, alpha, fz, coef)
+    for j in range(4):
+        Bs[2, j] = 0.0
+        Bs[3, j] = 0.0
+    Bs[2, 0], Bs[2, 1] = B[0, 0], -B[0, 1]
+    Bs[3, 2], Bs[3, 3] = B[0, 2], -B[0, 3]
+    vs[2] = -(fx[0] - fx[1]) + (Bs[2, 0] * s0[0] + Bs[2, 1] * s0[1])
+    vs[3] = -(fx[2] - fx[3]) + (Bs[3, 2] * s0[2] + Bs[3, 3] * s0[3])
+
+
 class AllocationStep:
     """Builds the allocation problem of one control step from the vehicle state."""
 
@@ -255,15 +271,12 @@ class AllocationStep:
         """Append the two "equal force per axle" rows (``w_split``): rows (dFx_fl, -dFx_fr, 0, 0)
         and (0, 0, dFx_rl, -dFx_rr) with body-x partials from ``B[0]``, fitted to a zero force
         difference by the same Taylor step as the other rows."""
-        fx, _fy = tire.forces(s0, alpha, fz, coef)
         Bs = np.zeros((4, 4))
         Bs[:2] = B
-        Bs[2, 0], Bs[2, 1] = B[0, 0], -B[0, 1]
-        Bs[3, 2], Bs[3, 3] = B[0, 2], -B[0, 3]
         vs = np.empty(4)
         vs[:2] = v
-        vs[2] = -(fx[0] - fx[1]) + Bs[2] @ s0
-        vs[3] = -(fx[2] - fx[3]) + Bs[3] @ s0
+        split_rows_kernel(np.ascontiguousarray(s0), np.ascontiguousarray(alpha),
+                          np.ascontiguousarray(fz), coef, B, Bs, vs)
         return Bs, vs
 
     def terms(self, s0: np.ndarray, alpha: np.ndarray, fz: np.ndarray, coef: np.ndarray,

@@ -20,16 +20,25 @@ the plant itself.
 - :class:`NoVSC`: the driver's pedals straight to the powertrain and the brakes (with the same
   blending, ABS and TCS).
 
+One step, two halves (issue 14). A control step is the compiled :func:`control_pre` (every
+block up to the allocation problem, which it writes into a packed problem buffer), the
+allocation call, and the compiled :func:`control_post` (fallback rule, observer, slip SMC,
+distributor, ABS). The Python classes are thin owners of the arrays those kernels work on:
+every block's parameter and state arrays are views into one parameter buffer ``P`` and one
+state buffer ``X`` (``vsc/packed.py``), so the Python ``step`` (any allocator, called from
+Python) and the closed loop's compiled driver (in-house allocators called from numba) run the
+same kernels on the same memory. :func:`control_reset` is the reset of every block.
+
 Reference: every controller computes the nominal Eq 4/5 target; only the proposed VSC raises
 its understeer coefficient while |beta| > Eq 7 (Section 5.3.2), and only in its own internal
 target. The KPIs of every controller are measured against the nominal target the loop
-computes (experiments/loop.py ``KpiReference``), so they compare.
+computes (experiments/loop.py), so they compare.
 
 Fallback rule (allocation): a call whose status is ``failed`` or ``infeasible`` is replaced
-by the previous step's allocation clipped into the new bounds (zero slip on the first call),
-and counted in ``fallback``; ``max_iter`` keeps the returned, feasible iterate (counted in the
-status column, not as a fallback). The integrators of the high-level SMC are held while the
-allocation falls back.
+by the previous step's allocation clipped into the new bounds (zero slip on the first call;
+the stock VSC: no corrective torque), and counted in ``fallback``; ``max_iter`` keeps the
+returned, feasible iterate (counted in the status column, not as a fallback). The integrators
+of the high-level SMC are held while the allocation falls back.
 
 Activation (``vsc_active``): the proposed VSC runs the car throughout (it is the speed and yaw
 controller, so it is always on); the stock VSC is active while its corrective moment exceeds
@@ -47,21 +56,44 @@ import numpy as np
 from numba import njit
 
 from allocators import AllocationContext, AllocationProblem, Allocator, Status
+from allocators.layout import unpack
 from plant import tire
 from vsc import params as vp
-from vsc.abs_tcs import AbsTcs, abs_kernel, regen_latch_kernel, tcs_brake_kernel, tcs_kernel
-from vsc.allocation_step import AllocationParams, AllocationStep, load_allocation_params
-from vsc.distributor import TorqueDistributor
-from vsc.fuzzy import Fuzzy1, Fuzzy2
-from vsc.observer import ForceObserver
-from vsc.reference import ReferenceGenerator
-from vsc.sliding_mode import SpeedSMC, YawSMC
-from vsc.slip_control import SlipController
+from vsc.abs_tcs import (
+    N_X_ABS,
+    AbsTcs,
+    abs_kernel,
+    regen_latch_kernel,
+    tcs_brake_kernel,
+    tcs_kernel,
+)
+from vsc.allocation_step import (
+    AllocationParams,
+    AllocationStep,
+    allocation_terms,
+    bounds_kernel,
+    load_allocation_params,
+    split_rows_kernel,
+)
+from vsc.distributor import TorqueDistributor, distributor_kernel
+from vsc.fuzzy import Fuzzy1, Fuzzy2, fuzzy1_kernel, fuzzy2_kernel
+from vsc.observer import ForceObserver, mu_estimator_kernel, observer_kernel
+from vsc.packed import Packed, host_view, view, view2
+from vsc.reference import (
+    ReferenceGenerator,
+    beta_max_kernel,
+    desired_speed_kernel,
+    understeer_kernel,
+    yaw_reference_kernel,
+)
+from vsc.sliding_mode import SpeedSMC, YawSMC, smc_kernel
+from vsc.slip_control import SlipController, slip_kernel
 from vsc.stock import (
     BLEND_MODES,
     TorqueIntervention,
     blend_kernel,
     hybrid_motor_torque_kernel,
+    intervention_kernel,
 )
 
 W4 = ("fl", "fr", "rl", "rr")
@@ -82,12 +114,42 @@ I_OM, I_S, I_AL, I_V, I_FZ, I_MU, I_THS, I_TB = (IX[f"{n}_fl"] for n in
 I_TMINF, I_TMAXF, I_TMINR, I_TMAXR, I_WEMF, I_WEMR, I_TENGMAX, I_ERAT, I_ACC, I_BRK, I_VTGT = (
     IX[n] for n in ("t_em_min_f", "t_em_max_f", "t_em_min_r", "t_em_max_r", "omega_em_f",
                     "omega_em_r", "t_eng_max", "eng_ratio", "accel", "brake", "v_target"))
+N_IN = len(INPUTS)
+
+#: controller kinds of the compiled step
+K_PROPOSED, K_FUZZY1, K_FUZZY2, K_NONE = 0, 1, 2, 3
+KINDS = {"proposed": K_PROPOSED, "fuzzy1": K_FUZZY1, "fuzzy2": K_FUZZY2, "none": K_NONE}
+
+#: allocation status codes of the compiled step (index into STATUS_NAMES; -1: no call)
+STATUS_NAMES = tuple(str(s) for s in (Status.OPTIMAL, Status.MAX_ITER, Status.INFEASIBLE,
+                                      Status.FAILED))
+STATUS_CODE = {s: i for i, s in enumerate(STATUS_NAMES)}
+ST_OPTIMAL, ST_MAX_ITER, ST_INFEASIBLE, ST_FAILED = range(4)
+
+# the step's output vector (control_pre / control_post write it; the loop logs it)
+(OUT_TEMF, OUT_TEMR, OUT_TEHB, OUT_TENG, OUT_RDES, OUT_VXDES, OUT_BMAX, OUT_ACTIVE, OUT_SDES,
+ OUT_SB, OUT_FXDES, OUT_MZDES, OUT_FALLBACK, OUT_CALL) = (0, 1, 2, 6, 7, 8, 9, 10, 11, 15, 19,
+                                                          20, 21, 22)
+N_OUT = 23
+
+# parameter blocks of P (every controller has every block; unused ones are one zero)
+(P_YAW, P_US, P_DS, P_MISC, P_SPD, P_YWS, P_SLIP, P_OBS, P_DIST, P_XW, P_YW, P_MUG, P_ALG,
+ P_SBT, P_TIRE, P_MUE, P_MUEG, P_BP, P_AT, P_FZ, P_FZS, P_INT, P_SB) = range(23)
+# P_MISC: [dt, adapt, s_floor, w_split, mu_period, mu_estimated, hybrid, active_moment,
+#          t_brake_max, r_w]
+M_DT, M_ADAPT, M_SFLOOR, M_WSPLIT, M_MUPER, M_MUEST, M_HYBRID, M_ACTM, M_TBMAX, M_RW = range(10)
+# state blocks of X
+(X_YAW, X_US, X_DS, X_SPD, X_YWS, X_SLIP, X_OBS, X_DIST, X_COEF, X_MUC, X_UPREV, X_FLAGS,
+ X_FXHAT, X_MUHAT, X_MUE, X_INP, X_ABS, X_TCS, X_INT, X_OUT3) = range(20)
+# X_FLAGS: [hold, k, e_prev, first]
+F_HOLD, F_K, F_EPREV, F_FIRST = range(4)
+
+ERR_MU = -1  # control_pre: a friction coefficient that is not finite and > 0
 
 
 def _reference(ref: ReferenceGenerator, inp: np.ndarray) -> tuple[float, float, float, float]:
-    """(r_des, rdot_des, vx_des, beta_max). The desired speed is the driver's: Eq 63 from the
-    pedals while a pedal profile drives, and the speed the driver holds (``v_target``, finite)
-    while the speed driver does; Eq 63 then restarts from it when the pedal profile begins."""
+    """(r_des, rdot_des, vx_des, beta_max) of a Python ``ReferenceGenerator`` (the same
+    arithmetic as :func:`reference_kernel`, for callers outside the compiled step)."""
     mu_mean = 0.25 * (inp[I_MU] + inp[I_MU + 1] + inp[I_MU + 2] + inp[I_MU + 3])
     r_des, rdot, vx_des, beta_lim, _ = ref.step(
         float(inp[I_DELTA]), float(inp[I_VX]), float(mu_mean), float(inp[I_BETA]),
@@ -97,7 +159,28 @@ def _reference(ref: ReferenceGenerator, inp: np.ndarray) -> tuple[float, float, 
         ref.speed.reset(v_t)
         vx_des = v_t
     return r_des, rdot, vx_des, beta_lim
-N_IN = len(INPUTS)
+
+
+@njit(cache=True)
+def reference_kernel(p_yaw: np.ndarray, x_yaw: np.ndarray, p_us: np.ndarray, x_us: np.ndarray,
+                     p_ds: np.ndarray, x_ds: np.ndarray, adapt: bool, inp: np.ndarray,
+                     dt: float) -> tuple[float, float, float, float]:
+    """Section 5.3.1 from the inputs: (r_des, rdot_des, vx_des, beta_max). The desired speed
+    is the driver's: Eq 63 from the pedals while a pedal profile drives, the speed the driver
+    holds (``v_target``, finite) while the speed driver does; Eq 63 then restarts from it."""
+    vx = inp[I_VX]
+    mu_mean = 0.25 * (inp[I_MU] + inp[I_MU + 1] + inp[I_MU + 2] + inp[I_MU + 3])
+    k_us = x_us[0]  # the k_us adapted from the previous step's beta (causal)
+    r_des, rdot = yaw_reference_kernel(p_yaw, x_yaw, inp[I_DELTA], vx, mu_mean, k_us, dt)
+    bmax = beta_max_kernel(mu_mean, vx)  # Eq 7
+    if adapt:  # Section 5.3.2: only the proposed VSC adapts k_us
+        understeer_kernel(p_us, x_us, inp[I_BETA], bmax, dt)
+    vx_des = desired_speed_kernel(p_ds, x_ds, inp[I_ACC], inp[I_BRK], dt)  # Eq 63
+    v_t = inp[I_VTGT]
+    if math.isfinite(v_t):
+        x_ds[0] = v_t
+        vx_des = v_t
+    return r_des, rdot, vx_des, bmax
 
 
 @dataclass
@@ -120,7 +203,8 @@ class ControlOutput:
     problem: AllocationProblem | None = None
     alloc_u: np.ndarray | None = None
     alloc_status: str = ""
-    alloc_ns: int = 0
+    alloc_call_ns: int = 0
+    alloc_compute_ns: int = -1
     alloc_iter: int = 0
     alloc_flops: int = 0
     alloc_flops_exact: bool = True
@@ -153,129 +237,6 @@ class BrakePedal:
     def packed(self) -> np.ndarray:
         return np.array([self.f_max, self.linear, self.r_w, self.front_share, self.ideal_cap,
                          self.blend, self.i_f, self.i_r])
-
-
-class ProposedVSC:
-    """The seed's Chapter 5 controller with any allocator."""
-
-    name = "proposed"
-
-    def __init__(self, allocator: Allocator, nominal: vp.NominalVehicle, blocks: dict,
-                 alloc_params: AllocationParams | None = None, dt: float = 1e-3,
-                 mu_source: str = "true") -> None:
-        self.allocator = allocator
-        self.nominal = nominal
-        self.dt = dt
-        self.mu_source = mu_source
-        self.ref = ReferenceGenerator(blocks["reference"], blocks["desired_speed"], nominal, dt=dt)
-        self.speed = SpeedSMC(blocks["speed_smc"], nominal, dt)
-        self.yaw = YawSMC(blocks["yaw_smc"], nominal, dt)
-        self.slip = SlipController(blocks["slip_smc"], nominal, dt)
-        self.observer = ForceObserver(blocks["observer"], nominal, dt)
-        self.dist = TorqueDistributor(blocks["distributor"], dt)
-        self.ap = alloc_params or load_allocation_params()
-        self.step_alloc = AllocationStep(self.ap, nominal.a, nominal.b, nominal.track)
-        self._u_prev = np.zeros(4)
-        self._hold = False
-        self._coef = np.zeros((4, tire.NCOEF))
-        self._mu_cached = np.full(4, -1.0)
-        if mu_source not in ("true", "estimated"):
-            raise ValueError(f"mu_source: must be 'true' or 'estimated', got {mu_source!r}")
-        # Section 3.2.5: friction per wheel from the observed force (Fig 40), every
-        # ``mu_period`` steps (the inversion costs ~0.1 ms; chosen: 20 ms)
-        self.mu_period = 20
-        self.mu_est = None
-        if mu_source == "estimated":
-            from vsc.observer import FrictionEstimator, tire_force_fn
-
-            self.mu_est = FrictionEstimator(blocks["mu_estimator"], tire_force_fn())
-        self._mu_hat = np.ones(4)
-        self._k = 0
-        self._fx_hat = np.zeros(4)
-
-    def reset(self, inp: np.ndarray) -> None:
-        self.ref.reset(float(inp[I_VX]))
-        self.speed.reset()
-        self.yaw.reset()
-        self.slip.reset()
-        self.observer.reset(omega=inp[I_OM:I_OM + 4].copy())
-        self.dist.reset()
-        self._warm_up(inp)
-        self.allocator.reset()
-        self._u_prev[:] = 0.0
-        self._hold = False
-        self._k = 0
-        if self.mu_est is not None:
-            self.mu_est.reset()
-            self._mu_hat = np.array(self.mu_est.mu_hat, dtype=float)
-
-    def _warm_up(self, inp: np.ndarray) -> None:
-        """One untimed solve of the first step's problem, so a run's first logged solve time
-        measures the solver, not numba's cache loading or a solver's first set-up."""
-        mu = np.ascontiguousarray(inp[I_MU:I_MU + 4])
-        s0 = np.ascontiguousarray(inp[I_S:I_S + 4])
-        alpha = np.ascontiguousarray(inp[I_AL:I_AL + 4])
-        B, v0 = self.step_alloc.terms(s0, alpha, np.ascontiguousarray(inp[I_FZ:I_FZ + 4]),
-                                      self._coefficients(mu), float(inp[I_DELTA]))
-        ub = self.step_alloc.bounds(mu, alpha)
-        self.allocator.allocate(AllocationProblem(B, -v0 + B @ s0, self.step_alloc.Wv,
-                                                  self.step_alloc.Wu, -ub, ub))
-
-    def _coefficients(self, mu: np.ndarray) -> np.ndarray:
-        if not np.array_equal(mu, self._mu_cached):
-            self._coef = tire.coefficients(mu)
-            self._mu_cached = mu.copy()
-        return self._coef
-
-    def step(self, inp: np.ndarray) -> ControlOutput:
-        vx = float(inp[I_VX])
-        if self.mu_est is not None:  # mu_source = "estimated": replace the true mu
-            if self._k % self.mu_period == 0:
-                mh, _conf = self.mu_est.update(self._fx_hat, inp[I_S:I_S + 4],
-                                               inp[I_AL:I_AL + 4], inp[I_FZ:I_FZ + 4],
-                                               inp[I_V:I_V + 4], self.mu_period * self.dt)
-                self._mu_hat = np.array(mh, dtype=float)
-            inp = inp.copy()
-            inp[I_MU:I_MU + 4] = self._mu_hat
-        self._k += 1
-        mu = inp[I_MU:I_MU + 4]
-        r_des, _rdot, vx_des, beta_lim = _reference(self.ref, inp)
-        fx_des = self.speed.step(vx, vx_des, hold=self._hold)  # Eq 83
-        mz_des = self.yaw.step(float(inp[I_R]), r_des, hold=self._hold)  # Eq 84
-        # allocation (Eq 85-95)
-        s0 = inp[I_S:I_S + 4]
-        alpha = inp[I_AL:I_AL + 4]
-        fz = inp[I_FZ:I_FZ + 4]
-        coef = self._coefficients(np.ascontiguousarray(mu))
-        B, v0 = self.step_alloc.terms(np.ascontiguousarray(s0), np.ascontiguousarray(alpha),
-                                      np.ascontiguousarray(fz), coef, float(inp[I_DELTA]))
-        ub = self.step_alloc.bounds(mu, alpha)
-        v = np.array([fx_des, mz_des]) - v0 + B @ s0
-        if self.ap.w_split > 0.0:
-            Bs, vs = self.step_alloc.split_rows(np.ascontiguousarray(s0), np.ascontiguousarray(alpha),
-                                                np.ascontiguousarray(fz), coef, B, v)
-            p = AllocationProblem(Bs, vs, self.step_alloc.Wv_split, self.step_alloc.Wu, -ub, ub)
-        else:
-            p = AllocationProblem(B, v, self.step_alloc.Wv, self.step_alloc.Wu, -ub, ub)
-        res = self.allocator.allocate(p)
-        fallback = res.status in (Status.FAILED, Status.INFEASIBLE)
-        u = np.clip(self._u_prev, -ub, ub) if fallback else res.u
-        self._hold = fallback
-        self._u_prev = u
-        # slip control (Eq 111) with the observed forces (Eq 58-59)
-        fx_hat = self.observer.step(inp[I_OM:I_OM + 4], inp[I_THS:I_THS + 4], inp[I_TB:I_TB + 4])
-        self._fx_hat = fx_hat
-        t_des = self.slip.step(u, inp[I_OM:I_OM + 4], inp[I_V:I_V + 4], fx_hat)
-        # motor/EHB split (Eq 112-114)
-        t_f, t_r, t_ehb = self.dist.step(t_des, float(inp[I_TMINF]), float(inp[I_TMAXF]),
-                                         float(inp[I_TMINR]), float(inp[I_TMAXR]),
-                                         float(inp[I_WEMF]), float(inp[I_WEMR]))
-        return ControlOutput(
-            T_em_f=t_f, T_em_r=t_r, T_ehb=t_ehb, r_des=r_des, vx_des=vx_des, beta_max=beta_lim,
-            vsc_active=True, s_des=u.copy(), slip_bound=ub, Fx_des=fx_des, Mz_des=mz_des,
-            problem=p, alloc_u=res.u, alloc_status=str(res.status), alloc_ns=res.solve_ns,
-            alloc_iter=res.iterations, alloc_flops=res.flops, alloc_flops_exact=res.flops_exact,
-            alloc_fallback=fallback)
 
 
 @njit(cache=True)
@@ -340,51 +301,482 @@ def driver_kernel(acc: float, brk: float, tract_gain: float, hybrid: bool, bp: n
     tcs_brake_kernel(p_at, inp[I_S:I_S + 4], inp[I_V:I_V + 4], fric)
 
 
-class NoVSC:
+# --------------------------------------------------------------------------- compiled step
+
+@njit(cache=True)
+def control_reset(kind: int, P: np.ndarray, PO: np.ndarray, X: np.ndarray, XO: np.ndarray,
+                  inp: np.ndarray) -> None:
+    """Every block's reset at the first step (the allocator's is the caller's)."""
+    misc = view(P, PO, P_MISC)
+    view(X, XO, X_YAW)[:] = 0.0
+    view(X, XO, X_US)[0] = view(P, PO, P_US)[0]  # the nominal k_us
+    view(X, XO, X_DS)[0] = inp[I_VX]
+    fl = view(X, XO, X_FLAGS)
+    fl[F_HOLD] = 0.0
+    fl[F_K] = 0.0
+    fl[F_EPREV] = 0.0
+    fl[F_FIRST] = 1.0
+    view(X, XO, X_UPREV)[:] = 0.0
+    view(X, XO, X_FXHAT)[:] = 0.0
+    view(X, XO, X_MUC)[:] = -1.0  # no tire coefficients cached
+    if kind == K_PROPOSED:
+        view(X, XO, X_SPD)[:] = 0.0
+        view(X, XO, X_YWS)[:] = 0.0
+        view(X, XO, X_SLIP)[:] = 0.0
+        obs = view(X, XO, X_OBS)
+        for i in range(4):
+            obs[i] = inp[I_OM + i]
+            obs[4 + i] = 0.0
+        view(X, XO, X_DIST)[:] = 0.0
+        if misc[M_MUEST] != 0.0:  # the friction estimator starts at its nominal mu
+            mue = view(X, XO, X_MUE)
+            mu0 = view(P, PO, P_MUE)[0]
+            for i in range(4):
+                mue[i] = mu0
+                mue[4 + i] = 0.0
+                mue[8 + i] = np.inf
+                mue[12 + i] = np.inf
+                view(X, XO, X_MUHAT)[i] = mu0
+    else:
+        view(X, XO, X_ABS)[:] = 0.0
+        view(X, XO, X_TCS)[:] = np.inf
+        view(X, XO, X_INT)[0] = 1.0
+
+
+@njit(cache=True)
+def _driver_pedals(P: np.ndarray, PO: np.ndarray, X: np.ndarray, XO: np.ndarray,
+                   inp: np.ndarray, tract_gain: float, out: np.ndarray) -> None:
+    """The driver's pedals to the powertrain and the friction brakes (``none`` and stock)."""
+    t_ehb = out[OUT_TEHB:OUT_TEHB + 4]
+    out3 = view(X, XO, X_OUT3)
+    driver_kernel(inp[I_ACC], inp[I_BRK], tract_gain, view(P, PO, P_MISC)[M_HYBRID] != 0.0,
+                  view(P, PO, P_BP), view(P, PO, P_AT), view(X, XO, X_ABS), view(X, XO, X_TCS),
+                  inp, t_ehb, out3)
+    out[OUT_TEMF] = out3[0]
+    out[OUT_TEMR] = out3[1]
+    out[OUT_TENG] = out3[2]
+
+
+@njit(cache=True)
+def _mu_changed(X: np.ndarray, XO: np.ndarray, P: np.ndarray, PO: np.ndarray,
+                mu: np.ndarray) -> bool:
+    """Refresh the cached tire coefficients when mu changed; False for an invalid mu."""
+    cached = view(X, XO, X_MUC)
+    changed = False
+    for i in range(4):
+        if mu[i] != cached[i]:
+            changed = True
+    if changed:
+        for i in range(4):
+            if not (math.isfinite(mu[i]) and mu[i] > 0.0):
+                return False
+        view2(X, XO, X_COEF)[:, :] = tire.coefficients_nb(mu, view2(P, PO, P_TIRE))
+        cached[:] = mu
+    return True
+
+
+@njit(cache=True)
+def control_pre(kind: int, P: np.ndarray, PO: np.ndarray, X: np.ndarray, XO: np.ndarray,
+                inp: np.ndarray, data: np.ndarray, ctx: np.ndarray, out: np.ndarray) -> int:
+    """The step up to the allocation problem: writes it into ``data`` (the packed problem,
+    allocators/layout.py; its weights are preset) and ``ctx`` ([turn, oversteer, delta]).
+    Returns 1 when the step calls the allocator, 0 when not, ERR_MU for an invalid mu."""
+    misc = view(P, PO, P_MISC)
+    dt = misc[M_DT]
+    fl = view(X, XO, X_FLAGS)
+    out[:] = 0.0
+    for i in range(4):
+        out[OUT_SDES + i] = np.nan
+        out[OUT_SB + i] = np.nan
+    out[OUT_FXDES] = np.nan
+    out[OUT_MZDES] = np.nan
+    if kind == K_PROPOSED:
+        src = inp
+        if misc[M_MUEST] != 0.0:  # mu_source = "estimated" (Section 3.2.5, Fig 40)
+            per = int(misc[M_MUPER])
+            if int(fl[F_K]) % per == 0:
+                mu_estimator_kernel(view(P, PO, P_MUE), view(X, XO, X_MUE), view(P, PO, P_MUEG),
+                                    view2(P, PO, P_TIRE), view(X, XO, X_FXHAT),
+                                    inp[I_S:I_S + 4], inp[I_AL:I_AL + 4], inp[I_FZ:I_FZ + 4],
+                                    inp[I_V:I_V + 4], per * dt, view(X, XO, X_MUHAT))
+            src = view(X, XO, X_INP)
+            src[:] = inp
+            src[I_MU:I_MU + 4] = view(X, XO, X_MUHAT)
+        fl[F_K] += 1.0
+        hold = fl[F_HOLD] != 0.0
+        r_des, _rdot, vx_des, bmax = reference_kernel(
+            view(P, PO, P_YAW), view(X, XO, X_YAW), view(P, PO, P_US), view(X, XO, X_US),
+            view(P, PO, P_DS), view(X, XO, X_DS), misc[M_ADAPT] != 0.0, src, dt)
+        fx_des = smc_kernel(view(P, PO, P_SPD), view(X, XO, X_SPD), src[I_VX] - vx_des, dt,
+                            hold)  # Eq 83
+        mz_des = smc_kernel(view(P, PO, P_YWS), view(X, XO, X_YWS), src[I_R] - r_des, dt,
+                            hold)  # Eq 84
+        mu = src[I_MU:I_MU + 4].copy()
+        if not _mu_changed(X, XO, P, PO, mu):
+            return ERR_MU
+        # allocation (Eq 85-95): B and v(s0) about the present slips, the Eq 92 bound
+        s0 = src[I_S:I_S + 4]
+        alpha = src[I_AL:I_AL + 4]
+        fz = src[I_FZ:I_FZ + 4]
+        coef = view2(X, XO, X_COEF)
+        B = np.empty((2, 4))
+        v0 = np.empty(2)
+        allocation_terms(s0, alpha, fz, coef, src[I_DELTA], view(P, PO, P_XW),
+                         view(P, PO, P_YW), B, v0)
+        ub = out[OUT_SB:OUT_SB + 4]
+        bounds_kernel(mu, alpha, view(P, PO, P_MUG), view(P, PO, P_ALG), view2(P, PO, P_SBT),
+                      misc[M_SFLOOR], ub)
+        m, n, Bd, vd, _Wv, _Wu, _ud, lb, ubd = unpack(data)
+        bs = B @ s0
+        for i in range(2):
+            for j in range(4):
+                Bd[i, j] = B[i, j]
+        vd[0] = (fx_des - v0[0]) + bs[0]
+        vd[1] = (mz_des - v0[1]) + bs[1]
+        if m == 4:  # the axle-split rows (w_split > 0)
+            split_rows_kernel(s0, alpha, fz, coef, B, Bd, vd)
+        for i in range(4):
+            lb[i] = -ub[i]
+            ubd[i] = ub[i]
+        out[OUT_RDES] = r_des
+        out[OUT_VXDES] = vx_des
+        out[OUT_BMAX] = bmax
+        out[OUT_ACTIVE] = 1.0
+        out[OUT_FXDES] = fx_des
+        out[OUT_MZDES] = mz_des
+        return 1
+    # the stock fuzzy VSCs and none: reference (nominal, for logging and the fuzzy rules)
+    r_des, _rdot, vx_des, bmax = reference_kernel(
+        view(P, PO, P_YAW), view(X, XO, X_YAW), view(P, PO, P_US), view(X, XO, X_US),
+        view(P, PO, P_DS), view(X, XO, X_DS), False, inp, dt)
+    out[OUT_RDES] = r_des
+    out[OUT_VXDES] = vx_des
+    out[OUT_BMAX] = bmax
+    if kind == K_NONE:
+        _driver_pedals(P, PO, X, XO, inp, 1.0, out)
+        return 0
+    r = inp[I_R]
+    beta = inp[I_BETA]
+    e = r_des - r
+    e_dot = 0.0 if fl[F_FIRST] != 0.0 else (e - fl[F_EPREV]) / dt
+    fl[F_FIRST] = 0.0
+    fl[F_EPREV] = e
+    turn_dir = 1.0 if (r_des if abs(r_des) > 1e-3 else inp[I_DELTA]) >= 0.0 else -1.0
+    if kind == K_FUZZY1:
+        m_corr = fuzzy1_kernel(view(P, PO, P_FZ), view2(P, PO, P_FZS), e, e_dot)
+    else:
+        m_corr = fuzzy2_kernel(view(P, PO, P_FZ), view2(P, PO, P_FZS), e, beta, turn_dir)
+    # torque intervention on the driver's tractive request (Section 2.4 / Eq 60)
+    x_int = view(X, XO, X_INT)
+    intervention_kernel(view(P, PO, P_INT), x_int, 1.0, beta, bmax, dt)
+    _driver_pedals(P, PO, X, XO, inp, x_int[0], out)
+    turn = r_des if abs(r_des) > 1e-3 else inp[I_DELTA]
+    tsign = 0 if abs(turn) < 1e-4 else (1 if turn > 0 else -1)
+    active = abs(m_corr) > misc[M_ACTM] and tsign != 0
+    out[OUT_MZDES] = m_corr
+    out[OUT_ACTIVE] = 1.0 if (active or x_int[0] < 1.0) else 0.0
+    if not active:
+        return 0
+    ctx[0] = tsign
+    ctx[1] = 1.0 if m_corr * tsign < 0 else 0.0
+    ctx[2] = inp[I_DELTA]
+    # the allocation's bound: a wheel's friction capacity mu Fz r_w (chosen); the production
+    # ABS (vsc.abs_tcs) then regulates the slip of the wheel's total torque
+    m, n, Bd, vd, _Wv, _Wu, _ud, lb, ubd = unpack(data)
+    vd[0] = 0.0
+    vd[1] = m_corr
+    for i in range(4):
+        cap = inp[I_MU + i] * max(inp[I_FZ + i], 0.0) * misc[M_RW]
+        lb[i] = -max(min(cap, misc[M_TBMAX]) - out[OUT_TEHB + i], 0.0)
+        ubd[i] = 0.0  # brake only
+    return 1
+
+
+@njit(cache=True)
+def control_post(kind: int, P: np.ndarray, PO: np.ndarray, X: np.ndarray, XO: np.ndarray,
+                 inp: np.ndarray, called: bool, u_res: np.ndarray, status: int,
+                 out: np.ndarray) -> None:
+    """The step after the allocation: the fallback rule, then (proposed) the observer, slip
+    SMC and distributor, or (stock, none) the corrective brake torques and the ABS."""
+    misc = view(P, PO, P_MISC)
+    dt = misc[M_DT]
+    fallback = called and (status == ST_FAILED or status == ST_INFEASIBLE)
+    out[OUT_CALL] = 1.0 if called else 0.0
+    out[OUT_FALLBACK] = 1.0 if fallback else 0.0
+    if kind == K_PROPOSED:
+        ub = out[OUT_SB:OUT_SB + 4]
+        u_prev = view(X, XO, X_UPREV)
+        u = out[OUT_SDES:OUT_SDES + 4]
+        for i in range(4):
+            u[i] = min(max(u_prev[i], -ub[i]), ub[i]) if fallback else u_res[i]
+        view(X, XO, X_FLAGS)[F_HOLD] = 1.0 if fallback else 0.0
+        u_prev[:] = u
+        # slip control (Eq 111) with the observed forces (Eq 58-59)
+        fx_hat = view(X, XO, X_FXHAT)
+        observer_kernel(view(P, PO, P_OBS), view(X, XO, X_OBS), inp[I_OM:I_OM + 4],
+                        inp[I_THS:I_THS + 4], inp[I_TB:I_TB + 4], dt, fx_hat)
+        t_des = np.empty(4)
+        slip_kernel(view(P, PO, P_SLIP), view(X, XO, X_SLIP), u, inp[I_OM:I_OM + 4],
+                    inp[I_V:I_V + 4], fx_hat, dt, t_des)
+        lim = np.empty(4)
+        lim[0] = inp[I_TMINF]
+        lim[1] = inp[I_TMAXF]
+        lim[2] = inp[I_TMINR]
+        lim[3] = inp[I_TMAXR]
+        w_em = np.empty(2)
+        w_em[0] = inp[I_WEMF]
+        w_em[1] = inp[I_WEMR]
+        dout = np.empty(6)
+        distributor_kernel(view(P, PO, P_DIST), view(X, XO, X_DIST), t_des, lim, w_em, dt,
+                           dout)  # Eq 112-114
+        out[OUT_TEMF] = dout[0]
+        out[OUT_TEMR] = dout[1]
+        for i in range(4):
+            out[OUT_TEHB + i] = dout[2 + i]
+        out[OUT_TENG] = 0.0
+        return
+    t_ehb = out[OUT_TEHB:OUT_TEHB + 4]
+    if called and not fallback:  # the corrective brake torques on top of the driver's
+        for i in range(4):
+            t_ehb[i] = t_ehb[i] + max(-u_res[i], 0.0)
+    # the ABS over the whole friction torque of each wheel (driver and VSC)
+    abs_kernel(view(P, PO, P_AT), view(X, XO, X_ABS), t_ehb, inp[I_S:I_S + 4],
+               inp[I_TB:I_TB + 4], inp[I_V:I_V + 4], t_ehb)
+
+
+# --------------------------------------------------------------------------- Python owners
+
+_DUMMY = np.zeros(1)
+
+
+class _Controller:
+    """What the three controllers share: the packed arrays, the allocation buffers, and the
+    Python step (pre kernel, ``allocator.allocate``, post kernel)."""
+
+    name = ""
+    kind = K_NONE
+    allocator: Allocator | None = None
+
+    def _pack(self, params: dict[int, np.ndarray], states: dict[int, np.ndarray],
+              owners: dict[int, tuple[object, str]], state_owners: dict[int, tuple[object, str]]
+              ) -> None:
+        """Pack the blocks' arrays (missing blocks: one zero) and make each owner's array
+        attribute a view into the packed buffer."""
+        pk = Packed()
+        for i in range(P_SB + 1):
+            pk.add(params.get(i, _DUMMY))
+        self.P, self.PO = pk.build()
+        xk = Packed()
+        for i in range(X_OUT3 + 1):
+            xk.add(states.get(i, _DUMMY))
+        self.X, self.XO = xk.build()
+        for i, (obj, attr) in owners.items():
+            setattr(obj, attr, host_view(self.P, self.PO, i))
+        for i, (obj, attr) in state_owners.items():
+            setattr(obj, attr, host_view(self.X, self.XO, i))
+        self.out = np.zeros(N_OUT)
+        self.ctx = np.zeros(3)
+        self._u0 = np.zeros(4)
+
+    def _misc(self, dt: float, **kw: float) -> np.ndarray:
+        m = np.zeros(M_RW + 1)
+        m[M_DT] = dt
+        for k, v in kw.items():
+            m[globals()[f"M_{k.upper()}"]] = v
+        return m
+
+    def problem(self) -> AllocationProblem:
+        """The allocation problem ``control_pre`` wrote, as an AllocationProblem (a copy)."""
+        ctx = None
+        if self.kind != K_PROPOSED:
+            ov = self.ctx[1]
+            ctx = AllocationContext(turn=int(self.ctx[0]), oversteer=bool(ov != 0.0),
+                                    delta=float(self.ctx[2]))
+        m, n = int(self.data[0]), int(self.data[1])
+        if hasattr(AllocationProblem, "from_packed"):  # TEMP until allocators lands it
+            return AllocationProblem.from_packed(self.data, m, n, ctx)
+        _m, _n, B, v, Wv, Wu, ud, lb, ub = unpack(self.data)
+        return AllocationProblem(B.copy(), v.copy(), Wv.copy(), Wu.copy(), lb.copy(), ub.copy(),
+                                 ud.copy(), ctx)
+
+    def reset(self, inp: np.ndarray) -> None:
+        inp = np.ascontiguousarray(inp, dtype=np.float64)
+        control_reset(self.kind, self.P, self.PO, self.X, self.XO, inp)
+        if self.allocator is not None:
+            self._warm_up(inp)
+            self.allocator.reset()
+
+    def _warm_up(self, inp: np.ndarray) -> None:
+        """One untimed solve of the first step's problem (the states are restored after it),
+        so that a run's first logged solve time measures the solver, not numba's cache
+        loading or a solver's first set-up, and is no deadline miss."""
+        x0 = self.X.copy()
+        d0 = self.data.copy()
+        try:
+            if self.kind != K_PROPOSED:  # a problem the stock VSC would build
+                self.ctx[:] = (1.0, 1.0, 0.0)
+                _m, _n, _B, v, _Wv, _Wu, _ud, lb, ub = unpack(self.data)
+                v[:] = (0.0, 1.0)
+                lb[:] = -1.0
+                ub[:] = 0.0
+                self.allocator.allocate(self.problem())
+            elif control_pre(self.kind, self.P, self.PO, self.X, self.XO, inp, self.data,
+                             self.ctx, self.out) == 1:
+                self.allocator.allocate(self.problem())
+        finally:
+            self.X[:] = x0
+            self.data[:] = d0
+
+    def step(self, inp: np.ndarray) -> ControlOutput:
+        inp = np.ascontiguousarray(inp, dtype=np.float64)
+        out = self.out
+        call = control_pre(self.kind, self.P, self.PO, self.X, self.XO, inp, self.data,
+                           self.ctx, out)
+        if call == ERR_MU:
+            raise ValueError("tire: mu must be finite and > 0, got "
+                             f"{[float(v) for v in inp[I_MU:I_MU + 4]]}")
+        res = None
+        p = None
+        if call == 1:
+            p = self.problem()
+            res = self.allocator.allocate(p)
+            control_post(self.kind, self.P, self.PO, self.X, self.XO, inp, True,
+                         np.ascontiguousarray(res.u, dtype=np.float64),
+                         STATUS_CODE.get(str(res.status), ST_FAILED), out)
+        else:
+            control_post(self.kind, self.P, self.PO, self.X, self.XO, inp, False, self._u0,
+                         -1, out)
+        o = ControlOutput(
+            T_em_f=float(out[OUT_TEMF]), T_em_r=float(out[OUT_TEMR]),
+            T_ehb=out[OUT_TEHB:OUT_TEHB + 4].copy(), T_eng=float(out[OUT_TENG]),
+            r_des=float(out[OUT_RDES]), vx_des=float(out[OUT_VXDES]),
+            beta_max=float(out[OUT_BMAX]), vsc_active=bool(out[OUT_ACTIVE] != 0.0),
+            s_des=out[OUT_SDES:OUT_SDES + 4].copy(), slip_bound=out[OUT_SB:OUT_SB + 4].copy(),
+            Fx_des=float(out[OUT_FXDES]), Mz_des=float(out[OUT_MZDES]),
+            alloc_fallback=bool(out[OUT_FALLBACK] != 0.0))
+        if res is not None:
+            o.problem, o.alloc_u = p, res.u
+            o.alloc_status, o.alloc_call_ns = str(res.status), res.solve_ns
+            o.alloc_compute_ns = int(getattr(res, "compute_ns", -1))
+            o.alloc_iter, o.alloc_flops = res.iterations, res.flops
+            o.alloc_flops_exact = res.flops_exact
+        return o
+
+
+def _ref_blocks(ref: ReferenceGenerator) -> tuple[dict, dict, dict, dict]:
+    params = {P_YAW: ref.yaw._p, P_US: ref.understeer._p, P_DS: ref.speed._p}
+    states = {X_YAW: ref.yaw.state, X_US: ref.understeer.state, X_DS: ref.speed.state}
+    owners = {P_YAW: (ref.yaw, "_p"), P_US: (ref.understeer, "_p"), P_DS: (ref.speed, "_p")}
+    sowners = {X_YAW: (ref.yaw, "state"), X_US: (ref.understeer, "state"),
+               X_DS: (ref.speed, "state")}
+    return params, states, owners, sowners
+
+
+class ProposedVSC(_Controller):
+    """The seed's Chapter 5 controller with any allocator."""
+
+    name = "proposed"
+    kind = K_PROPOSED
+
+    def __init__(self, allocator: Allocator, nominal: vp.NominalVehicle, blocks: dict,
+                 alloc_params: AllocationParams | None = None, dt: float = 1e-3,
+                 mu_source: str = "true") -> None:
+        if mu_source not in ("true", "estimated"):
+            raise ValueError(f"mu_source: must be 'true' or 'estimated', got {mu_source!r}")
+        self.allocator = allocator
+        self.nominal = nominal
+        self.dt = dt
+        self.mu_source = mu_source
+        self.ref = ReferenceGenerator(blocks["reference"], blocks["desired_speed"], nominal, dt=dt)
+        self.speed = SpeedSMC(blocks["speed_smc"], nominal, dt)
+        self.yaw = YawSMC(blocks["yaw_smc"], nominal, dt)
+        self.slip = SlipController(blocks["slip_smc"], nominal, dt)
+        self.observer = ForceObserver(blocks["observer"], nominal, dt)
+        self.dist = TorqueDistributor(blocks["distributor"], dt)
+        self.ap = alloc_params or load_allocation_params()
+        self.step_alloc = sa = AllocationStep(self.ap, nominal.a, nominal.b, nominal.track)
+        # Section 3.2.5: friction per wheel from the observed force (Fig 40), every
+        # ``mu_period`` steps (the inversion costs ~0.1 ms; chosen: 20 ms)
+        self.mu_period = 20
+        self.mu_est = None
+        params, states, owners, sowners = _ref_blocks(self.ref)
+        if mu_source == "estimated":
+            from vsc.observer import FrictionEstimator, tire_force_fn
+
+            self.mu_est = est = FrictionEstimator(blocks["mu_estimator"], tire_force_fn())
+            params.update({P_MUE: est.p, P_MUEG: est.mu_grid})
+            states[X_MUE] = est.x
+            owners[P_MUE] = (est, "p")
+            sowners[X_MUE] = (est, "x")
+        params.update({
+            P_MISC: self._misc(dt, adapt=1.0, sfloor=float(self.ap.s_floor),
+                               wsplit=float(self.ap.w_split), muper=float(self.mu_period),
+                               muest=1.0 if mu_source == "estimated" else 0.0),
+            P_SPD: self.speed._p, P_YWS: self.yaw._p, P_SLIP: self.slip._p,
+            P_OBS: self.observer._p, P_DIST: self.dist._p, P_XW: sa.xw, P_YW: sa.yw,
+            P_MUG: sa.mu_grid, P_ALG: sa.alpha_grid, P_SBT: sa.table,
+            P_TIRE: tire.surface_table()})
+        states.update({X_SPD: self.speed.state, X_YWS: self.yaw.state, X_SLIP: self.slip.state,
+                       X_OBS: self.observer.state, X_DIST: self.dist.state,
+                       X_COEF: np.zeros((4, tire.NCOEF)), X_MUC: np.full(4, -1.0),
+                       X_UPREV: np.zeros(4), X_FLAGS: np.zeros(4), X_FXHAT: np.zeros(4),
+                       X_MUHAT: np.ones(4), X_INP: np.zeros(N_IN)})
+        owners.update({P_SPD: (self.speed, "_p"), P_YWS: (self.yaw, "_p"),
+                       P_SLIP: (self.slip, "_p"), P_OBS: (self.observer, "_p"),
+                       P_DIST: (self.dist, "_p")})
+        sowners.update({X_SPD: (self.speed, "state"), X_YWS: (self.yaw, "state"),
+                        X_SLIP: (self.slip, "state"), X_OBS: (self.observer, "state"),
+                        X_DIST: (self.dist, "state")})
+        self._pack(params, states, owners, sowners)
+        # the packed problem: weights and ud = 0 preset (B, v and the bounds written per step)
+        m = 4 if self.ap.w_split > 0.0 else 2
+        wv = sa.Wv_split if m == 4 else sa.Wv
+        ub = np.ones(4)
+        self.data = AllocationProblem(np.ones((m, 4)), np.zeros(m), wv, sa.Wu, -ub,
+                                      ub).data.copy()
+
+    @property
+    def _u_prev(self) -> np.ndarray:
+        return host_view(self.X, self.XO, X_UPREV)
+
+
+class NoVSC(_Controller):
     """No stability control: pedals to powertrain (Eq 60 for hybrid, blended with the friction
     brakes) and brakes, with the production ABS and TCS (:mod:`vsc.abs_tcs`)."""
 
     name = "none"
+    kind = K_NONE
 
     def __init__(self, nominal: vp.NominalVehicle, blocks: dict, powertrain: str,
                  brake_pedal: BrakePedal | None = None, dt: float = 1e-3) -> None:
+        self._setup_pedals(nominal, blocks, powertrain, brake_pedal, dt)
+        self._pack(*self._pedal_blocks(self._misc(dt, hybrid=self._hybrid)))
+        self.data = np.zeros(4)
+
+    def _setup_pedals(self, nominal: vp.NominalVehicle, blocks: dict, powertrain: str,
+                      brake_pedal: BrakePedal | None, dt: float) -> None:
         self.powertrain = powertrain
+        self._hybrid = 1.0 if powertrain == "hybrid" else 0.0
         ds = blocks["desired_speed"]
         dist = blocks["distributor"]
         self.bp = brake_pedal or BrakePedal(
             ds.f_brake_max, ds.brake_linear, nominal.r_w,
             blend=BLEND_MODES[blocks["stock"].brake_blend], i_f=dist.i_f, i_r=dist.i_r)
-        self._bp = self.bp.packed()
         self.slip_limits = AbsTcs(blocks["abs_tcs"], dt)
-        self._out3 = np.zeros(3)
         # the reference is computed for logging only: the nominal Eq 4-5 target (the
         # Section 5.3.2 understeer adaptation belongs to the proposed VSC)
         self.ref = ReferenceGenerator(blocks["reference"], blocks["desired_speed"], nominal, dt=dt,
                                       adapt=False)
 
-    def reset(self, inp: np.ndarray) -> None:
-        self.ref.reset(float(inp[I_VX]))
-        self.slip_limits.reset()
-
-    def _driver(self, inp: np.ndarray, out: ControlOutput, tract_gain: float = 1.0) -> None:
+    def _pedal_blocks(self, misc: np.ndarray) -> tuple[dict, dict, dict, dict]:
+        params, states, owners, sowners = _ref_blocks(self.ref)
         sl = self.slip_limits
-        driver_kernel(float(inp[I_ACC]), float(inp[I_BRK]), tract_gain,
-                      self.powertrain == "hybrid", self._bp, sl.p, sl.x_abs, sl.x_tcs, inp,
-                      out.T_ehb, self._out3)
-        out.T_em_f, out.T_em_r, out.T_eng = (float(v) for v in self._out3)
-
-    def _abs(self, inp: np.ndarray, out: ControlOutput) -> None:
-        """The ABS over the whole friction torque of each wheel (driver and VSC)."""
-        sl = self.slip_limits
-        abs_kernel(sl.p, sl.x_abs, out.T_ehb, inp[I_S:I_S + 4], inp[I_TB:I_TB + 4],
-                   inp[I_V:I_V + 4], out.T_ehb)
-
-    def step(self, inp: np.ndarray) -> ControlOutput:
-        r_des, _, vx_des, beta_lim = _reference(self.ref, inp)
-        out = ControlOutput(r_des=r_des, vx_des=vx_des, beta_max=beta_lim)
-        self._driver(inp, out)
-        self._abs(inp, out)
-        return out
+        params.update({P_MISC: misc, P_BP: self.bp.packed(), P_AT: sl.p})
+        states.update({X_ABS: sl.x_abs, X_TCS: sl.x_tcs, X_OUT3: np.zeros(3),
+                       X_FLAGS: np.zeros(4), X_INT: np.ones(1)})
+        owners[P_AT] = (sl, "p")
+        sowners.update({X_ABS: (sl, "x_abs"), X_TCS: (sl, "x_tcs")})
+        return params, states, owners, sowners
 
 
 class StockVSC(NoVSC):
@@ -393,11 +785,11 @@ class StockVSC(NoVSC):
     def __init__(self, kind: str, allocator: Allocator, nominal: vp.NominalVehicle, blocks: dict,
                  powertrain: str, brake_pedal: BrakePedal | None = None, dt: float = 1e-3,
                  active_moment: float = 50.0, t_brake_max: float = 3500.0) -> None:
-        super().__init__(nominal, blocks, powertrain, brake_pedal, dt)
         if kind not in ("fuzzy1", "fuzzy2"):
             raise ValueError(f"StockVSC: kind must be fuzzy1 or fuzzy2, got {kind!r}")
+        self._setup_pedals(nominal, blocks, powertrain, brake_pedal, dt)
         self.name = kind
-        self.kind = kind
+        self.kind = K_FUZZY1 if kind == "fuzzy1" else K_FUZZY2
         self.fuzzy = Fuzzy1(blocks["fuzzy"]) if kind == "fuzzy1" else Fuzzy2(blocks["fuzzy"])
         self.allocator = allocator
         self.intervention = TorqueIntervention(blocks["stock"], dt)
@@ -405,70 +797,22 @@ class StockVSC(NoVSC):
         self.dt = dt
         self.active_moment = active_moment
         self.t_brake_max = t_brake_max  # N m per wheel, chosen (the distributor's ceiling)
+        misc = self._misc(dt, hybrid=self._hybrid, actm=active_moment, tbmax=t_brake_max,
+                          rw=nominal.r_w)
+        params, states, owners, sowners = self._pedal_blocks(misc)
+        params.update({P_FZ: self.fuzzy.p, P_FZS: self.fuzzy.z, P_INT: self.intervention._p})
+        states[X_INT] = self.intervention.state
+        owners[P_INT] = (self.intervention, "_p")
+        sowners[X_INT] = (self.intervention, "state")
+        self._pack(params, states, owners, sowners)
         rw, h = nominal.r_w, nominal.track / 2
         # wheel torques u (drive positive) -> net force and yaw moment (ISO: -y_i Fx_i)
         self.B = np.array([[1 / rw] * 4, [-h / rw, h / rw, -h / rw, h / rw]])
         self.Wv = np.diag([1e-8, 1e-4])  # yaw moment far above force (Eq 94 spirit); chosen
         self.Wu = np.eye(4) * 1e-9  # tiny effort weight: brake exactly what the moment needs
-        self.ub = np.zeros(4)  # brake only; the lower bound is the ABS capacity of each step
-        self._e_prev = 0.0
-
-    def reset(self, inp: np.ndarray) -> None:
-        super().reset(inp)
-        self.fuzzy.reset()
-        self.intervention.reset()
-        self._warm_up()
-        self.allocator.reset()
-        self._e_prev = 0.0
-        self._first = True
-
-    def _warm_up(self) -> None:
-        """One untimed solve before the run (as the proposed VSC does), so that numba's
-        compilation or cache loading is not the first logged call nor a deadline miss."""
-        ctx = AllocationContext(turn=1, oversteer=True, delta=0.0)
-        self.allocator.allocate(AllocationProblem(self.B, np.array([0.0, 1.0]), self.Wv, self.Wu,
-                                                  -np.ones(4), self.ub, None, ctx))
-
-    def step(self, inp: np.ndarray) -> ControlOutput:
-        r = float(inp[I_R])
-        beta = float(inp[I_BETA])
-        r_des, _rdot, vx_des, beta_lim = _reference(self.ref, inp)
-        e = r_des - r
-        e_dot = 0.0 if self._first else (e - self._e_prev) / self.dt
-        self._first = False
-        self._e_prev = e
-        turn_dir = 1.0 if (r_des if abs(r_des) > 1e-3 else float(inp[I_DELTA])) >= 0.0 else -1.0
-        m_corr = (self.fuzzy.step(e, e_dot) if self.kind == "fuzzy1"
-                  else self.fuzzy.step(e, beta, turn_dir))
-        out = ControlOutput(r_des=r_des, vx_des=vx_des, beta_max=beta_lim)
-        # torque intervention on the driver's tractive request (Section 2.4 / Eq 60)
-        self.intervention.step(1.0, beta, beta_lim)
-        self._driver(inp, out, tract_gain=self.intervention.gain)
-        turn = r_des if abs(r_des) > 1e-3 else float(inp[I_DELTA])
-        tsign = 0 if abs(turn) < 1e-4 else (1 if turn > 0 else -1)
-        active = abs(m_corr) > self.active_moment and tsign != 0
-        if active:
-            ctx = AllocationContext(turn=tsign, oversteer=bool(m_corr * tsign < 0),
-                                    delta=float(inp[I_DELTA]))
-            # the allocation's bound: a wheel's friction capacity mu Fz r_w (chosen); the
-            # production ABS (vsc.abs_tcs) then regulates the slip of the wheel's total torque
-            cap = inp[I_MU:I_MU + 4] * np.maximum(inp[I_FZ:I_FZ + 4], 0.0) * self.nominal.r_w
-            lb = -np.maximum(np.minimum(cap, self.t_brake_max) - out.T_ehb, 0.0)
-            p = AllocationProblem(self.B, np.array([0.0, m_corr]), self.Wv, self.Wu, lb,
-                                  self.ub, None, ctx)
-            res = self.allocator.allocate(p)
-            fallback = res.status in (Status.FAILED, Status.INFEASIBLE)
-            u = np.zeros(4) if fallback else res.u
-            out.T_ehb = out.T_ehb + np.maximum(-u, 0.0)  # corrective torques on top
-            out.problem, out.alloc_u = p, res.u
-            out.alloc_status, out.alloc_ns = str(res.status), res.solve_ns
-            out.alloc_iter, out.alloc_flops, out.alloc_fallback = (res.iterations, res.flops,
-                                                                   fallback)
-            out.alloc_flops_exact = res.flops_exact
-        self._abs(inp, out)
-        out.vsc_active = bool(active or self.intervention.active)
-        out.Mz_des = m_corr
-        return out
+        # brake only; the lower bound is the ABS capacity of each step
+        self.data = AllocationProblem(self.B, np.zeros(2), self.Wv, self.Wu, -np.ones(4),
+                                      np.zeros(4)).data.copy()
 
 
 def nominal_from(vehicle: dict) -> vp.NominalVehicle:

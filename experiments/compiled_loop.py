@@ -1,0 +1,191 @@
+"""The compiled driver of the closed loop: the Python driver's kernel calls in one compiled loop.
+
+:func:`simulate_compiled` builds a run exactly as the Python driver does
+(``experiments.loop.setup``) and then runs the steps in numba: ``loop_inputs``,
+``control_pre``, the in-house allocator's compiled step (``allocators.kernels.solve_kernel``,
+the same warm-start and reset rule its Python ``allocate`` applies), ``control_post``,
+``fill_commands``, the plant step and ``loop_log``: the sequence of
+:func:`experiments.loop._simulate_python`, nothing restated. The logs are the same bit for
+bit (tests/test_drivers.py), except the timing columns: ``alloc_call_ns`` (the Python call) is
+NaN here, ``alloc_compute_ns`` is the kernel's own time read from the CPU cycle counter
+(``llvm.readcyclecounter``) and converted to ns by its ratio to ``time.perf_counter_ns`` over
+the run, and ``ctrl_ns`` the controller's compiled time per step, measured the same way.
+
+Speed: the steps run in chunks of :data:`CHUNK` with the GIL released; the per-call metrics
+(``loop.alloc_metrics``: bound violation, |Bu - v| and the gap to ``exact``, about half a
+plant step each) of one chunk run on a second thread while the loop runs the next.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any
+
+import numpy as np
+from llvmlite import ir
+from numba import njit, types
+from numba.extending import intrinsic
+
+from allocators.kernels import KERNEL_CODES, STATUS_FROM_CODE, reset_kernel, solve_kernel
+from experiments.alloc_guard import stats_from_log
+from experiments.gaps import gap_applies
+from experiments.loop import (
+    E_CNS,
+    E_FLOPS,
+    E_ITER,
+    RunLog,
+    RunResult,
+    RunSpec,
+    SimulationError,
+    _fail_nonfinite,
+    _mu_error,
+    alloc_metrics,
+    fill_commands,
+    loop_inputs,
+    loop_log,
+    run_meta,
+    setup,
+)
+from plant.vehicle import N_CMD, plant_step
+from vsc import controllers as vc
+
+__all__ = ["CHUNK", "simulate_compiled"]
+
+CHUNK = 500  # steps per compiled call: the metrics of one chunk run beside the next
+ERR_NONE, ERR_NONFINITE, ERR_MU = 0, 1, 2
+
+
+@intrinsic
+def _readcyclecounter(typingctx):  # type: ignore[no-untyped-def]
+    """The CPU cycle counter (``rdtsc`` on x86-64): the one clock numba code can read."""
+    sig = types.int64()
+
+    def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
+        fnty = ir.FunctionType(ir.IntType(64), [])
+        fn = builder.module.declare_intrinsic("llvm.readcyclecounter", fnty=fnty)
+        return builder.call(fn, [])
+
+    return sig, codegen
+
+
+@njit(cache=True)
+def _ticks() -> int:
+    return _readcyclecounter()
+
+
+@njit(cache=True, nogil=True)
+def run_steps(k0: int, k1: int, dt: float, kind: int, P: np.ndarray, PO: np.ndarray,
+              X: np.ndarray, XO: np.ndarray, data: np.ndarray, ctx: np.ndarray,
+              out: np.ndarray, LP: np.ndarray, LO: np.ndarray, LX: np.ndarray,
+              LXO: np.ndarray, y: np.ndarray, inp: np.ndarray, cmd: np.ndarray,
+              PP: np.ndarray, PS: np.ndarray, acode: int, afs: np.ndarray, ais: np.ndarray,
+              aopt: np.ndarray, smap: np.ndarray, ures: np.ndarray, ts: np.ndarray,
+              ex: np.ndarray, status: np.ndarray, ctrl_ticks: np.ndarray,
+              data_log: np.ndarray, u_log: np.ndarray) -> tuple[int, int]:
+    """Steps k0..k1-1; returns (error code, step). The sequence of the Python driver."""
+    u0 = np.zeros(4)
+    for k in range(k0, k1):
+        loop_inputs(k, LP, LO, LX, LXO, y, inp)
+        if k == 0:  # ctrl.reset(inp): the blocks, then the allocator
+            vc.control_reset(kind, P, PO, X, XO, inp)
+            if acode >= 0:
+                reset_kernel(acode, afs, ais)
+        c0 = _readcyclecounter()
+        call = vc.control_pre(kind, P, PO, X, XO, inp, data, ctx, out)
+        if call < 0:
+            return ERR_MU, k
+        if call == 1:
+            a0 = _readcyclecounter()
+            sc, it, fl = solve_kernel(acode, data, ctx, afs, ais, aopt, ures)
+            ta = _readcyclecounter() - a0
+            st = smap[sc]
+            vc.control_post(kind, P, PO, X, XO, inp, True, ures, st, out)
+            ctrl_ticks[k] = _readcyclecounter() - c0
+            status[k] = st
+            for j in range(data.shape[0]):
+                data_log[k, j] = data[j]
+            for i in range(4):
+                u_log[k, i] = ures[i]
+            ex[k, E_CNS] = ta  # ticks; converted to ns by the caller
+            ex[k, E_ITER] = it
+            ex[k, E_FLOPS] = fl
+        else:
+            vc.control_post(kind, P, PO, X, XO, inp, False, u0, -1, out)
+            ctrl_ticks[k] = _readcyclecounter() - c0
+        fill_commands(LX, LXO, out, cmd)
+        plant_step(k * dt, PP, PS, cmd, y)
+        for j in range(y.shape[0]):
+            if not math.isfinite(y[j]):
+                return ERR_NONFINITE, k
+        loop_log(k, LP, LO, LX, LXO, inp, out, y, ts, ex)
+    return ERR_NONE, k1
+
+
+def _allocator_arrays(ctrl: Any) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
+    """(code, fs, is_, opts) of the controller's in-house allocator (code -1: none)."""
+    alloc = getattr(ctrl, "allocator", None)
+    if alloc is None:
+        return -1, np.zeros(1), np.zeros(1, dtype=np.int64), np.zeros(1)
+    fs, is_, opts = alloc.kernel_state()
+    return int(KERNEL_CODES[alloc.name]), fs, is_, opts
+
+
+def simulate_compiled(spec: RunSpec) -> RunResult:
+    """``experiments.loop.simulate`` with the compiled driver (see the module docstring)."""
+    t0 = time.perf_counter()
+    su = setup(spec, guarded=False)  # in-house kernels: finite and in bounds by construction
+    ctrl, veh, y = su.ctrl, su.veh, su.y
+    n = su.n
+    acode, afs, ais, aopt = _allocator_arrays(ctrl)
+    smap = np.array([vc.STATUS_CODE[str(s)] for s in STATUS_FROM_CODE], dtype=np.int64)
+    PP, PS = veh.kernel_arrays()
+    log = RunLog(n, ctrl.data.shape[0], False)
+    inp = np.zeros(vc.N_IN)
+    cmd = np.zeros(N_CMD)
+    ures = np.zeros(4)
+    exact_gap = bool(spec.exact_gap and gap_applies(spec.solver))
+    args = (float(spec.dt), ctrl.kind, ctrl.P, ctrl.PO, ctrl.X, ctrl.XO, ctrl.data, ctrl.ctx,
+            ctrl.out, su.LP, su.LO, su.LX, su.LXO, y, inp, cmd, PP, PS, acode, afs, ais, aopt,
+            smap, ures, log.ts, log.ex, log.status, log.ctrl_ns, log.data_log, log.u_log)
+    _ticks()
+    w0 = time.perf_counter_ns()
+    c0 = _ticks()
+    err, k_end = ERR_NONE, 0
+    pending = None
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        for k0 in range(0, n, CHUNK):
+            k1 = min(k0 + CHUNK, n)
+            err, k_end = run_steps(k0, k1, *args)
+            if pending is not None:
+                pending.result()
+                pending = None
+            if err != ERR_NONE:
+                break
+            pending = pool.submit(alloc_metrics, log.data_log, log.u_log, log.status,
+                                  log.raw_viol, k0, k1, exact_gap, log.ex)
+        if pending is not None:
+            pending.result()
+    c1 = _ticks()
+    w1 = time.perf_counter_ns()
+    if err == ERR_NONFINITE:
+        raise _fail_nonfinite(spec, y, k_end)
+    if err == ERR_MU:
+        raise _mu_error(inp)
+    ticks_per_ns = (c1 - c0) / max(w1 - w0, 1)
+    log.ex[:, E_CNS] = np.round(log.ex[:, E_CNS] / ticks_per_ns)
+    log.ctrl_ns[:] = np.round(log.ctrl_ns / ticks_per_ns).astype(np.int64)
+    series = log.series()
+    meta = run_meta(su, "compiled")
+    meta["flops_exact"] = True  # every in-house kernel counts its flops as it runs
+    alloc = getattr(ctrl, "allocator", None)
+    if alloc is not None:
+        meta["allocator"] = alloc.name
+        meta["allocator_exact"] = bool(alloc.exact)
+        meta["alloc_guard"], meta["alloc_warning"] = stats_from_log(
+            alloc.name, series["alloc_status"], series["alloc_compute_ns"],
+            spec.alloc_deadline_s)
+    if err != ERR_NONE:  # pragma: no cover - raised above
+        raise SimulationError(f"{spec.label()}: error {err} at step {k_end}")
+    return RunResult(spec, series, meta, time.perf_counter() - t0)

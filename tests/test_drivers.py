@@ -1,0 +1,204 @@
+"""The two drivers of the closed loop give the same logs and KPIs, bit for bit.
+
+The Python driver (any allocator, called from Python) and the compiled driver (in-house
+allocators, the whole run compiled) run the same kernels in the same order
+(experiments/loop.py, experiments/compiled_loop.py). Tolerance: none, on every logged column
+but the timing ones, for every controller, both friction sources, the axle-split rows, every
+maneuver kind, variations, and a run where the allocator fails and the fallback acts.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from allocators.kernels import KERNEL_CODES
+from experiments.kpis import compute_kpis
+from experiments.loop import RunSpec, SimulationError, Variation, compiled_supported, simulate
+
+TIMING = ("alloc_call_ns", "alloc_compute_ns", "ctrl_ns")
+
+SHORT = """
+name = "short_lane_change"
+surface = "{surface}"  # chosen: a short run for the driver comparison
+speed_kph = 70.0       # chosen
+duration_s = 2.0       # chosen: through the first steer and counter-steer
+[steering]
+kind = "lane_change"
+amplitude_deg = 80.0   # chosen: saturates slips on wet
+t_start = 0.3
+rise_s = 0.3
+hold_s = 0.2
+cross_s = 0.6
+[pedals]
+t = [0.0, 1.0, 1.2, 1.6]
+accelerator = [0.0, 0.0, 0.0, 0.0]
+brake = [0.0, 0.0, 0.4, 0.0]
+speed_driver = "both"
+"""
+
+
+def _pair(spec: RunSpec):
+    a = simulate(RunSpec(**{**spec.__dict__, "driver": "python"}))
+    b = simulate(RunSpec(**{**spec.__dict__, "driver": "compiled"}))
+    return a, b
+
+
+def assert_same_run(a, b) -> None:
+    ta, tb = a.timeseries, b.timeseries
+    assert set(ta) == set(tb)
+    for name, x in ta.items():
+        y = tb[name]
+        assert x.dtype == y.dtype and x.shape == y.shape, name
+        if name in TIMING:
+            continue
+        if x.dtype.kind == "f":
+            assert np.array_equal(x, y, equal_nan=True), name
+        else:
+            assert np.array_equal(x, y), name
+    assert a.meta.pop("driver") == "python" and b.meta.pop("driver") == "compiled"
+    ga, gb = a.meta.pop("alloc_guard", None), b.meta.pop("alloc_guard", None)
+    a.meta.pop("alloc_warning", None), b.meta.pop("alloc_warning", None)
+    if ga is not None:  # the same calls and failures; the reasons' texts differ
+        assert gb is not None
+        for k in ("calls", "failed", "clipped"):
+            assert ga[k] == gb[k], k
+    assert a.meta == b.meta
+    ka, kb = compute_kpis(ta, a.meta), compute_kpis(tb, b.meta)
+    assert set(ka) == set(kb)
+    for k, va in ka.items():
+        vb = kb[k]
+        if k.startswith(("alloc_call_ns", "alloc_compute_ns")):
+            continue
+        if isinstance(va, float) and isinstance(vb, float) and math.isfinite(va):
+            assert vb == va, k
+        else:
+            assert va == vb or (va != va and vb != vb), k
+    # the clocks are not pooled: the compiled driver has no Python call time
+    assert np.isnan(tb["alloc_call_ns"]).all()
+
+
+@pytest.fixture(scope="module")
+def short_wet(tmp_path_factory):
+    p = tmp_path_factory.mktemp("drivers") / "short_lane_change.toml"
+    p.write_text(SHORT.format(surface="wet"))
+    return str(p)
+
+
+@pytest.mark.parametrize("controller", ["proposed", "fuzzy1", "fuzzy2", "stock", "none"])
+def test_every_controller(short_wet, controller):
+    spec = RunSpec(short_wet, controller)
+    assert compiled_supported(spec)
+    a, b = _pair(spec)
+    assert_same_run(a, b)
+
+
+@pytest.mark.parametrize("solver", sorted(set(KERNEL_CODES) - {"wheel_select"}))
+def test_every_in_house_allocator(short_wet, solver):
+    a, b = _pair(RunSpec(short_wet, "proposed", solver))
+    assert_same_run(a, b)
+    assert (b.timeseries["alloc_status"] != "").all()
+    assert (b.timeseries["alloc_compute_ns"] >= 0).all()
+
+
+PATH = """
+name = "path_test"
+surface = "dry"
+speed_kph = 50.0
+duration_s = 1.5
+[steering]
+kind = "path"
+x = [0.0, 20.0, 40.0, 60.0, 80.0]
+y = [0.0, 0.0, 1.0, 2.0, 2.0]
+look_ahead_m = 8.0
+delay_s = {delay}
+"""
+
+
+@pytest.mark.parametrize("delay", [0.0, 0.05])
+@pytest.mark.parametrize("controller", ["proposed", "fuzzy2"])
+def test_path_driver(tmp_path, controller, delay):
+    f = tmp_path / "path.toml"
+    f.write_text(PATH.format(delay=delay))
+    a, b = _pair(RunSpec(str(f), controller))
+    assert_same_run(a, b)
+    assert a.timeseries["delta_sw"].max() > 0  # steers left
+
+
+def test_builtin_j_turn():
+    a, b = _pair(RunSpec("j_turn_wet", "proposed"))
+    assert_same_run(a, b)
+
+
+def test_estimated_friction(short_wet):
+    a, b = _pair(RunSpec(short_wet, "proposed", mu_source="estimated"))
+    assert_same_run(a, b)
+    assert not np.array_equal(a.timeseries["beta_max"], a.timeseries["beta_max_ctrl"])
+
+
+def test_axle_split_rows(short_wet, tmp_path):
+    from pathlib import Path
+
+    import vsc
+
+    src = (Path(vsc.__file__).parent / "data" / "vsc.toml").read_text()
+    assert "w_split = 0.0" in src
+    f = tmp_path / "vsc.toml"
+    f.write_text(src.replace("w_split = 0.0", "w_split = 1.0"))
+    a, b = _pair(RunSpec(short_wet, "proposed", vsc_file=str(f)))
+    assert_same_run(a, b)
+
+
+@pytest.mark.parametrize("controller", ["proposed", "none"])
+def test_conventional_powertrain(short_wet, controller):
+    a, b = _pair(RunSpec(short_wet, controller, powertrain="conventional"))
+    assert_same_run(a, b)
+
+
+def test_variation_noise_and_no_gap(short_wet):
+    var = Variation(mass_scale=1.1, cg_shift=0.05, mu_scale=(0.9, 0.9, 1.0, 1.0),
+                    speed_kph=60.0, steer_scale=0.8,
+                    noise=(("r", 0.002, 0.001), ("vx", 0.05, 0.0), ("r", 0.001, 0.0)), seed=3)
+    a, b = _pair(RunSpec(short_wet, "proposed", variation=var, exact_gap=False))
+    assert_same_run(a, b)
+    assert np.isnan(b.timeseries["alloc_gap"]).all()
+
+
+def test_allocator_failure_and_fallback(short_wet):
+    """``fixed_point_seed`` (the method as printed) diverges on this problem sequence at a
+    tiny iteration cap: failed calls, the fallback acts, and both drivers agree."""
+    spec = RunSpec(short_wet, "proposed", "fixed_point_seed@max_iter=1")
+    a, b = _pair(spec)
+    assert_same_run(a, b)
+    assert a.timeseries["alloc_fallback"].any()
+
+
+def test_external_solvers_are_python_only(short_wet):
+    spec = RunSpec(short_wet, "proposed", "osqp")
+    assert not compiled_supported(spec)
+    assert not compiled_supported(RunSpec(short_wet, "proposed", mil=True))
+    with pytest.raises(ValueError, match="not an in-house compiled kernel"):
+        simulate(RunSpec(short_wet, "proposed", "osqp", driver="compiled"))
+
+
+def test_bad_friction_from_noise_is_the_same_error():
+    spec = RunSpec("lane_change_snow", "proposed",
+                   variation=Variation(noise=(("mu_fl", 0.0, -5.0),)))
+    msgs = []
+    for driver in ("python", "compiled"):
+        with pytest.raises(ValueError) as exc:
+            simulate(RunSpec(**{**spec.__dict__, "driver": driver}))
+        msgs.append(str(exc.value))
+    assert msgs[0] == msgs[1]
+
+
+def test_non_finite_state_is_the_same_error():
+    spec = RunSpec("lane_change_snow", "none", variation=Variation(mass_scale=1e-3))
+    msgs = []
+    for driver in ("python", "compiled"):
+        with pytest.raises(SimulationError) as exc:
+            simulate(RunSpec(**{**spec.__dict__, "driver": driver}))
+        msgs.append(str(exc.value))
+    assert msgs[0] == msgs[1]
