@@ -20,28 +20,27 @@ from __future__ import annotations
 
 import math
 import time
-from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import numpy as np
+from allocators.kernels import KERNEL_CODES, STATUS_FROM_CODE, reset_kernel, solve_kernel
 from llvmlite import ir
 from numba import njit, types
 from numba.extending import intrinsic
 
-from allocators.kernels import KERNEL_CODES, STATUS_FROM_CODE, reset_kernel, solve_kernel
 from experiments.alloc_guard import stats_from_log
 from experiments.gaps import gap_applies
 from experiments.loop import (
     E_CNS,
     E_FLOPS,
     E_ITER,
+    MetricsPipe,
     RunLog,
     RunResult,
     RunSpec,
     SimulationError,
     _fail_nonfinite,
     _mu_error,
-    alloc_metrics,
     fill_commands,
     loop_inputs,
     loop_log,
@@ -53,7 +52,7 @@ from vsc import controllers as vc
 
 __all__ = ["CHUNK", "simulate_compiled"]
 
-CHUNK = 500  # steps per compiled call: the metrics of one chunk run beside the next
+CHUNK = MetricsPipe.CHUNK  # steps per compiled call: their metrics run beside the next
 ERR_NONE, ERR_NONFINITE, ERR_MU = 0, 1, 2
 
 
@@ -153,20 +152,15 @@ def simulate_compiled(spec: RunSpec) -> RunResult:
     w0 = time.perf_counter_ns()
     c0 = _ticks()
     err, k_end = ERR_NONE, 0
-    pending = None
-    with ThreadPoolExecutor(max_workers=1) as pool:
+    metrics = MetricsPipe(log, exact_gap)
+    try:
         for k0 in range(0, n, CHUNK):
-            k1 = min(k0 + CHUNK, n)
-            err, k_end = run_steps(k0, k1, *args)
-            if pending is not None:
-                pending.result()
-                pending = None
+            err, k_end = run_steps(k0, min(k0 + CHUNK, n), *args)
             if err != ERR_NONE:
                 break
-            pending = pool.submit(alloc_metrics, log.data_log, log.u_log, log.status,
-                                  log.raw_viol, k0, k1, exact_gap, log.ex)
-        if pending is not None:
-            pending.result()
+            metrics.upto(k_end)
+    finally:
+        metrics.close(k_end)
     c1 = _ticks()
     w1 = time.perf_counter_ns()
     if err == ERR_NONFINITE:

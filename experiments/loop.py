@@ -50,7 +50,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-
 from numba import njit
 
 from allocators import get as get_allocator
@@ -389,6 +388,46 @@ def alloc_metrics(data_log: np.ndarray, u_log: np.ndarray, status: np.ndarray,
         ex[k, E_GAP] = defined_gap(data_log[k], gap)
 
 
+class MetricsPipe:
+    """Runs :func:`alloc_metrics` of each finished chunk of steps on a second thread (the
+    kernel releases the GIL), beside the loop's next chunk; :meth:`close` waits for the last."""
+
+    CHUNK = 500  # steps
+
+    def __init__(self, log: RunLog, exact_gap: bool) -> None:
+        from concurrent.futures import ThreadPoolExecutor
+
+        self.log = log
+        self.exact_gap = exact_gap
+        self._pool = ThreadPoolExecutor(max_workers=1)
+        self._pending: Any = None
+        self._k0 = 0
+
+    def upto(self, k1: int) -> None:
+        """Steps before k1 are logged: hand them over (one chunk at a time)."""
+        if k1 - self._k0 < self.CHUNK:
+            return
+        self._wait()
+        lg = self.log
+        self._pending = self._pool.submit(alloc_metrics, lg.data_log, lg.u_log, lg.status,
+                                          lg.raw_viol, self._k0, k1, self.exact_gap, lg.ex)
+        self._k0 = k1
+
+    def _wait(self) -> None:
+        if self._pending is not None:
+            self._pending.result()
+            self._pending = None
+
+    def close(self, k1: int) -> None:
+        self._wait()
+        if k1 > self._k0:
+            lg = self.log
+            alloc_metrics(lg.data_log, lg.u_log, lg.status, lg.raw_viol, self._k0, k1,
+                          self.exact_gap, lg.ex)
+            self._k0 = k1
+        self._pool.shutdown()
+
+
 @dataclass
 class LoopSetup:
     """Everything one run builds before its first step (the Python side of both drivers)."""
@@ -624,6 +663,40 @@ def run_meta(su: LoopSetup, driver: str) -> dict[str, Any]:
     return meta
 
 
+class _Bus:
+    """The CAN bus of a MIL run between the loop's kernels (Python driver only)."""
+
+    def __init__(self, veh: Vehicle) -> None:
+        from experiments.can import CanCodec
+        from experiments.can.bus import SENSOR_SIGNALS
+
+        self.codec = CanCodec()
+        self.sens_in = {nm: vc.IX[nm] for nm in SENSOR_SIGNALS if nm not in ("accelerator",
+                                                                              "brake")}
+        self.ratio = float(veh.params.steering.ratio)
+
+    def sensors(self, inp: np.ndarray) -> None:
+        """Sensor frames: plant -> controller, in place on the input vector."""
+        seen = self.codec.through_bus({**{nm: float(inp[i]) for nm, i in self.sens_in.items()},
+                                       "accelerator": float(inp[vc.I_ACC]),
+                                       "brake": float(inp[vc.I_BRK])}, "sensors")
+        for nm, i in self.sens_in.items():
+            inp[i] = seen[nm]
+        inp[vc.I_ACC] = seen["accelerator"]
+        inp[vc.I_BRK] = seen["brake"]
+        inp[vc.I_DELTA] = seen["delta_sw"] / self.ratio  # the controller's own road-wheel angle
+
+    def commands(self, cmd: np.ndarray) -> None:
+        """Command frames: controller -> plant, in place on the command vector."""
+        got = self.codec.through_bus({"T_em_f": float(cmd[C_TEMF]), "T_em_r": float(cmd[C_TEMR]),
+                                      **{f"T_ehb_{w}": float(cmd[C_TEHB + i])
+                                         for i, w in enumerate(vc.W4)}}, "commands")
+        cmd[C_TEMF] = got["T_em_f"]
+        cmd[C_TEMR] = got["T_em_r"]
+        for i, w in enumerate(vc.W4):
+            cmd[C_TEHB + i] = got[f"T_ehb_{w}"]
+
+
 def _simulate_python(spec: RunSpec) -> RunResult:
     """The Python driver: the compiled kernels of the loop and the controller, the allocator
     called from Python (behind the guard) on every step that needs it."""
@@ -633,109 +706,90 @@ def _simulate_python(spec: RunSpec) -> RunResult:
     LP, LO, LX, LXO = su.LP, su.LO, su.LX, su.LXO
     kind, P, PO, X, XO = ctrl.kind, ctrl.P, ctrl.PO, ctrl.X, ctrl.XO
     data, ctx, out = ctrl.data, ctrl.ctx, ctrl.out
+    alloc = ctrl.allocator
     n = su.n
     log = RunLog(n, data.shape[0], spec.record_problems)
-    ts, ex, status = log.ts, log.ex, log.status
+    ts, ex, status, data_log, u_log = log.ts, log.ex, log.status, log.data_log, log.u_log
     problems: list[tuple[int, np.ndarray]] | None = [] if spec.record_problems else None
-    codec = None
-    if spec.mil:
-        from experiments.can import CanCodec
-        from experiments.can.bus import SENSOR_SIGNALS
-
-        codec = CanCodec()
-        sens_names = [nm for nm in SENSOR_SIGNALS if nm not in ("accelerator", "brake")]
-        sens_in = {nm: vc.IX[nm] for nm in sens_names}
-        ratio = float(veh.params.steering.ratio)
+    bus = _Bus(veh) if spec.mil else None
     bus_ns = np.zeros(n, dtype=np.int64)
     late = np.zeros(n, dtype=bool)
     inp = np.zeros(vc.N_IN)
     cmd = np.zeros(N_CMD)
     u0 = np.zeros(4)
     flops_exact = True
-    exact_gap = bool(spec.exact_gap and gap_applies(spec.solver))
-    wall0 = time.perf_counter_ns()
+    metrics = MetricsPipe(log, bool(spec.exact_gap and gap_applies(spec.solver)))
     perf = time.perf_counter_ns
-    for k in range(n):
-        loop_inputs(k, LP, LO, LX, LXO, y, inp)
-        if codec is not None:  # sensor frames: plant -> controller
-            tb0 = perf()
-            acc, brk = float(inp[vc.I_ACC]), float(inp[vc.I_BRK])
-            seen = codec.through_bus({**{nm: float(inp[i]) for nm, i in sens_in.items()},
-                                      "accelerator": acc, "brake": brk}, "sensors")
-            for nm, i in sens_in.items():
-                inp[i] = seen[nm]
-            inp[vc.I_ACC] = seen["accelerator"]
-            inp[vc.I_BRK] = seen["brake"]
-            inp[vc.I_DELTA] = seen["delta_sw"] / ratio  # the controller's own road-wheel angle
-            bus_ns[k] += perf() - tb0
-        if k == 0:
-            ctrl.reset(inp)
-        if guard is not None:
-            guard.step = k
-        tc0 = perf()
-        call = vc.control_pre(kind, P, PO, X, XO, inp, data, ctx, out)
-        if call == 1:
-            p = ctrl.problem()
-            res = ctrl.allocator.allocate(p)
-            u = res.u
-            if u.dtype != np.float64 or not u.flags.c_contiguous:
-                u = np.ascontiguousarray(u, dtype=np.float64)
-            st = vc.STATUS_CODE.get(str(res.status), vc.ST_FAILED)
-            vc.control_post(kind, P, PO, X, XO, inp, True, u, st, out)
-            ctrl_ns = perf() - tc0
-            status[k] = st
-            log.data_log[k] = data
-            log.u_log[k] = u
-            row = ex[k]
-            row[E_NS] = guard.last_call_ns if guard is not None else res.solve_ns
-            row[E_CNS] = float(getattr(res, "compute_ns", -1))
-            row[E_ITER] = res.iterations
-            row[E_FLOPS] = res.flops
+    control_pre, control_post, status_code = vc.control_pre, vc.control_post, vc.STATUS_CODE
+    wall0 = perf()
+    try:
+        for k in range(n):
+            loop_inputs(k, LP, LO, LX, LXO, y, inp)
+            if bus is not None:
+                tb0 = perf()
+                bus.sensors(inp)
+                bus_ns[k] += perf() - tb0
+            if k == 0:
+                ctrl.reset(inp)
             if guard is not None:
-                log.raw_viol[k] = guard.last_raw_viol
-            flops_exact = flops_exact and bool(res.flops_exact)
-            if problems is not None:
-                problems.append((k, data.copy()))
-        elif call == 0:
-            vc.control_post(kind, P, PO, X, XO, inp, False, u0, -1, out)
-            ctrl_ns = perf() - tc0
-        else:
-            raise _mu_error(inp)
-        log.ctrl_ns[k] = ctrl_ns
-        fill_commands(LX, LXO, out, cmd)
-        if codec is not None:  # command frames: controller -> plant
-            tb0 = perf()
-            got = codec.through_bus({"T_em_f": float(cmd[C_TEMF]), "T_em_r": float(cmd[C_TEMR]),
-                                     **{f"T_ehb_{w}": float(cmd[C_TEHB + i])
-                                        for i, w in enumerate(vc.W4)}}, "commands")
-            cmd[C_TEMF] = got["T_em_f"]
-            cmd[C_TEMR] = got["T_em_r"]
-            for i, w in enumerate(vc.W4):
-                cmd[C_TEHB + i] = got[f"T_ehb_{w}"]
-            bus_ns[k] += perf() - tb0
-        y = veh.step_array(cmd)
-        if not np.isfinite(y).all():
-            raise _fail_nonfinite(spec, y, k)
-        if spec.realtime:  # pace to the wall clock; a step that ends after its slot is late
-            deadline = wall0 + (k + 1) * int(spec.dt * 1e9)
-            now = perf()
-            if now > deadline:
-                late[k] = True
+                guard.step = k
+            tc0 = perf()
+            call = control_pre(kind, P, PO, X, XO, inp, data, ctx, out)
+            if call == 1:
+                res = alloc.allocate(ctrl.problem())
+                u = res.u
+                if u.dtype != np.float64 or not u.flags.c_contiguous:
+                    u = np.ascontiguousarray(u, dtype=np.float64)
+                st = status_code.get(str(res.status), vc.ST_FAILED)
+                control_post(kind, P, PO, X, XO, inp, True, u, st, out)
+                log.ctrl_ns[k] = perf() - tc0
+                status[k] = st
+                data_log[k] = data
+                u_log[k] = u
+                row = ex[k]
+                row[E_NS] = guard.last_call_ns if guard is not None else res.solve_ns
+                row[E_CNS] = getattr(res, "compute_ns", -1)
+                row[E_ITER] = res.iterations
+                row[E_FLOPS] = res.flops
+                if guard is not None:
+                    log.raw_viol[k] = guard.last_raw_viol
+                if not res.flops_exact:
+                    flops_exact = False
+                if problems is not None:
+                    problems.append((k, data.copy()))
+            elif call == 0:
+                control_post(kind, P, PO, X, XO, inp, False, u0, -1, out)
+                log.ctrl_ns[k] = perf() - tc0
             else:
-                while perf() < deadline:
-                    pass
-        loop_log(k, LP, LO, LX, LXO, inp, out, y, ts, ex)
-    alloc_metrics(log.data_log, log.u_log, status, log.raw_viol, 0, n, exact_gap, ex)
+                raise _mu_error(inp)
+            fill_commands(LX, LXO, out, cmd)
+            if bus is not None:
+                tb0 = perf()
+                bus.commands(cmd)
+                bus_ns[k] += perf() - tb0
+            y = veh.step_array(cmd)
+            if not np.isfinite(y).all():
+                raise _fail_nonfinite(spec, y, k)
+            if spec.realtime:  # pace to the wall clock; a step that ends after its slot is late
+                deadline = wall0 + (k + 1) * int(spec.dt * 1e9)
+                if perf() > deadline:
+                    late[k] = True
+                else:
+                    while perf() < deadline:
+                        pass
+            loop_log(k, LP, LO, LX, LXO, inp, out, y, ts, ex)
+            metrics.upto(k + 1)
+    finally:
+        metrics.close(n)
     series = log.series()
     if spec.mil:
         series["bus_ns"] = bus_ns
     if spec.realtime:
         series["late"] = late
     meta = run_meta(su, "python")
-    if codec is not None:
-        meta["can_clamps"] = {k2: v2 for k2, v2 in codec.clamp_counts.items() if v2}
+    if bus is not None:
+        meta["can_clamps"] = {k2: v2 for k2, v2 in bus.codec.clamp_counts.items() if v2}
     meta["flops_exact"] = flops_exact
-    alloc = getattr(ctrl, "allocator", None)
     if alloc is not None:
         meta["allocator"] = alloc.name
         meta["allocator_exact"] = bool(alloc.exact)

@@ -60,7 +60,6 @@ from allocators.layout import unpack
 from plant import tire
 from vsc import params as vp
 from vsc.abs_tcs import (
-    N_X_ABS,
     AbsTcs,
     abs_kernel,
     regen_latch_kernel,
