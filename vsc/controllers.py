@@ -76,7 +76,16 @@ from vsc.allocation_step import (
 )
 from vsc.distributor import TorqueDistributor, distributor_kernel
 from vsc.fuzzy import Fuzzy1, Fuzzy2, fuzzy1_kernel, fuzzy2_kernel
-from vsc.observer import ForceObserver, mu_estimator_kernel, observer_kernel
+from vsc.observer import (
+    MP_MU_NOMINAL,
+    MX_CONFIDENT,
+    MX_MU_HAT,
+    MX_T_UNCONFIDENT,
+    MX_WIDTH,
+    ForceObserver,
+    mu_estimator_kernel,
+    observer_kernel,
+)
 from vsc.packed import Packed, host_view, view, view2
 from vsc.reference import (
     ReferenceGenerator,
@@ -133,7 +142,8 @@ N_OUT = 23
 
 # parameter blocks of P (every controller has every block; unused ones are one zero)
 (P_YAW, P_US, P_DS, P_MISC, P_SPD, P_YWS, P_SLIP, P_OBS, P_DIST, P_XW, P_YW, P_MUG, P_ALG,
- P_SBT, P_TIRE, P_MUE, P_MUEG, P_BP, P_AT, P_FZ, P_FZS, P_INT, P_SB) = range(23)
+ P_SBT, P_TIRE, P_MUE, P_MUEG, P_MUET, P_BP, P_AT, P_FZ, P_FZS, P_INT) = range(23)
+P_LAST = P_INT
 # P_MISC: [dt, adapt, s_floor, w_split, mu_period, mu_estimated, hybrid, active_moment,
 #          t_brake_max, r_w]
 M_DT, M_ADAPT, M_SFLOOR, M_WSPLIT, M_MUPER, M_MUEST, M_HYBRID, M_ACTM, M_TBMAX, M_RW = range(10)
@@ -329,12 +339,12 @@ def control_reset(kind: int, P: np.ndarray, PO: np.ndarray, X: np.ndarray, XO: n
         view(X, XO, X_DIST)[:] = 0.0
         if misc[M_MUEST] != 0.0:  # the friction estimator starts at its nominal mu
             mue = view(X, XO, X_MUE)
-            mu0 = view(P, PO, P_MUE)[0]
-            for i in range(4):
-                mue[i] = mu0
-                mue[4 + i] = 0.0
-                mue[8 + i] = np.inf
-                mue[12 + i] = np.inf
+            mu0 = view(P, PO, P_MUE)[MP_MU_NOMINAL]
+            for i in range(4):  # FrictionEstimator.reset()
+                mue[MX_MU_HAT + i] = mu0
+                mue[MX_CONFIDENT + i] = 0.0
+                mue[MX_T_UNCONFIDENT + i] = np.inf
+                mue[MX_WIDTH + i] = np.inf
                 view(X, XO, X_MUHAT)[i] = mu0
     else:
         view(X, XO, X_ABS)[:] = 0.0
@@ -395,7 +405,7 @@ def control_pre(kind: int, P: np.ndarray, PO: np.ndarray, X: np.ndarray, XO: np.
             per = int(misc[M_MUPER])
             if int(fl[F_K]) % per == 0:
                 mu_estimator_kernel(view(P, PO, P_MUE), view(X, XO, X_MUE), view(P, PO, P_MUEG),
-                                    view2(P, PO, P_TIRE), view(X, XO, X_FXHAT),
+                                    view2(P, PO, P_MUET), view(X, XO, X_FXHAT),
                                     inp[I_S:I_S + 4], inp[I_AL:I_AL + 4], inp[I_FZ:I_FZ + 4],
                                     inp[I_V:I_V + 4], per * dt, view(X, XO, X_MUHAT))
             src = view(X, XO, X_INP)
@@ -562,7 +572,7 @@ class _Controller:
         """Pack the blocks' arrays (missing blocks: one zero) and make each owner's array
         attribute a view into the packed buffer."""
         pk = Packed()
-        for i in range(P_SB + 1):
+        for i in range(P_LAST + 1):
             pk.add(params.get(i, _DUMMY))
         self.P, self.PO = pk.build()
         xk = Packed()
@@ -703,7 +713,7 @@ class ProposedVSC(_Controller):
             from vsc.observer import FrictionEstimator, tire_force_fn
 
             self.mu_est = est = FrictionEstimator(blocks["mu_estimator"], tire_force_fn())
-            params.update({P_MUE: est.p, P_MUEG: est.mu_grid})
+            params.update({P_MUE: est.p, P_MUEG: est.mu_grid, P_MUET: est.tire_table})
             states[X_MUE] = est.x
             owners[P_MUE] = (est, "p")
             sowners[X_MUE] = (est, "x")
