@@ -1,13 +1,16 @@
-"""Wall time of one 10 s closed-loop maneuver: ``simulate`` vs the compiled ``simulate_fast``.
+"""Wall time of one 10 s closed-loop maneuver on each driver, beside the issue-14 targets.
 
-    /work/venv/bin/python benchmarks/loop_speed.py [--maneuver j_turn_dry] [--repeat 3]
-        [--solvers active_set,fixed_point_seed,osqp,cvxpy_wls] [--no-gap]
+    python benchmarks/loop_speed.py [--maneuver j_turn_dry] [--repeat 3]
+        [--solvers active_set,fixed_point_newton,osqp] [--no-gap]
 
-Target (issue 5): <= 0.2 s per 10 s maneuver (50x real time) for the proposed VSC with
-``active_set``. Each row is the best of ``--repeat`` runs after one warm-up run (numba cache
-warm, solver imports done); the time is the whole call, setup included (``RunResult.wall_s``).
-``plant only`` is the open-loop plant over the same number of steps (``Vehicle.run``), the
-floor of any closed loop on this plant. The machine is shared: the load average is printed.
+Targets (issue 14, this 2-core machine): the compiled driver with ``active_set`` at least 100x
+real time, the Python driver with ``osqp`` at least 25x. Each row is the best of ``--repeat``
+runs after one warm-up run (numba cache warm, solver imports done). ``wall`` is the whole
+call, setup included (``RunResult.wall_s``); ``steps`` the time of the steps alone (the
+run's ``ctrl_ns`` and plant are inside it; the setup is what start-up measures,
+benchmarks/startup.py). ``plant only`` is the open-loop plant over the same number of steps
+(``Vehicle.run``), the floor of any closed loop. The machine is shared: the load average is
+printed; compare rows of one run.
 """
 
 from __future__ import annotations
@@ -18,15 +21,24 @@ import time
 
 import numpy as np
 
-from experiments.fastloop import simulate_fast
 from experiments.loop import RunSpec, simulate
 from experiments.maneuvers import load_maneuver
 from plant.vehicle import N_CMD, Vehicle
 
+TARGETS = {("compiled", "active_set"): 100.0, ("python", "osqp"): 25.0}
 
-def best_of(fn, spec: RunSpec, repeat: int) -> float:
-    fn(spec)  # warm-up: numba cache, solver imports
-    return min(fn(spec).wall_s for _ in range(repeat))
+
+def best_of(spec: RunSpec, repeat: int) -> tuple[float, float]:
+    """(wall of the whole call, wall of the steps alone), best of ``repeat``."""
+    simulate(spec)  # warm-up: numba cache, solver imports
+    best = (np.inf, np.inf)
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        res = simulate(spec)
+        wall = time.perf_counter() - t0
+        steps = wall - float(res.meta.get("setup_s", 0.0))
+        best = min(best, (wall, steps))
+    return best
 
 
 def plant_only(duration_s: float, repeat: int) -> float:
@@ -48,26 +60,34 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--maneuver", default="j_turn_dry")
     ap.add_argument("--repeat", type=int, default=3)
-    ap.add_argument("--solvers", default="active_set,fixed_point_seed,osqp,cvxpy_wls")
+    ap.add_argument("--solvers", default="active_set,fixed_point_newton,osqp")
     ap.add_argument("--no-gap", action="store_true", help="exact_gap=False (no exact solve)")
     a = ap.parse_args()
     dur = load_maneuver(a.maneuver).duration_s
     gap = not a.no_gap
     print(f"maneuver {a.maneuver} ({dur:g} s), exact_gap={gap}, best of {a.repeat}, "
           f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
-    print(f"{'loop':<16} {'allocator':<18} {'wall [s]':>9} {'x real time':>12}")
+    print(f"{'driver':<10} {'allocator':<20} {'wall [s]':>9} {'steps [s]':>10} "
+          f"{'x real time':>12} {'(steps)':>9}  target")
     rows = []
     for solver in a.solvers.split(","):
-        rows.append(("simulate", solver, best_of(simulate, RunSpec(a.maneuver, "proposed", solver,
-                                                                   exact_gap=gap), a.repeat)))
-    rows.append(("simulate_fast", "active_set",
-                 best_of(simulate_fast, RunSpec(a.maneuver, "proposed", "active_set",
-                                                exact_gap=gap), a.repeat)))
-    rows.append(("simulate_fast", "(none: no VSC)",
-                 best_of(simulate_fast, RunSpec(a.maneuver, "none"), a.repeat)))
-    rows.append(("plant only", "-", plant_only(dur, a.repeat)))
-    for loop, solver, w in rows:
-        print(f"{loop:<16} {solver:<18} {w:9.3f} {dur / w:11.1f}x")
+        for driver in ("compiled", "python"):
+            spec = RunSpec(a.maneuver, "proposed", solver, exact_gap=gap, driver=driver)
+            if driver == "compiled":
+                from experiments.loop import compiled_supported
+
+                if not compiled_supported(spec):
+                    continue
+            rows.append((driver, solver, *best_of(spec, a.repeat)))
+    for ctrl in ("stock", "none"):
+        rows.append(("compiled", f"({ctrl})", *best_of(RunSpec(a.maneuver, ctrl), a.repeat)))
+    w = plant_only(dur, a.repeat)
+    rows.append(("plant only", "-", w, w))
+    for driver, solver, wall, steps in rows:
+        tgt = TARGETS.get((driver, solver))
+        mark = "" if tgt is None else f">= {tgt:g}x {'ok' if dur / steps >= tgt else 'MISSED'}"
+        print(f"{driver:<10} {solver:<20} {wall:9.3f} {steps:10.3f} {dur / wall:11.1f}x "
+              f"{dur / steps:8.1f}x  {mark}")
 
 
 if __name__ == "__main__":

@@ -280,7 +280,7 @@ class AllocatorGuard:
 
 def stats_from_log(name: str, status: np.ndarray, alloc_call_ns: np.ndarray, deadline_s: float,
                    warmup_calls: int = 1) -> tuple[dict[str, Any], str | None]:
-    """The guard's counts for a run of the compiled loop (``experiments/fastloop.py``), whose
+    """The guard's counts for a run of the compiled loop (``experiments/compiled_loop.py``), whose
     in-house kernels return finite, clipped results by construction: failures are the
     ``failed``/``infeasible`` statuses of the log (their reasons are not recorded there), misses
     the logged solve times over the deadline. Returns ``(stats, warning)``."""

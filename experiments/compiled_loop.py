@@ -135,6 +135,7 @@ def simulate_compiled(spec: RunSpec) -> RunResult:
     """``experiments.loop.simulate`` with the compiled driver (see the module docstring)."""
     t0 = time.perf_counter()
     su = setup(spec, guarded=False)  # in-house kernels: finite and in bounds by construction
+    setup_s = time.perf_counter() - t0
     ctrl, veh, y = su.ctrl, su.veh, su.y
     n = su.n
     acode, afs, ais, aopt = _allocator_arrays(ctrl)
@@ -172,6 +173,7 @@ def simulate_compiled(spec: RunSpec) -> RunResult:
     log.ctrl_ns[:] = np.round(log.ctrl_ns / ticks_per_ns).astype(np.int64)
     series = log.series()
     meta = run_meta(su, "compiled")
+    meta["setup_s"] = setup_s
     meta["flops_exact"] = True  # every in-house kernel counts its flops as it runs
     alloc = getattr(ctrl, "allocator", None)
     if alloc is not None:

@@ -702,6 +702,7 @@ def _simulate_python(spec: RunSpec) -> RunResult:
     called from Python (behind the guard) on every step that needs it."""
     t0 = time.perf_counter()
     su = setup(spec)
+    setup_s = time.perf_counter() - t0
     ctrl, guard, veh, y = su.ctrl, su.guard, su.veh, su.y
     LP, LO, LX, LXO = su.LP, su.LO, su.LX, su.LXO
     kind, P, PO, X, XO = ctrl.kind, ctrl.P, ctrl.PO, ctrl.X, ctrl.XO
@@ -787,6 +788,7 @@ def _simulate_python(spec: RunSpec) -> RunResult:
     if spec.realtime:
         series["late"] = late
     meta = run_meta(su, "python")
+    meta["setup_s"] = setup_s
     if bus is not None:
         meta["can_clamps"] = {k2: v2 for k2, v2 in bus.codec.clamp_counts.items() if v2}
     meta["flops_exact"] = flops_exact

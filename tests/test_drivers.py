@@ -59,6 +59,7 @@ def assert_same_run(a, b) -> None:
         else:
             assert np.array_equal(x, y), name
     assert a.meta.pop("driver") == "python" and b.meta.pop("driver") == "compiled"
+    a.meta.pop("setup_s"), b.meta.pop("setup_s")
     ga, gb = a.meta.pop("alloc_guard", None), b.meta.pop("alloc_guard", None)
     a.meta.pop("alloc_warning", None), b.meta.pop("alloc_warning", None)
     if ga is not None:  # the same calls and failures; the reasons' texts differ
