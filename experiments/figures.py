@@ -475,10 +475,12 @@ def _twist_draw(ax, r: Run) -> None:
 
 
 def _alloc_calls(run: Run) -> dict[str, np.ndarray] | None:
-    ns = _col(run.ts, "alloc_call_ns")
+    """The calls with an own compute time (``alloc_compute_ns``, the clock every driver and
+    the reporting external solvers share; the Python call time is not pooled with it)."""
+    ns = _col(run.ts, "alloc_compute_ns")
     if ns is None:
         return None
-    m = np.isfinite(ns)
+    m = np.isfinite(ns) & (ns >= 0)
     if not np.any(m):
         return None
     out = {"ns": ns[m], "t": _col(run.ts, "t")[m]}
@@ -510,7 +512,7 @@ def solvers_figure(runs: Sequence[Any], maneuver: str | None = None):
         patch.set_facecolor(c)
     a_box.set_xticks(range(1, len(names) + 1), names, rotation=30, ha="right")
     a_box.set_yscale("log")
-    a_box.set(ylabel=r"solve time [$\mu$s]", title="solve time (whiskers p1-p99)")
+    a_box.set(ylabel=r"compute time [$\mu$s]", title="allocator compute time (whiskers p1-p99)")
     for i, (_, d) in enumerate(data):
         c = colors[i]
         a_it.step(d["t"], d["alloc_iter"], where="post", color=c, label=names[i], linewidth=0.8)
@@ -526,7 +528,7 @@ def solvers_figure(runs: Sequence[Any], maneuver: str | None = None):
     a_gap.set_xscale("log")
     a_gap.set_yscale("log")
     _no_minor_labels(a_gap)
-    a_gap.set(xlabel=r"solve time [$\mu$s]", ylabel=f"gap to exact (floor {GAP_FLOOR:g})",
+    a_gap.set(xlabel=r"compute time [$\mu$s]", ylabel=f"gap to exact (floor {GAP_FLOOR:g})",
               title="gap vs time (dot: median)")
     _letters([a_box, a_it, a_gap])
     _legend_outside(fig, [a_it], ncol=min(len(names), 5))
@@ -544,7 +546,7 @@ def pareto_figure(runs: Sequence[Any]):
     runs = _as_runs(runs)
     pts: dict[str, list[tuple[float, float, str]]] = {}
     for r in runs:
-        ns, gap = r.kpis.get("alloc_call_ns_median"), r.kpis.get("alloc_gap_max")
+        ns, gap = r.kpis.get("alloc_compute_ns_median"), r.kpis.get("alloc_gap_max")
         if isinstance(ns, int | float) and isinstance(gap, int | float) and ns > 0:
             pts.setdefault(r.solver or r.label, []).append((ns / 1e3, max(gap, GAP_FLOOR),
                                                             r.maneuver))
@@ -564,7 +566,7 @@ def pareto_figure(runs: Sequence[Any]):
     ax.set_xscale("log")
     ax.set_yscale("log")
     _no_minor_labels(ax)
-    ax.set(xlabel=r"median solve time [$\mu$s]", ylabel=f"max gap to exact (floor {GAP_FLOOR:g})",
+    ax.set(xlabel=r"median compute time [$\mu$s]", ylabel=f"max gap to exact (floor {GAP_FLOOR:g})",
            title="cost vs optimality, every maneuver")
     _legend_outside(fig, [ax], ncol=2)
     return fig

@@ -68,7 +68,10 @@ EXTRA_COLUMNS = (
     ("rollover_margin", "roll-over margin [-]", "{:.2f}"),
     ("path_dev_max_m", "path dev max [m]", "{:.2f}"),
 )
-ALLOC_HEADERS = ("run", "allocator", "calls", "time median [us]", "time p99 [us]", "iter median",
+# two clocks, never pooled: "compute" is the allocator's own time (the in-house kernel's; an
+# external solver's reported solve time), "call" the Python allocate call (Python driver only)
+ALLOC_HEADERS = ("run", "allocator", "calls", "compute median [us]", "compute p99 [us]",
+                 "call median [us]", "iter median",
                  "iter max", "flops median", "bound viol max", "alloc err max",
                  "gap median", "gap max", "fallbacks", "not optimal")
 
@@ -347,7 +350,8 @@ def _alloc_table(rows: list[dict[str, Any]]) -> tuple[list[str], list[list[str]]
         if flops != "-" and r.get("alloc_flops_exact") is not True:
             flops += "~"
         body.append([row_label(r), _allocator_of(r), str(int(_num(r.get("alloc_calls")) or 0)),
-                     _us(r.get("alloc_call_ns_median")), _us(r.get("alloc_call_ns_p99")),
+                     _us(r.get("alloc_compute_ns_median")),
+                     _us(r.get("alloc_compute_ns_p99")), _us(r.get("alloc_call_ns_median")),
                      _g(r.get("alloc_iter_median")), _g(r.get("alloc_iter_max")), flops,
                      _g(r.get("alloc_viol_max")), _g(r.get("alloc_err_max")),
                      _g(r.get("alloc_gap_median")), _g(r.get("alloc_gap_max")),
@@ -402,7 +406,7 @@ def _finding_fastest(rows: list[dict[str, Any]]) -> list[str]:
     ok, bad = [], []
     for s, rs in per.items():
         gaps = [_num(r.get("alloc_gap_max")) for r in rs]
-        times = [t for r in rs if (t := _num(r.get("alloc_call_ns_median"))) is not None]
+        times = [t for r in rs if (t := _num(r.get("alloc_compute_ns_median"))) is not None]
         t = _median(times) if times else math.inf
         if all(g is not None and g < GAP_TOL for g in gaps):
             ok.append((t, s, len(rs)))
@@ -473,7 +477,8 @@ def _finding_fixed_point_variants(rows: list[dict[str, Any]]) -> list[str]:
             continue
         parts = []
         for key, what, fmt in (("alloc_flops_median", "flops", lambda x: f"{x:.0f} median"),
-                               ("alloc_call_ns_median", "time", lambda x: f"{x / 1e3:.1f} us median"),
+                               ("alloc_compute_ns_median", "compute time",
+                                lambda x: f"{x / 1e3:.1f} us median"),
                                ("alloc_gap_max", "gap", lambda x: f"{x:.2g} max")):
             vals = [(x, s) for s, r in fam.items() if (x := _num(r.get(key))) is not None]
             if vals:
