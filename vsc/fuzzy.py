@@ -56,6 +56,8 @@ __all__ = [
     "Fuzzy2",
     "FuzzySurface",
     "bilinear_kernel",
+    "fuzzy1_kernel",
+    "fuzzy2_kernel",
     "mamdani",
 ]
 
@@ -184,25 +186,54 @@ class FuzzySurface:
         return mamdani(self.table, u_row, u_col, self.n_out)
 
 
+# Fuzzy1.p: input scalings 1/e_r_max, 1/e_rdot_max and the output scaling m_max
+F1_SR, F1_SC, F1_M = range(3)
+F1_N = 3
+# Fuzzy2.p: 1/e_r_max, 1/beta_full, m_max, 1.0 when Fig 11's rows are the yaw-rate error
+F2_SE, F2_SB, F2_M, F2_ROWS_ER = range(4)
+F2_N = 4
+
+
+@njit(cache=True)
+def fuzzy1_kernel(p: np.ndarray, z: np.ndarray, e_r: float, e_rdot: float) -> float:
+    """Fuzzy1's corrective yaw moment [N m]: ``p = [1/e_r_max, 1/e_rdot_max, m_max]``, ``z``
+    the Fig 9 surface (rows: yaw-rate error)."""
+    return p[F1_M] * bilinear_kernel(z, e_r * p[F1_SR], e_rdot * p[F1_SC])
+
+
+@njit(cache=True)
+def fuzzy2_kernel(p: np.ndarray, z: np.ndarray, e_r: float, beta: float, turn: float) -> float:
+    """Fuzzy2's corrective yaw moment [N m], read relative to the turn (:meth:`Fuzzy2.step`):
+    ``p = [1/e_r_max, 1/beta_full, m_max, rows_er]`` (``rows_er`` 1.0: Fig 11's rows are the
+    yaw-rate error, 0.0: the sideslip), ``z`` the Fig 11 surface."""
+    s = 1.0 if turn >= 0.0 else -1.0
+    ue = s * e_r * p[F2_SE]
+    ub = s * beta * p[F2_SB]
+    if p[F2_ROWS_ER] != 0.0:
+        return s * p[F2_M] * bilinear_kernel(z, ue, ub)
+    return s * p[F2_M] * bilinear_kernel(z, ub, ue)
+
+
 class Fuzzy1:
     """Fuzzy PI VSC (Fig 7, Fig 9 rules). ``step(e_r, e_rdot) -> M_corr`` [N m, ISO].
 
     e_r = r_des - r [rad/s], e_rdot = rdot_des - rdot [rad/s^2]. Stateless (no reset needed).
+    A thin owner of :func:`fuzzy1_kernel`'s arrays ``p`` and ``z`` (a writable copy of the
+    surface).
     """
 
     def __init__(self, params: FuzzyParams) -> None:
         self.params = params
         self.surface = FuzzySurface(FUZZY1_TABLE, int(params.n_grid), int(params.n_out))
-        self._z = self.surface.z
-        self._sr = 1.0 / params.e_r_max
-        self._sc = 1.0 / params.e_rdot_max
-        self._m = params.m_max
+        self.z = np.array(self.surface.z, dtype=np.float64)
+        self.p = np.array([1.0 / params.e_r_max, 1.0 / params.e_rdot_max, params.m_max],
+                          dtype=np.float64)
 
     def reset(self) -> None:
         pass
 
     def step(self, e_r: float, e_rdot: float) -> float:
-        return self._m * bilinear_kernel(self._z, e_r * self._sr, e_rdot * self._sc)
+        return fuzzy1_kernel(self.p, self.z, float(e_r), float(e_rdot))
 
     __call__ = step
 
@@ -212,16 +243,16 @@ class Fuzzy2:
 
     e_r = r_des - r [rad/s], beta = vehicle sideslip [rad] (ISO sign). Stateless. The table's
     rows are the yaw-rate error (``fig11_rows = "yaw_rate_error"``, default) or the sideslip.
+    A thin owner of :func:`fuzzy2_kernel`'s arrays ``p`` and ``z``.
     """
 
     def __init__(self, params: FuzzyParams) -> None:
         self.params = params
         self.surface = FuzzySurface(FUZZY2_TABLE, int(params.n_grid), int(params.n_out))
-        self._z = self.surface.z
-        self._rows_er = getattr(params, "fig11_rows", "yaw_rate_error") == "yaw_rate_error"
-        self._se = 1.0 / params.e_r_max
-        self._sb = 1.0 / params.beta_full
-        self._m = params.m_max
+        self.z = np.array(self.surface.z, dtype=np.float64)
+        rows_er = getattr(params, "fig11_rows", "yaw_rate_error") == "yaw_rate_error"
+        self.p = np.array([1.0 / params.e_r_max, 1.0 / params.beta_full, params.m_max,
+                           1.0 if rows_er else 0.0], dtype=np.float64)
 
     def reset(self) -> None:
         pass
@@ -232,11 +263,6 @@ class Fuzzy2:
         get different corrections. We read its signs relative to the turn (inputs and output
         multiplied by ``turn``; positive = pro-cornering), the one frame in which it treats
         both turn directions alike."""
-        s = 1.0 if turn >= 0.0 else -1.0
-        ue = s * e_r * self._se
-        ub = s * beta * self._sb
-        if self._rows_er:
-            return s * self._m * bilinear_kernel(self._z, ue, ub)
-        return s * self._m * bilinear_kernel(self._z, ub, ue)
+        return fuzzy2_kernel(self.p, self.z, float(e_r), float(beta), float(turn))
 
     __call__ = step

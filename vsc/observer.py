@@ -36,11 +36,14 @@ from collections.abc import Callable
 import numpy as np
 from numba import njit
 
+from plant import tire
 from vsc.params import MuEstimatorParams, NominalVehicle, ObserverParams
 
 __all__ = [
     "ForceObserver",
     "FrictionEstimator",
+    "mu_estimator_kernel",
+    "mu_invert_kernel",
     "observer_gains",
     "observer_kernel",
     "tire_force_fn",
@@ -114,10 +117,10 @@ def tire_force_fn() -> ForceFn:
     """A broadcasting ``force_fn(s, alpha, Fz, mu) -> Fx`` over the plant's tire (Eq 30).
 
     Uses ``plant.tire.coefficients`` (App. B surfaces interpolated in mu) and
-    ``plant.tire.forces``; imported lazily (vsc may import ``plant.tire`` only).
+    ``plant.tire.forces`` (vsc may import ``plant.tire`` only). The function
+    carries its interpolation table as ``force_fn.surface_table``: a :class:`FrictionEstimator`
+    given it runs the compiled :func:`mu_estimator_kernel` over the same tire.
     """
-    from plant import tire
-
     table = tire.surface_table()
 
     def force_fn(s: np.ndarray, alpha: np.ndarray, fz: np.ndarray, mu: np.ndarray) -> np.ndarray:
@@ -131,7 +134,102 @@ def tire_force_fn() -> ForceFn:
         fx, _ = tire.forces(flat[0], flat[1], flat[2], coef)
         return fx.reshape(shape)
 
+    force_fn.surface_table = table  # type: ignore[attr-defined]
     return force_fn
+
+
+# FrictionEstimator.p: parameters
+(MP_MU_MIN, MP_MU_MAX, MP_MU_NOMINAL, MP_S_MIN, MP_FZ_MIN, MP_V_MIN, MP_FORCE_TOL_REL,
+ MP_FORCE_TOL_ABS, MP_WIDTH_TOL, MP_TAU_FILTER, MP_HOLD_S, MP_TAU_DECAY) = range(12)
+MP_N = 12
+# FrictionEstimator.x: four blocks of 4 wheels (confident as 0.0 / 1.0)
+MX_MU_HAT, MX_CONFIDENT, MX_T_UNCONFIDENT, MX_WIDTH = 0, 4, 8, 12
+MX_N = 16
+
+
+@njit(cache=True)
+def mu_invert_kernel(p: np.ndarray, mu_grid: np.ndarray, tire_table: np.ndarray, fx: float,
+                     s: float, alpha: float, fz: float) -> tuple[float, float, bool]:
+    """Grid inversion of one wheel (Fig 40): ``(mu_star, width, consistent_any)``.
+
+    ``tire_table[k]`` is the plant tire's coefficient row at ``mu_grid[k]``
+    (``plant.tire.coefficients_nb(mu_grid, surface_table)``); forces by ``plant.tire.fx_fy``."""
+    n = mu_grid.shape[0]
+    target = abs(fx)
+    tol = max(p[MP_FORCE_TOL_REL] * target, p[MP_FORCE_TOL_ABS])
+    r = np.empty(n)
+    k = -1
+    k_nan = -1
+    best = np.inf
+    first_ok = -1
+    last_ok = -1
+    for j in range(n):
+        rj = abs(tire.fx_fy(s, alpha, fz, tire_table[j])[0]) - target
+        r[j] = rj
+        a = abs(rj)
+        # k as np.argmin(|r|): the first minimum, or the first NaN if there is one
+        if np.isnan(a):
+            if k_nan < 0:
+                k_nan = j
+        elif k < 0 or a < best:
+            k = j
+            best = a
+        if a <= tol:
+            if first_ok < 0:
+                first_ok = j
+            last_ok = j
+    if k_nan >= 0 or k < 0:
+        k = max(k_nan, 0)
+    m = mu_grid[k]
+    # refine by linear interpolation across a sign change next to the best node
+    for j in (k - 1, k):
+        if 0 <= j < n - 1 and r[j] <= 0.0 <= r[j + 1] and r[j + 1] > r[j]:
+            m = mu_grid[j] + (mu_grid[j + 1] - mu_grid[j]) * (-r[j]) / (r[j + 1] - r[j])
+            break
+    if first_ok >= 0:
+        lo = mu_grid[max(first_ok - 1, 0)]
+        hi = mu_grid[min(last_ok + 1, n - 1)]
+        return m, hi - lo, True  # conservative: includes the neighbouring nodes
+    return m, np.inf, False
+
+
+@njit(cache=True)
+def mu_estimator_kernel(p: np.ndarray, x: np.ndarray, mu_grid: np.ndarray,
+                        tire_table: np.ndarray, fx_hat: np.ndarray, s: np.ndarray,
+                        alpha: np.ndarray, fz: np.ndarray, v: np.ndarray, dt: float,
+                        mu_out: np.ndarray) -> None:
+    """One update of the four-wheel friction estimator (Fig 40, Section 3.2.5) over the plant
+    tire; the compiled :meth:`FrictionEstimator.update`.
+
+    ``p = [mu_min, mu_max, mu_nominal, s_min, fz_min, v_min, force_tol_rel, force_tol_abs,
+    width_tol, tau_filter, hold_s, tau_decay]``; ``x = [mu_hat 4, confident 4 (0/1),
+    t_unconfident 4, width 4]`` (updated in place); ``mu_grid`` (G,), ``tire_table`` (G, NCOEF)
+    the tire's coefficient rows at the grid; inputs of 4 wheels; ``mu_out`` receives mu_hat."""
+    a_f = dt / (p[MP_TAU_FILTER] + dt)
+    a_d = dt / (p[MP_TAU_DECAY] + dt)
+    fz_min = p[MP_FZ_MIN]
+    for i in range(4):
+        mu_star, width, any_ok = mu_invert_kernel(p, mu_grid, tire_table, fx_hat[i], s[i],
+                                                  alpha[i], fz[i])
+        usable = abs(s[i]) >= p[MP_S_MIN] and fz[i] >= fz_min and v[i] >= p[MP_V_MIN]
+        conf = usable and any_ok and width <= p[MP_WIDTH_TOL]
+        x[MX_WIDTH + i] = width if usable else np.inf
+        afx = abs(fx_hat[i])
+        tol = max(p[MP_FORCE_TOL_REL] * afx, p[MP_FORCE_TOL_ABS])
+        lower = (afx - tol) / max(fz[i], fz_min) if fz[i] >= fz_min else 0.0
+        mu = x[MX_MU_HAT + i]
+        if conf:
+            mu += a_f * (mu_star - mu)
+            x[MX_T_UNCONFIDENT + i] = 0.0
+        else:
+            x[MX_T_UNCONFIDENT + i] += dt
+            if x[MX_T_UNCONFIDENT + i] > p[MP_HOLD_S]:
+                mu += a_d * (p[MP_MU_NOMINAL] - mu)
+        # friction-circle lower bound (Eq 30: |Fx| <= mu Fz)
+        mu = min(max(mu, lower, p[MP_MU_MIN]), p[MP_MU_MAX])
+        x[MX_MU_HAT + i] = mu
+        x[MX_CONFIDENT + i] = 1.0 if conf else 0.0
+        mu_out[i] = mu
 
 
 class FrictionEstimator:
@@ -142,22 +240,56 @@ class FrictionEstimator:
     update [s] (the estimator may run slower than the control loop). ``force_fn`` must accept
     numpy arrays of shape (4, n) and broadcast. Behaviour when mu is not observable: see the
     module docstring.
+
+    Over the plant tire (``force_fn`` None or from :func:`tire_force_fn`) ``update`` runs
+    :func:`mu_estimator_kernel` on the live arrays ``p``, ``x``, ``mu_grid`` and ``tire_table``
+    (the tire's coefficient rows at the grid); with any other ``force_fn`` it runs the same
+    steps in Python (``tire_table`` is None) on the same ``p`` and ``x``.
     """
 
-    def __init__(self, params: MuEstimatorParams, force_fn: ForceFn) -> None:
+    def __init__(self, params: MuEstimatorParams, force_fn: ForceFn | None = None) -> None:
+        if force_fn is None:
+            force_fn = tire_force_fn()
         if not callable(force_fn):
             raise TypeError("force_fn: expected a callable force_fn(s, alpha, Fz, mu) -> Fx")
         self.params = params
         self.force_fn = force_fn
         self.mu_grid = np.linspace(params.mu_min, params.mu_max, int(params.n_grid))
-        self.mu_hat = np.full(4, params.mu_nominal)
-        self.confident = np.zeros(4, dtype=bool)
-        self.t_unconfident = np.full(4, np.inf)
-        self.width = np.full(4, np.inf)
+        self.p = np.array([params.mu_min, params.mu_max, params.mu_nominal, params.s_min,
+                           params.fz_min, params.v_min, params.force_tol_rel,
+                           params.force_tol_abs, params.width_tol, params.tau_filter,
+                           params.hold_s, params.tau_decay], dtype=np.float64)
+        self.x = np.zeros(MX_N)
+        table = getattr(force_fn, "surface_table", None)
+        self.tire_table: np.ndarray | None = None
+        if table is not None:
+            self.tire_table = tire.coefficients(self.mu_grid, table)
+        self._mu_out = np.empty(4)
+        self.reset()
+
+    @property
+    def mu_hat(self) -> np.ndarray:
+        """The per-wheel estimates (a live view of ``x``)."""
+        return self.x[MX_MU_HAT:MX_MU_HAT + 4]
+
+    @property
+    def confident(self) -> np.ndarray:
+        """Whether each wheel's last update was confident (a copy)."""
+        return self.x[MX_CONFIDENT:MX_CONFIDENT + 4] != 0.0
+
+    @property
+    def t_unconfident(self) -> np.ndarray:
+        """Time since each wheel's last confident update [s] (a live view of ``x``)."""
+        return self.x[MX_T_UNCONFIDENT:MX_T_UNCONFIDENT + 4]
+
+    @property
+    def width(self) -> np.ndarray:
+        """Width of each wheel's mu-consistent interval at the last update (a live view)."""
+        return self.x[MX_WIDTH:MX_WIDTH + 4]
 
     def reset(self, mu: float | None = None) -> None:
         self.mu_hat[:] = self.params.mu_nominal if mu is None else mu
-        self.confident[:] = False
+        self.x[MX_CONFIDENT:MX_CONFIDENT + 4] = 0.0
         self.t_unconfident[:] = np.inf
         self.width[:] = np.inf
 
@@ -199,6 +331,17 @@ class FrictionEstimator:
 
     def update(self, fx_hat: np.ndarray, s: np.ndarray, alpha: np.ndarray, fz: np.ndarray,
                v: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        if self.tire_table is not None:
+            mu_estimator_kernel(self.p, self.x, self.mu_grid, self.tire_table,
+                                _f64(fx_hat), _f64(s), _f64(alpha), _f64(fz), _f64(v),
+                                float(dt), self._mu_out)
+            return self._mu_out.copy(), self.confident
+        return self._update_python(fx_hat, s, alpha, fz, v, dt)
+
+    def _update_python(self, fx_hat: np.ndarray, s: np.ndarray, alpha: np.ndarray,
+                       fz: np.ndarray, v: np.ndarray, dt: float
+                       ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`update` with a user ``force_fn`` (the steps of :func:`mu_estimator_kernel`)."""
         p = self.params
         fx_hat = np.asarray(fx_hat, dtype=np.float64)
         s = np.asarray(s, dtype=np.float64)
@@ -212,15 +355,20 @@ class FrictionEstimator:
         a_d = dt / (p.tau_decay + dt)
         tol = np.maximum(p.force_tol_rel * np.abs(fx_hat), p.force_tol_abs)
         lower = np.where(fz >= p.fz_min, (np.abs(fx_hat) - tol) / np.maximum(fz, p.fz_min), 0.0)
+        mu_hat, t_unc = self.mu_hat, self.t_unconfident
         for i in range(4):
             if conf[i]:
-                self.mu_hat[i] += a_f * (mu_star[i] - self.mu_hat[i])
-                self.t_unconfident[i] = 0.0
+                mu_hat[i] += a_f * (mu_star[i] - mu_hat[i])
+                t_unc[i] = 0.0
             else:
-                self.t_unconfident[i] += dt
-                if self.t_unconfident[i] > p.hold_s:
-                    self.mu_hat[i] += a_d * (p.mu_nominal - self.mu_hat[i])
+                t_unc[i] += dt
+                if t_unc[i] > p.hold_s:
+                    mu_hat[i] += a_d * (p.mu_nominal - mu_hat[i])
             # friction-circle lower bound (Eq 30: |Fx| <= mu Fz)
-            self.mu_hat[i] = min(max(self.mu_hat[i], lower[i], p.mu_min), p.mu_max)
-        self.confident[:] = conf
-        return self.mu_hat.copy(), self.confident.copy()
+            mu_hat[i] = min(max(mu_hat[i], lower[i], p.mu_min), p.mu_max)
+        self.x[MX_CONFIDENT:MX_CONFIDENT + 4] = conf
+        return mu_hat.copy(), self.confident
+
+
+def _f64(a: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.float64)
