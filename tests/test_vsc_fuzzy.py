@@ -1,8 +1,11 @@
 """Fuzzy1/Fuzzy2 (Section 2.3): surface vs direct skfuzzy Mamdani, symmetry, signs."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 import skfuzzy
+from numba import njit
 
 from vsc.fuzzy import (
     FUZZY1_TABLE,
@@ -11,6 +14,9 @@ from vsc.fuzzy import (
     Fuzzy1,
     Fuzzy2,
     FuzzySurface,
+    bilinear_kernel,
+    fuzzy1_kernel,
+    fuzzy2_kernel,
     mamdani,
 )
 from vsc.params import FuzzyParams, ParameterError, load
@@ -151,3 +157,131 @@ def test_fig11_rows_is_checked():
         load(FuzzyParams, table={"fuzzy": {**{k: getattr(FP, k) for k in (
             "e_r_max", "e_rdot_max", "beta_full", "m_max", "n_grid", "n_out")},
             "fig11_rows": "columns"}})
+
+
+# --------------------------------------------------------------------------- reference
+# Fuzzy1/Fuzzy2 as they were before the compiled step kernels (commit 530e99d), verbatim but for
+# the names: the kernels must give bit for bit what they gave.
+
+class RefFuzzy1:
+    """Fuzzy PI VSC (Fig 7, Fig 9 rules). ``step(e_r, e_rdot) -> M_corr`` [N m, ISO].
+
+    e_r = r_des - r [rad/s], e_rdot = rdot_des - rdot [rad/s^2]. Stateless (no reset needed).
+    """
+
+    def __init__(self, params: FuzzyParams) -> None:
+        self.params = params
+        self.surface = FuzzySurface(FUZZY1_TABLE, int(params.n_grid), int(params.n_out))
+        self._z = self.surface.z
+        self._sr = 1.0 / params.e_r_max
+        self._sc = 1.0 / params.e_rdot_max
+        self._m = params.m_max
+
+    def reset(self) -> None:
+        pass
+
+    def step(self, e_r: float, e_rdot: float) -> float:
+        return self._m * bilinear_kernel(self._z, e_r * self._sr, e_rdot * self._sc)
+
+    __call__ = step
+
+
+class RefFuzzy2:
+    """Sideslip-corrected fuzzy VSC (Fig 11 rules). ``step(e_r, beta) -> M_corr`` [N m, ISO].
+
+    e_r = r_des - r [rad/s], beta = vehicle sideslip [rad] (ISO sign). Stateless. The table's
+    rows are the yaw-rate error (``fig11_rows = "yaw_rate_error"``, default) or the sideslip.
+    """
+
+    def __init__(self, params: FuzzyParams) -> None:
+        self.params = params
+        self.surface = FuzzySurface(FUZZY2_TABLE, int(params.n_grid), int(params.n_out))
+        self._z = self.surface.z
+        self._rows_er = getattr(params, "fig11_rows", "yaw_rate_error") == "yaw_rate_error"
+        self._se = 1.0 / params.e_r_max
+        self._sb = 1.0 / params.beta_full
+        self._m = params.m_max
+
+    def reset(self) -> None:
+        pass
+
+    def step(self, e_r: float, beta: float, turn: float = 1.0) -> float:
+        """``turn``: +1 turning left, -1 turning right. The Fig 11 table is not odd, so it is
+        not consistent in a fixed left-positive frame: a left and a mirrored right turn would
+        get different corrections. We read its signs relative to the turn (inputs and output
+        multiplied by ``turn``; positive = pro-cornering), the one frame in which it treats
+        both turn directions alike."""
+        s = 1.0 if turn >= 0.0 else -1.0
+        ue = s * e_r * self._se
+        ub = s * beta * self._sb
+        if self._rows_er:
+            return s * self._m * bilinear_kernel(self._z, ue, ub)
+        return s * self._m * bilinear_kernel(self._z, ub, ue)
+
+    __call__ = step
+
+
+def _bits(a) -> np.ndarray:
+    return np.asarray(a, dtype=np.float64).view(np.int64)
+
+
+def _inputs(rng: np.random.Generator, n: int) -> np.ndarray:
+    """Errors inside and beyond the universes (clipped), exact zeros, grid nodes, both turns."""
+    a = rng.normal(0, 0.15, (n, 3)) * rng.choice([0.1, 1.0, 10.0], (n, 3))
+    a[rng.random(n) < 0.05, 0] = 0.0
+    a[rng.random(n) < 0.05, 1] = -0.0
+    a[:, 2] = rng.choice([1.0, -1.0, 0.0, -0.0, 0.3], n)
+    return a
+
+
+@pytest.mark.parametrize("rows", ["yaw_rate_error", "sideslip"])
+def test_fuzzy_kernels_are_bit_identical_to_the_python_steps(rows: str) -> None:
+    fp = dataclasses.replace(FP, fig11_rows=rows)
+    rng = np.random.default_rng(3)
+    a = _inputs(rng, 20000)
+    g = np.linspace(-1, 1, int(FP.n_grid))
+    a[:g.size, 0] = g * FP.e_r_max  # on grid nodes
+    a[:g.size, 1] = g[::-1] * FP.beta_full
+    r1, n1 = RefFuzzy1(fp), Fuzzy1(fp)
+    r2, n2 = RefFuzzy2(fp), Fuzzy2(fp)
+    want1 = [r1.step(e, d) for e, d, _ in a]
+    got1 = [n1.step(e, d) for e, d, _ in a]
+    want2 = [r2.step(e, b, t) for e, b, t in a]
+    got2 = [n2.step(e, b, t) for e, b, t in a]
+    np.testing.assert_array_equal(_bits(got1), _bits(want1))
+    np.testing.assert_array_equal(_bits(got2), _bits(want2))
+    assert n2.step(0.05, 0.02) == r2.step(0.05, 0.02)  # turn defaults to +1
+    assert n1(0.05, 0.02) == r1(0.05, 0.02) and n2(0.05, 0.02, -1.0) == r2(0.05, 0.02, -1.0)
+    assert n2.p[3] == (1.0 if rows == "yaw_rate_error" else 0.0)
+
+
+def test_fuzzy_arrays() -> None:
+    f1, f2 = Fuzzy1(FP), Fuzzy2(FP)
+    np.testing.assert_array_equal(f1.z, f1.surface.z)
+    assert f1.z.flags.writeable and f1.z.flags.c_contiguous
+    np.testing.assert_array_equal(f1.p, [1.0 / FP.e_r_max, 1.0 / FP.e_rdot_max, FP.m_max])
+    np.testing.assert_array_equal(f2.p, [1.0 / FP.e_r_max, 1.0 / FP.beta_full, FP.m_max, 1.0])
+    assert fuzzy1_kernel(f1.p, f1.z, 0.1, 0.2) == f1.step(0.1, 0.2)
+    assert fuzzy2_kernel(f2.p, f2.z, 0.1, 0.2, -1.0) == f2.step(0.1, 0.2, -1.0)
+    # the live arrays: a changed scaling is the step's
+    f1.p[2] = 2.0 * FP.m_max
+    assert f1.step(0.1, 0.2) == 2.0 * FP.m_max * bilinear_kernel(f1.z, 0.1 / FP.e_r_max,
+                                                                 0.2 / FP.e_rdot_max)
+
+
+@njit(cache=False)
+def _fuzzy_compiled(p1, z1, p2, z2, a):
+    out = np.empty((a.shape[0], 2))
+    for k in range(a.shape[0]):
+        out[k, 0] = fuzzy1_kernel(p1, z1, a[k, 0], a[k, 1])
+        out[k, 1] = fuzzy2_kernel(p2, z2, a[k, 0], a[k, 1], a[k, 2])
+    return out
+
+
+def test_fuzzy_kernels_run_inside_a_compiled_loop() -> None:
+    a = _inputs(np.random.default_rng(8), 5000)
+    f1, f2 = Fuzzy1(FP), Fuzzy2(FP)
+    got = _fuzzy_compiled(f1.p, f1.z, f2.p, f2.z, a)
+    r1, r2 = RefFuzzy1(FP), RefFuzzy2(FP)
+    want = np.array([(r1.step(e, d), r2.step(e, d, t)) for e, d, t in a])
+    np.testing.assert_array_equal(_bits(got), _bits(want))
