@@ -1,11 +1,19 @@
 """Per-call cost of the vsc building blocks (Python wrapper calls; njit kernels underneath).
 
-Run: /work/venv/bin/python benchmarks/bench_vsc_blocks.py
+The last block compares, for the blocks that became compiled kernels in issue 14 (speed and
+path driver, friction estimator, Fuzzy1/Fuzzy2), the former pure-Python class (the references
+kept in tests/), the new class and a bare kernel call from Python. There is no target for
+these figures: the loop's budget is the whole step (benchmarks/loop_speed.py); inside the
+compiled driver a kernel call costs no dispatch at all.
+
+Run: .venv/bin/python benchmarks/bench_vsc_blocks.py
 """
 
 from __future__ import annotations
 
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -19,12 +27,81 @@ from vsc.slip_control import SlipController
 from vsc.stock import TorqueIntervention, brake_wheel_selection
 
 
-def bench(name: str, fn, n: int = 20000) -> None:
+def bench(name: str, fn, n: int = 20000) -> float:
     fn()
     t0 = time.perf_counter()
     for _ in range(n):
         fn()
-    print(f"{name:28s} {(time.perf_counter() - t0) / n * 1e6:7.2f} us/call")
+    us = (time.perf_counter() - t0) / n * 1e6
+    print(f"{name:28s} {us:7.2f} us/call")
+    return us
+
+
+def _references():  # type: ignore[no-untyped-def]
+    """The pure-Python classes before the kernels (kept in tests/ as the bit-identity
+    references), or None when tests/ is not importable (pytest missing)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    try:
+        import test_driver
+        import test_vsc_fuzzy
+        import test_vsc_observer
+    except ImportError:
+        return None
+    return test_driver, test_vsc_observer, test_vsc_fuzzy
+
+
+def bench_kernels(p: dict) -> None:
+    """Old pure-Python class vs new class vs bare kernel, per call from Python."""
+    from plant.driver import PathDriver, SpeedDriver, path_driver_kernel, speed_driver_kernel
+    from vsc.fuzzy import fuzzy1_kernel, fuzzy2_kernel
+    from vsc.observer import FrictionEstimator, mu_estimator_kernel
+
+    refs = _references()
+    px = np.linspace(0.0, 400.0, 401)
+    py = 2.0 * np.sin(px / 40.0)
+    sd, pd = SpeedDriver(), PathDriver(px, py, delay=0.1)
+    est = FrictionEstimator(p["mu_estimator"])
+    f1, f2 = Fuzzy1(p["fuzzy"]), Fuzzy2(p["fuzzy"])
+    fx = np.array([3000.0, -2500.0, 800.0, 1200.0])
+    s = np.array([0.2, -0.15, 0.02, 0.05])
+    al = np.array([0.02, -0.01, 0.03, 0.0])
+    fz = np.full(4, 4500.0)
+    v = np.full(4, 20.0)
+    out = np.empty(4)
+    rows = []
+    print("\nblocks that became kernels (issue 14): old class / new class / bare kernel [us/call]")
+    pose = (10.0, 0.3, 0.01, 20.0, 0.1)
+    new = [bench("SpeedDriver.update", lambda: sd.update(20.0, 19.5)),
+           bench("PathDriver.update", lambda: pd.update(*pose)),
+           bench("FrictionEstimator.update", lambda: est.update(fx, s, al, fz, v, 0.02), 5000),
+           bench("Fuzzy1.step (kernel)", lambda: f1.step(0.01, 0.1)),
+           bench("Fuzzy2.step (kernel)", lambda: f2.step(0.01, -0.02))]
+    bare = [bench("speed_driver_kernel", lambda: speed_driver_kernel(sd.p, sd.x, 20.0, 19.5,
+                                                                      1e-3)),
+            bench("path_driver_kernel", lambda: path_driver_kernel(pd.p, pd.x, pd.path, pd.fifo,
+                                                                   *pose, 1e-3)),
+            bench("mu_estimator_kernel", lambda: mu_estimator_kernel(
+                est.p, est.x, est.mu_grid, est.tire_table, fx, s, al, fz, v, 0.02, out), 5000),
+            bench("fuzzy1_kernel", lambda: fuzzy1_kernel(f1.p, f1.z, 0.01, 0.1)),
+            bench("fuzzy2_kernel", lambda: fuzzy2_kernel(f2.p, f2.z, 0.01, -0.02, 1.0))]
+    if refs is None:
+        print("(old classes: tests/ not importable, skipped)")
+        return
+    td, to, tf = refs
+    osd, opd = td.RefSpeedDriver(), td.RefPathDriver(px, py, delay=0.1)
+    oest = to.RefFrictionEstimator(p["mu_estimator"], to.ref_tire_force_fn())
+    of1, of2 = tf.RefFuzzy1(p["fuzzy"]), tf.RefFuzzy2(p["fuzzy"])
+    old = [bench("old SpeedDriver.update", lambda: osd.update(20.0, 19.5)),
+           bench("old PathDriver.update", lambda: opd.update(*pose)),
+           bench("old FrictionEstimator.update",
+                 lambda: oest.update(fx, s, al, fz, v, 0.02), 5000),
+           bench("old Fuzzy1.step", lambda: of1.step(0.01, 0.1)),
+           bench("old Fuzzy2.step", lambda: of2.step(0.01, -0.02))]
+    names = ("SpeedDriver", "PathDriver", "FrictionEstimator", "Fuzzy1", "Fuzzy2")
+    print(f"\n{'block':20s} {'old':>8s} {'class':>8s} {'kernel':>8s}  old/class  (no target)")
+    for nm, o, c, k in zip(names, old, new, bare, strict=True):
+        rows.append((nm, o, c, k))
+        print(f"{nm:20s} {o:8.2f} {c:8.2f} {k:8.2f}  {o / c:8.1f}x")
 
 
 def main() -> None:
@@ -53,6 +130,7 @@ def main() -> None:
     bench("Fuzzy2.step", lambda: f2.step(0.01, -0.02))
     bench("TorqueIntervention.step", lambda: ti.step(200.0, 0.01, 0.1))
     bench("brake_wheel_selection", lambda: brake_wheel_selection(-500.0, 1.0, 1.57, 0.35, tb))
+    bench_kernels(p)
 
 
 if __name__ == "__main__":

@@ -14,6 +14,14 @@ an explicit :meth:`reset`. Open-loop steering and pedal profiles are the maneuve
   unsigned distance, which cannot tell left from right). A PID on it gives the road-wheel
   angle, delayed by ``tau`` (a pure transport delay ``e^{-tau s}``, a FIFO of
   ``round(tau/dt)`` steps); the output is the handwheel angle (times the steering ratio).
+
+Each step is a compiled kernel over the driver's own arrays (:func:`speed_driver_kernel`,
+:func:`path_driver_kernel`; layouts in their docstrings and the ``SP_/SX_/PP_/PX_`` index
+constants); the classes own the arrays (``p``, ``x``, and the path driver's ``path`` and
+``fifo``) and call the kernels, so a compiled loop stepping the same arrays gives the same run.
+The kernels give bit for bit what the former pure-Python drivers gave (tests keep those as the
+reference), which takes restating Python's ``math.hypot`` and ``** 2`` (:func:`py_hypot`,
+:func:`py_square`).
 """
 
 from __future__ import annotations
@@ -245,25 +253,49 @@ def path_preview_point(p: np.ndarray, xpos: float, ypos: float, psi: float, vx: 
     return xs, ys
 
 
+@njit(cache=True, inline="always")
+def _closest(path: np.ndarray, i: int, xs: float, ys: float
+             ) -> tuple[float, float, float, float, float]:
+    """Closest point (cx, cy) of segment i to (xs, ys), with the segment's dx, dy, length."""
+    x0, y0, seg = path[PATH_X, i], path[PATH_Y, i], path[PATH_SEG, i]
+    dx, dy = path[PATH_X, i + 1] - x0, path[PATH_Y, i + 1] - y0
+    u = ((xs - x0) * dx + (ys - y0) * dy) / (seg * seg)
+    u = min(max(u, 0.0), 1.0)
+    return x0 + u * dx, y0 + u * dy, dx, dy, seg
+
+
 @njit(cache=True)
 def path_lateral_error(x: np.ndarray, path: np.ndarray, xs: float, ys: float) -> float:
     """Signed offset of the path from point (xs, ys), + when the path is to the left; searches
     the segments ``[hint - 2, hint + 200)`` (all of them while ``hint == 0``) and moves the hint
-    ``x[PX_HINT]`` to the nearest one."""
+    ``x[PX_HINT]`` to the nearest one (the first of equally near ones).
+
+    The nearest segment is the one Python's ``(xs - cx) ** 2 + (ys - cy) ** 2`` picks. C's pow
+    costs ~20 ns, so a first pass finds the least distance with ``x * x`` and only segments
+    within rounding of it (relative 1e-12: pow and x * x differ by an ulp or two) are compared
+    with pow; any other segment is farther by either measure and never picked."""
     n = path.shape[1] - 1
     hint = int(x[PX_HINT])
+    lo = max(0, hint - WINDOW_BACK)
+    hi = n if hint == 0 else min(n, hint + WINDOW_AHEAD)
+    least = math.inf
+    for i in range(lo, hi):
+        cx, cy, _dx, _dy, _seg = _closest(path, i, xs, ys)
+        ax, ay = xs - cx, ys - cy
+        d2 = ax * ax + ay * ay
+        if d2 < least:
+            least = d2
+    every = not least < math.inf  # no finite distance (NaN or overflow): compare them all
+    near = least * (1.0 + 1e-12) + 1e-300
     best = math.inf
     best_e = 0.0
     best_i = hint
-    lo = max(0, hint - WINDOW_BACK)
-    hi = n if hint == 0 else min(n, hint + WINDOW_AHEAD)
     for i in range(lo, hi):
-        x0, y0, seg = path[PATH_X, i], path[PATH_Y, i], path[PATH_SEG, i]
-        dx, dy = path[PATH_X, i + 1] - x0, path[PATH_Y, i + 1] - y0
-        u = ((xs - x0) * dx + (ys - y0) * dy) / (seg * seg)
-        u = min(max(u, 0.0), 1.0)
-        cx, cy = x0 + u * dx, y0 + u * dy
-        d2 = py_square(xs - cx) + py_square(ys - cy)  # Python's ** 2: near-ties at vertices
+        cx, cy, dx, dy, seg = _closest(path, i, xs, ys)
+        ax, ay = xs - cx, ys - cy
+        if not every and ax * ax + ay * ay > near:
+            continue
+        d2 = py_square(ax) + py_square(ay)  # Python's ** 2: it decides near-ties at vertices
         if d2 < best:
             best = d2
             best_i = i

@@ -456,3 +456,47 @@ def test_python_square_and_hypot_are_bit_identical() -> None:
     assert np.sum(np.array([math.sqrt(x * x + y * y) for x, y in zip(a[8:], b[8:], strict=True)])
                   != hy[8:]) > 1000
     assert py_hypot(3.0, 4.0) == 5.0 and py_square(-3.0) == 9.0  # from Python too
+
+
+def _pow_decided_ties(n_cases: int = 12) -> list:
+    """Point and two segments tangent to one circle around it, where ``** 2`` (C's pow) and
+    ``x * x`` disagree on which segment is nearer (about 1 draw in 3000)."""
+    rng = np.random.default_rng(21)
+    cases = []
+    while len(cases) < n_cases:
+        xs, ys = rng.uniform(-1, 1, 2)
+        r = rng.uniform(0.5, 3.0)
+        segs = []
+        for th in rng.uniform(0, 2 * np.pi, 2):
+            tx, ty = xs + r * math.cos(th), ys + r * math.sin(th)
+            ex, ey = -math.sin(th), math.cos(th)
+            segs.append(np.array([[tx - 2 * ex, ty - 2 * ey], [tx + 2 * ex, ty + 2 * ey]]))
+        d = []
+        for sg in segs:
+            (x0, y0), (x1, y1) = sg
+            dx, dy = x1 - x0, y1 - y0
+            seg = float(np.hypot(dx, dy))
+            u = min(max(((xs - x0) * dx + (ys - y0) * dy) / (seg * seg), 0.0), 1.0)
+            ax, ay = xs - (x0 + u * dx), ys - (y0 + u * dy)
+            d.append((ax ** 2 + ay ** 2, ax * ax + ay * ay))
+        if (d[1][0] < d[0][0]) != (d[1][1] < d[0][1]):
+            cases.append((xs, ys, segs))
+    return cases
+
+
+def test_path_driver_ties_decided_by_pythons_square_are_bit_identical() -> None:
+    """The kernel's fast first pass (x * x) must not change which segment Python picks."""
+    picked = set()
+    for xs, ys, (a, b) in _pow_decided_ties():
+        # A, then out to a circle of 100 m, around it in steps of at most 60 deg, back in to
+        # B (reversed, so its error has the other sign): no other segment comes near
+        th0, th1 = (math.atan2(q[1] - ys, q[0] - xs) for q in (a[1], b[0]))
+        arc = np.linspace(th0, th0 + (th1 - th0) % (2 * np.pi), 8)
+        ring = np.column_stack([xs + 100.0 * np.cos(arc), ys + 100.0 * np.sin(arc)])
+        pts = np.vstack([a, ring, b[::-1]])
+        ref, new = RefPathDriver(pts[:, 0], pts[:, 1]), PathDriver(pts[:, 0], pts[:, 1])
+        e_ref = ref.lateral_error(xs, ys)
+        assert new.lateral_error(xs, ys) == e_ref
+        assert new.x[4] == ref._hint and ref._hint in (0, pts.shape[0] - 2)
+        picked.add(ref._hint != 0)
+    assert picked == {False, True}

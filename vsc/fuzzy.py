@@ -233,7 +233,7 @@ class Fuzzy1:
         pass
 
     def step(self, e_r: float, e_rdot: float) -> float:
-        return fuzzy1_kernel(self.p, self.z, float(e_r), float(e_rdot))
+        return fuzzy1_kernel(self.p, self.z, e_r, e_rdot)
 
     __call__ = step
 
@@ -263,6 +263,6 @@ class Fuzzy2:
         get different corrections. We read its signs relative to the turn (inputs and output
         multiplied by ``turn``; positive = pro-cornering), the one frame in which it treats
         both turn directions alike."""
-        return fuzzy2_kernel(self.p, self.z, float(e_r), float(beta), float(turn))
+        return fuzzy2_kernel(self.p, self.z, e_r, beta, turn)
 
     __call__ = step
