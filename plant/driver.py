@@ -271,29 +271,25 @@ def path_lateral_error(x: np.ndarray, path: np.ndarray, xs: float, ys: float) ->
     ``x[PX_HINT]`` to the nearest one (the first of equally near ones).
 
     The nearest segment is the one Python's ``(xs - cx) ** 2 + (ys - cy) ** 2`` picks. C's pow
-    costs ~20 ns, so a first pass finds the least distance with ``x * x`` and only segments
-    within rounding of it (relative 1e-12: pow and x * x differ by an ulp or two) are compared
-    with pow; any other segment is farther by either measure and never picked."""
+    costs ~20 ns, so a segment is compared with pow only when its ``x * x`` distance is within
+    rounding (relative 1e-12; the two differ by an ulp or two) of the least ``x * x`` distance
+    so far: any other is farther than an earlier segment by either measure, so Python's
+    first-nearest pick cannot be it."""
     n = path.shape[1] - 1
     hint = int(x[PX_HINT])
     lo = max(0, hint - WINDOW_BACK)
     hi = n if hint == 0 else min(n, hint + WINDOW_AHEAD)
     least = math.inf
-    for i in range(lo, hi):
-        cx, cy, _dx, _dy, _seg = _closest(path, i, xs, ys)
-        ax, ay = xs - cx, ys - cy
-        d2 = ax * ax + ay * ay
-        if d2 < least:
-            least = d2
-    every = not least < math.inf  # no finite distance (NaN or overflow): compare them all
-    near = least * (1.0 + 1e-12) + 1e-300
     best = math.inf
     best_e = 0.0
     best_i = hint
     for i in range(lo, hi):
         cx, cy, dx, dy, seg = _closest(path, i, xs, ys)
         ax, ay = xs - cx, ys - cy
-        if not every and ax * ax + ay * ay > near:
+        d2 = ax * ax + ay * ay
+        if d2 < least:
+            least = d2
+        elif d2 > least * (1.0 + 1e-12) + 1e-300:  # (False for NaN: compared the Python way)
             continue
         d2 = py_square(ax) + py_square(ay)  # Python's ** 2: it decides near-ties at vertices
         if d2 < best:

@@ -484,16 +484,32 @@ def _pow_decided_ties(n_cases: int = 12) -> list:
     return cases
 
 
+# Three draws (of ~700000) where x * x puts A nearer and ** 2 puts B nearer, strictly: the
+# kernel's rounding margin on its x * x screen is what lets B be compared with pow at all.
+_STRICT_POW_TIES = (
+    (-0.9567680140760875, 0.6976740457918107,
+     ((-0.6568330049019357, 4.130781947997933, -4.103976521498849, 2.101693094353553),
+      (-1.910382460686849, -2.613943438932788, 1.862253116118488, -1.2845748652773623))),
+    (0.7536374920087421, -0.9360773591058857,
+     ((0.5066386124162464, 1.2173023447876035, -0.6045802109942066, -2.6252479446033226),
+      (-0.7118310684687312, -2.53309160259667, 2.919661018169681, -0.8561106174085278))),
+    (0.8249400432552556, 0.7621642451094026,
+     ((1.2986839730691127, 2.913178730073251, -1.118927199476665, -0.27353685472276723),
+      (-0.6747621002214242, 2.375294774983293, 0.5711213232602764, -1.4257280472441027))),
+)
+
+
 def test_path_driver_ties_decided_by_pythons_square_are_bit_identical() -> None:
-    """The kernel's fast first pass (x * x) must not change which segment Python picks."""
+    """The kernel's screen of segments by x * x must not change which segment Python picks."""
     picked = set()
-    for xs, ys, (a, b) in _pow_decided_ties():
+    strict = [(xs, ys, [np.array(s).reshape(2, 2) for s in sg]) for xs, ys, sg in _STRICT_POW_TIES]
+    for xs, ys, (a, b) in _pow_decided_ties() + strict:
         # A, then out to a circle of 100 m, around it in steps of at most 60 deg, back in to
-        # B (reversed, so its error has the other sign): no other segment comes near
+        # B: no other segment comes near (the hint check below says so)
         th0, th1 = (math.atan2(q[1] - ys, q[0] - xs) for q in (a[1], b[0]))
         arc = np.linspace(th0, th0 + (th1 - th0) % (2 * np.pi), 8)
         ring = np.column_stack([xs + 100.0 * np.cos(arc), ys + 100.0 * np.sin(arc)])
-        pts = np.vstack([a, ring, b[::-1]])
+        pts = np.vstack([a, ring, b])
         ref, new = RefPathDriver(pts[:, 0], pts[:, 1]), PathDriver(pts[:, 0], pts[:, 1])
         e_ref = ref.lateral_error(xs, ys)
         assert new.lateral_error(xs, ys) == e_ref

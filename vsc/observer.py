@@ -27,6 +27,10 @@ slope Fz pKx does not depend on mu) that set spans the whole grid: mu is not obs
 * the flag ``confident`` is False for that wheel.
 
 Confident estimates pass a first-order low-pass (``tau_filter``).
+
+Over the plant tire the update is the compiled :func:`mu_estimator_kernel` (the grid inversion
+:func:`mu_invert_kernel` per wheel, forces by ``plant.tire.fx_fy`` on coefficient rows
+precomputed at the grid), bit for bit the Python steps kept for a user ``force_fn``.
 """
 
 from __future__ import annotations
