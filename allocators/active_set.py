@@ -21,8 +21,22 @@ from time import perf_counter_ns
 import numpy as np
 from numba import njit
 
-from .base import Allocator
-from .layout import unpack
+from .kernel_abi import (
+    I_BODY,
+    I_COLD,
+    I_M,
+    I_N,
+    I_NS,
+    O_MAX_ITER,
+    O_WARM,
+    ST_BAD_STATE,
+    ST_NONFINITE,
+    KernelAllocator,
+    _readcyclecounter,
+    _stamp,
+    clip_ud,
+)
+from .layout import field_offsets, unpack
 from .linalg import all_finite, chol_solve_subset, form_hf_ws, reduced_rhs
 from .problem import AllocationError, AllocationProblem, AllocationResult, Status
 from .registry import register
@@ -148,45 +162,84 @@ def active_set_full(data, u, W, ws, max_iter):
 
 
 def workspace_size(m: int, n: int) -> int:
-    return n * n + n + m * n + m + 3 * n + n * n
+    return workspace_size_nb(m, n)
 
 
 @njit(cache=True, error_model="numpy")
-def active_set_packed(data, W, ws):
-    """:func:`active_set_full` with three arguments (each costs dispatch time): ``W`` holds
-    the working set (n), index scratch (n) and ``max_iter`` (1); ``ws`` holds the warm-start
-    ``u`` (n, in/out) then the scratch of :func:`workspace_size`. ``lb``/``ub`` are read by
-    offset (no views of the other fields). Same status codes."""
+def active_set_rule(data, ctx, fs, is_, opts, u_out):
+    """``active_set``'s call as ``kernel_abi`` defines it: warm start, solve, reset on failure.
+
+    ``fs``: the warm-start ``u`` (n) then the scratch of :func:`workspace_size`; ``is_``: the
+    common slots, then the working set (n) and index scratch (n); ``opts``: max_iter, warm.
+    Codes: 0 optimal, 1 iteration cap, 2 non-positive pivot, 3 non-finite answer, 5 state too
+    small. ``ctx`` is not read."""
+    t0 = _readcyclecounter()
     m = int(data[0])
     n = int(data[1])
-    o = 4 + m * n + m + m * m + n * n + n  # layout: header, B, v, Wv, Wu, ud, then lb, ub
-    lb = data[o:o + n]
-    ub = data[o + n:o + 2 * n]
-    u = ws[:n]
-    H = ws[n:n + n * n].reshape((n, n))
+    if u_out.shape[0] != n:
+        is_[I_NS] = -1
+        return ST_BAD_STATE, 0, 0
+    if fs.shape[0] < n + workspace_size_nb(m, n) or is_.shape[0] < I_BODY + 2 * n:
+        clip_ud(data, u_out)
+        is_[I_COLD] = 1
+        _stamp(is_, opts, t0)
+        return ST_BAD_STATE, 0, 0
+    ob, ov, owv, owu, oud, olb, oub, end = field_offsets(m, n)
+    u = fs[:n]
+    W = is_[I_BODY:I_BODY + n]
+    if is_[I_COLD] != 0 or opts[O_WARM] == 0.0 or is_[I_M] != m or is_[I_N] != n:
+        for i in range(n):  # cold start: u = ud (clipped by the kernel), empty working set
+            u[i] = data[oud + i]
+            W[i] = 0
+        is_[I_M] = m
+        is_[I_N] = n
+        is_[I_COLD] = 0
+    H = fs[n:n + n * n].reshape((n, n))
     k = n + n * n
-    f = ws[k:k + n]
+    f = fs[k:k + n]
     k += n
-    fl = form_hf_ws(data, H, f, ws[k:k + m * n + m])
+    fl = form_hf_ws(data, H, f, fs[k:k + m * n + m])
     k += m * n + m
-    st, it, fl2 = active_set_ws(H, f, lb, ub, u, W[:n], W[2 * n], ws[k:], W[n:2 * n])
-    if not all_finite(u):
-        st = 3
+    st, it, fl2 = active_set_ws(H, f, data[olb:oub], data[oub:end], u, W, int(opts[O_MAX_ITER]),
+                                fs[k:], is_[I_BODY + n:I_BODY + 2 * n])
+    if st < 2 and not all_finite(u):
+        st = ST_NONFINITE
+    if st < 2:
+        for i in range(n):
+            u_out[i] = u[i]
+    else:
+        clip_ud(data, u_out)
+        is_[I_COLD] = 1
+    _stamp(is_, opts, t0)
     return st, it, fl + fl2
 
 
-_STATUS = (Status.OPTIMAL, Status.MAX_ITER, Status.FAILED)
+_NO_CTX = np.zeros(3)
+
+
+@njit(cache=True)
+def active_set_call(data, fs, is_, opts, u_out):
+    """:func:`active_set_rule` for the Python path: no ``ctx``, and the kernel's own time
+    returned (one argument and one array read fewer per call)."""
+    st, it, fl = active_set_rule(data, _NO_CTX, fs, is_, opts, u_out)
+    return st, it, fl, is_[I_NS]
+
+
+@njit(cache=True)
+def workspace_size_nb(m, n):
+    return n * n + n + m * n + m + 3 * n + n * n
 
 
 @register("active_set")
-class ActiveSet(Allocator):
+class ActiveSet(KernelAllocator):
     """Primal active-set WLS (Härkegård), warm-started; exact in finitely many steps."""
 
     description = "primal active-set WLS (Härkegård), warm-started working set; exact"
     exact = True
     bound_tol = 0.0
     solution_tol = 1e-9
-    finite_by_construction = True
+    kernel_code = 0
+    _rule = staticmethod(active_set_rule)
 
     def __init__(self, max_iter: int = 100, warm_start: bool = True) -> None:
         super().__init__()
@@ -194,47 +247,54 @@ class ActiveSet(Allocator):
             raise ValueError("active_set: max_iter must be >= 1")
         self.max_iter = int(max_iter)
         self.warm_start = bool(warm_start)
-        self._W: np.ndarray | None = None
-        self._ws: np.ndarray = np.empty(0)
-        self._u: np.ndarray = np.empty(0)  # a view of the warm-start u in the workspace
-        self._shape: tuple[int, ...] = ()
+        self._opts[O_MAX_ITER] = self.max_iter
+        self._opts[O_WARM] = float(self.warm_start)
 
-    def reset(self) -> None:
-        self._W = None
-        self._shape = ()
+    @staticmethod
+    def _state_size(m: int, n: int) -> tuple[int, int]:
+        return n + workspace_size(m, n), I_BODY + 2 * n
 
-    def _start(self, p: AllocationProblem) -> tuple[np.ndarray, np.ndarray]:
-        """Fresh working set and workspace (u = ud: the kernel clips it into the box)."""
-        m, n = p.B.shape
-        W = np.zeros(2 * n + 1, dtype=np.int64)
-        W[2 * n] = self.max_iter
-        ws = np.empty(n + workspace_size(m, n))
-        ws[:n] = p.ud
-        if self.warm_start:
-            self._W, self._ws, self._shape, self._u = W, ws, p.B.shape, ws[:n]
-        else:
-            self._u = ws[:n]
-        return W, ws
+    def _fit(self, m: int, n: int) -> None:
+        super()._fit(m, n)
+        self._n = n
+
+    _n = 0  # the size of the answer the fast path allocates (the last problem's n)
 
     def allocate(self, problem: AllocationProblem) -> AllocationResult:
         """:meth:`Allocator.allocate` in fewer steps (this is the per-call cost the closed
-        loop pays most often): the same checks, timing, reset on failure and result."""
+        loop pays most often): the same checks, rule (:func:`active_set_rule`, the one
+        ``kernels.solve_kernel`` calls), timing, reset on failure and result."""
         if type(problem) is not AllocationProblem and not isinstance(problem, AllocationProblem):
             raise AllocationError("problem: expected an AllocationProblem")
         t0 = perf_counter_ns()
-        W = self._W
-        if W is None or not self.warm_start or self._shape != problem.B.shape:
-            W, ws = self._start(problem)
-        else:
-            ws = self._ws
-        # the kernel updates u (in ws) and W in place: the warm start of the next call
-        st, it, fl = active_set_packed(problem.data, W, ws)
+        u = _empty(self._n)
+        st, it, fl, ns = active_set_call(problem.data, self._fs, self._is, self._opts, u)
         if st < 2:
-            return AllocationResult(self._u.copy(), _STATUS[st], it, fl, True, perf_counter_ns() - t0)
+            t1 = perf_counter_ns()
+            r = _new(AllocationResult)  # the dataclass's fields, without its __init__ call
+            r.u = u
+            r.status = _OPTIMAL if st == 0 else _MAX_ITER
+            r.iterations = it
+            r.flops = fl
+            r.flops_exact = True
+            r.solve_ns = t1 - t0
+            r.extras = {}
+            r.compute_ns = ns
+            return r
+        if st == ST_BAD_STATE:  # first call, or another size: size the state, once
+            m, n = problem.B.shape
+            if n != self._n or m > self._cap[0] or n > self._cap[1]:
+                self._fit(m, n)
+                return self.allocate(problem)
+        res = self._result(u, st, it, fl)
+        res.solve_ns = perf_counter_ns() - t0
         self.reset()
-        reason = "non-positive pivot" if st == 2 else "non-finite solution"
-        return AllocationResult(np.clip(problem.ud, problem.lb, problem.ub), Status.FAILED, it, fl,
-                                True, perf_counter_ns() - t0, {"reason": reason})
+        return res
 
     def _solve(self, p: AllocationProblem) -> AllocationResult:  # pragma: no cover - via allocate
         return self.allocate(p)
+
+
+_new = object.__new__
+_empty = np.empty
+_OPTIMAL, _MAX_ITER = Status.OPTIMAL, Status.MAX_ITER

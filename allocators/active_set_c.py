@@ -17,6 +17,7 @@ import numpy as np
 
 from .base import Allocator
 from .c.build import BuildError, compiler, load
+from .layout import packed_size
 from .problem import AllocationError, AllocationProblem, AllocationResult, Status
 from .registry import register
 
@@ -57,7 +58,7 @@ class CKernelAllocator(Allocator):
 
     def _bind(self, m: int, n: int) -> None:
         self._fn = getattr(load(m, n, self.real, self.kernel), self.symbol)
-        self._data = np.empty(4 + m * n + m + m * m + n * n + 3 * n)
+        self._data = np.empty(packed_size(m, n))
         self._u = np.empty(n)
         self._info = np.zeros(2, dtype=np.int64)
         self._bind_extra(n)

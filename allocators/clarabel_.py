@@ -41,7 +41,7 @@ from .osqp_ import triu_pattern
 from .problem import AllocationProblem, AllocationResult
 from .registry import register
 from .scaling import Scaler
-from .verify import DEFAULT_TOL, FlopModel, finish, finish_scaled
+from .verify import DEFAULT_TOL, FlopModel, finish, finish_scaled, ns_of
 
 SETTINGS = dict(
     verbose=False,
@@ -107,5 +107,7 @@ class Clarabel(Allocator):
         it = int(res.iterations)
         fl = self._flops(n, 2 * n, it, "refactor", setup="kkt")
         x = np.asarray(res.x) if res.x is not None else None
-        return finish_scaled(p, sc, x, res.status == _SOLVED, str(res.status), it, fl, tol=DEFAULT_TOL,
-                      max_iter_hit=res.status == _MAX_ITER)
+        out = finish_scaled(p, sc, x, res.status == _SOLVED, str(res.status), it, fl,
+                            tol=DEFAULT_TOL, max_iter_hit=res.status == _MAX_ITER)
+        out.compute_ns = ns_of(res.solve_time)  # Clarabel's own solve time [s]
+        return out

@@ -67,6 +67,7 @@ import numpy as np
 from numba import njit
 
 from .base import Allocator
+from .layout import WU_DIAG, WV_DIAG
 from .problem import AllocationProblem, AllocationResult
 from .registry import register
 from .scaling import Scaler
@@ -378,7 +379,7 @@ class _Cvxpygen(Allocator):
         if not sc(p):
             return finish(p, None, False, "H has a non-positive diagonal", 0, 0)
         b = self._buf
-        if p.data[2] != 0.0 and p.data[3] != 0.0:  # both weights diagonal: compiled
+        if p.data[WV_DIAG] != 0.0 and p.data[WU_DIAG] != 0.0:  # both weights diagonal: compiled
             fill_diagonal(p.data, sc.buf, b)
         else:  # full weights: symmetric square roots, as cvxpy_wls
             d = sc.d

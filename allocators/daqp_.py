@@ -34,7 +34,7 @@ from .base import Allocator
 from .problem import AllocationProblem, AllocationResult
 from .registry import register
 from .scaling import Scaler
-from .verify import DEFAULT_TOL, FlopModel, finish, finish_scaled
+from .verify import DEFAULT_TOL, FlopModel, finish, finish_scaled, ns_of
 
 #: DAQP exit flags: 1 optimal, 2 soft optimal, -1 infeasible, -2 cycling, -3 unbounded,
 #: -4 iteration limit, -5 non-convex, -6 initial working set overdetermined.
@@ -65,12 +65,12 @@ class Daqp(Allocator):
         self._n = -1
 
     def _solve(self, p: AllocationProblem) -> AllocationResult:
-        n = p.n
         sc = self._scaler
         # the scaled problem lives in writable buffers kept by the instance (DAQP's bindings
         # need writable arrays; the problem's are read-only views); the linear term is sc.mfs = -fs
         if not sc(p):
             return finish(p, None, False, "H has a non-positive diagonal", 0, 0)
+        n = sc.n
         if self._model is None or self._n != n:
             model = daqp.Model()
             self._A = np.zeros((0, n))
@@ -85,7 +85,9 @@ class Daqp(Allocator):
         else:
             self._model.update(H=sc.Hs, f=sc.mfs, bupper=sc.ubs, blower=sc.lbs, sense=self._sense)
         x, _, flag, info = self._model.solve()
-        it = int(info["iterations"])
+        it = info["iterations"]
         fl = self._flops(n, n, it, "active_set")
-        return finish_scaled(p, sc, x, flag in _OK, f"exitflag {flag}", it, fl, tol=DEFAULT_TOL,
-                      max_iter_hit=flag == _ITER_LIMIT)
+        out = finish_scaled(p, sc, x, flag in _OK, f"exitflag {flag}", it, fl, tol=DEFAULT_TOL,
+                            max_iter_hit=flag == _ITER_LIMIT)
+        out.compute_ns = ns_of(info.get("solve_time"))  # DAQP's own solve time [s]
+        return out

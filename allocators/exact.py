@@ -16,10 +16,23 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .base import Allocator
+from .kernel_abi import (
+    I_BODY,
+    I_COLD,
+    I_NS,
+    ST_BAD_PROBLEM,
+    ST_BAD_STATE,
+    ST_NO_FACE,
+    ST_OPTIMAL,
+    ST_ZERO_DIV,
+    KernelAllocator,
+    _readcyclecounter,
+    _stamp,
+    clip_ud,
+)
 from .layout import unpack
 from .linalg import all_finite, chol_solve_subset, form_hf, quad_value, reduced_rhs
-from .problem import AllocationError, AllocationProblem, AllocationResult, Status
+from .problem import AllocationError, AllocationProblem, AllocationResult
 from .registry import register
 
 MAX_N = 8
@@ -103,25 +116,53 @@ def exact_full(data, u_out):
     return found, faces, fl + fl2
 
 
+@njit(cache=True)
+def exact_rule(data, ctx, fs, is_, opts, u_out):
+    """``exact``'s call (``kernel_abi``): no state. Codes: 0, 4 no finite feasible face
+    minimiser, 6 n > MAX_N (the Python allocator raises AllocationError instead)."""
+    t0 = _readcyclecounter()
+    n = int(data[1])
+    if u_out.shape[0] != n:
+        is_[I_NS] = -1
+        return ST_BAD_STATE, 0, 0
+    if n > MAX_N:
+        clip_ud(data, u_out)
+        _stamp(is_, opts, t0)
+        return ST_BAD_PROBLEM, 0, 0
+    st = ST_OPTIMAL
+    try:
+        found, faces, fl = exact_full(data, u_out)
+    except Exception:  # ZeroDivisionError
+        found, faces, fl = False, 0, 0
+        st = ST_ZERO_DIV
+    if not found:  # PD H in exact arithmetic; rounding can break it: reported, not hidden
+        clip_ud(data, u_out)
+        is_[I_COLD] = 1
+        if st != ST_ZERO_DIV:
+            st = ST_NO_FACE
+    _stamp(is_, opts, t0)
+    return st, faces, fl
+
+
 @register("exact")
-class Exact(Allocator):
+class Exact(KernelAllocator):
     """Enumeration of active sets with a face-minimiser test: the reference optimum (n <= 8)."""
 
     description = "enumerate all 3^n active sets (n <= 8); the exact reference"
     exact = True
     bound_tol = 0.0
     solution_tol = 1e-9
-    finite_by_construction = True
+    kernel_code = 9
+    _rule = staticmethod(exact_rule)
+
+    @staticmethod
+    def _state_size(m: int, n: int) -> tuple[int, int]:
+        return 0, I_BODY
 
     def _solve(self, p: AllocationProblem) -> AllocationResult:
         if p.n > MAX_N:
             raise AllocationError(f"exact: n = {p.n} > {MAX_N} variables is too many to enumerate")
-        u = np.empty(p.n)
-        found, faces, fl = exact_full(p.data, u)
-        if not found:  # PD H in exact arithmetic; rounding can break it: reported, not hidden
-            return AllocationResult(np.clip(p.ud, p.lb, p.ub), Status.FAILED, int(faces), int(fl),
-                                    True, extras={"reason": "no finite feasible face minimiser"})
-        return AllocationResult(u, Status.OPTIMAL, int(faces), int(fl), True)
+        return super()._solve(p)
 
 
 def solve_exact(p: AllocationProblem) -> np.ndarray:

@@ -28,10 +28,26 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .base import Allocator
-from .layout import unpack
+from .kernel_abi import (
+    I_BODY,
+    I_COLD,
+    I_M,
+    I_N,
+    I_NS,
+    O_MAX_ITER,
+    O_TOL,
+    O_WARM,
+    ST_BAD_STATE,
+    ST_NONFINITE,
+    ST_ZERO_DIV,
+    KernelAllocator,
+    _readcyclecounter,
+    _stamp,
+    clip_ud,
+)
+from .layout import WU_DIAG, field_offsets, unpack
 from .linalg import all_finite, form_hf
-from .problem import AllocationProblem, AllocationResult, Status
+from .problem import AllocationProblem
 from .registry import register
 
 
@@ -170,37 +186,109 @@ def projected_full(data, u, mu, tol, max_iter):
     return _code(ok, u), it, fl0 + fl
 
 
-_CODES = (Status.OPTIMAL, Status.MAX_ITER)
+@njit(cache=True)
+def lambda_min_wu(data):
+    """-1 when Wu is diagonal (the kernels read its diagonal), else its least eigenvalue
+    (compiled: the Python path, the compiled callers and the C port get the same number)."""
+    if data[WU_DIAG] != 0.0:
+        return -1.0
+    m = int(data[0])
+    n = int(data[1])
+    ob, ov, owv, owu, oud, olb, oub, end = field_offsets(m, n)
+    Wu = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
+            Wu[i, j] = data[owu + i * n + j]
+    return np.linalg.eigvalsh(Wu)[0]
 
 
-def result_of(p: AllocationProblem, u: np.ndarray, code: int, it: int, fl: int) -> AllocationResult:
-    """The result of a fixed-point kernel's (code, iterations, flops); code 2 is ``failed``
-    with ``u = clip(ud)`` (the caller's ``reset`` then drops the warm start)."""
-    if code == 2:
-        return AllocationResult(np.clip(p.ud, p.lb, p.ub), Status.FAILED, int(it), int(fl), True,
-                                extras={"reason": "non-finite iterate"})
-    return AllocationResult(u, _CODES[code], int(it), int(fl), True)
+@njit(inline="always")
+def family_rule(kernel, data, fs, is_, opts, u_out):  # noqa: ANN001, ANN201
+    """The fixed-point family's call (``kernel_abi``): warm start from the previous answer
+    (``fs[:n]``; ``ud`` when cold, when warm starts are off, or for another shape), the
+    ``kernel(data, u, mu, tol, max_iter)`` solve, and on a failure (its code 2, a non-finite
+    iterate) ``clip(ud)`` and a cold restart next call."""
+    t0 = _readcyclecounter()
+    m = int(data[0])
+    n = int(data[1])
+    if u_out.shape[0] != n:
+        is_[I_NS] = -1
+        return ST_BAD_STATE, 0, 0
+    if fs.shape[0] < n or is_.shape[0] < I_BODY:
+        clip_ud(data, u_out)
+        is_[I_COLD] = 1
+        _stamp(is_, opts, t0)
+        return ST_BAD_STATE, 0, 0
+    ob, ov, owv, owu, oud, olb, oub, end = field_offsets(m, n)
+    u = fs[:n]
+    if is_[I_COLD] != 0 or opts[O_WARM] == 0.0 or is_[I_M] != m or is_[I_N] != n:
+        for i in range(n):
+            u[i] = data[oud + i]  # the kernel clips it into the box
+        is_[I_M] = m
+        is_[I_N] = n
+        is_[I_COLD] = 0
+    try:
+        code, it, fl = kernel(data, u, lambda_min_wu(data), opts[O_TOL], int(opts[O_MAX_ITER]))
+    except Exception:  # numba raises ZeroDivisionError (L, mu or a diagonal of H zero)
+        code, it, fl = ST_ZERO_DIV, 0, 0
+    if code < 2:
+        for i in range(n):
+            u_out[i] = u[i]
+        st = code
+    else:
+        clip_ud(data, u_out)
+        is_[I_COLD] = 1
+        st = ST_ZERO_DIV if code == ST_ZERO_DIV else ST_NONFINITE
+    _stamp(is_, opts, t0)
+    return st, it, fl
+
+
+@njit(cache=True)
+def fixed_point_rule(data, ctx, fs, is_, opts, u_out):
+    """``fixed_point``'s call (``kernel_abi``; ``ctx`` not read)."""
+    return family_rule(projected_full, data, fs, is_, opts, u_out)
+
+
+@njit(cache=True)
+def fixed_point_seed_rule(data, ctx, fs, is_, opts, u_out):
+    """``fixed_point_seed``'s call (``kernel_abi``): no warm start (the printed loop starts
+    from zero), opts ``[max_iter, -, d_threshold]``; a non-finite answer is code 3."""
+    t0 = _readcyclecounter()
+    n = int(data[1])
+    if u_out.shape[0] != n:
+        is_[I_NS] = -1
+        return ST_BAD_STATE, 0, 0
+    try:
+        code, it, fl = seed_full(data, u_out, opts[O_TOL], int(opts[O_MAX_ITER]))
+    except Exception:  # ZeroDivisionError: a zero H
+        code, it, fl = ST_ZERO_DIV, 0, 0
+    st = code
+    if code >= 2:
+        clip_ud(data, u_out)
+        is_[I_COLD] = 1
+        st = ST_ZERO_DIV if code == ST_ZERO_DIV else ST_NONFINITE
+    _stamp(is_, opts, t0)
+    return st, it, fl
 
 
 def _lambda_min_wu(p: AllocationProblem) -> float:
-    """-1 when Wu is diagonal (the kernel reads its diagonal), else its least eigenvalue."""
-    if p.data[3] != 0.0:
-        return -1.0
-    return float(np.linalg.eigvalsh(p.Wu)[0])
+    """:func:`lambda_min_wu` of a problem (the C port's mu)."""
+    return float(lambda_min_wu(p.data))
 
 
 @register("fixed_point_seed")
-class FixedPointSeed(Allocator):
+class FixedPointSeed(KernelAllocator):
     """Appendix D exactly as printed (clips the unconstrained iterate), with an iteration cap."""
 
     description = "Appendix D as printed: unsaturated iterate, cold start, step-size stop"
     exact = False
     converges = True  # on an unconstrained problem it does reach the optimum
     bound_tol = 0.0
-    finite_by_construction = True
     # the step-size stop test guarantees nothing: on well-conditioned unconstrained problems
     # it leaves errors of a few 1e-4 with d_threshold = 1e-4 (measured by check_allocator)
     solution_tol = 1e-3
+    kernel_code = 2
+    _rule = staticmethod(fixed_point_seed_rule)
 
     def __init__(self, d_threshold: float = 1e-4, max_iter: int = 200) -> None:
         # d_threshold: the seed does not print its value; chosen 1e-4 (slip units) so the
@@ -211,24 +299,24 @@ class FixedPointSeed(Allocator):
             raise ValueError("fixed_point_seed: need d_threshold > 0 and max_iter >= 1")
         self.d_threshold = float(d_threshold)
         self.max_iter = int(max_iter)
+        self._opts[O_MAX_ITER] = self.max_iter
+        self._opts[O_TOL] = self.d_threshold
 
-    def _solve(self, p: AllocationProblem) -> AllocationResult:
-        u = np.empty(p.n)
-        code, it, fl = seed_full(p.data, u, self.d_threshold, self.max_iter)
-        return result_of(p, u, code, it, fl)
+    @staticmethod
+    def _state_size(m: int, n: int) -> tuple[int, int]:
+        return 0, I_BODY
 
 
 @register("fixed_point")
-class FixedPoint(Allocator):
+class FixedPoint(KernelAllocator):
     """Projected fixed point (Burken / Petersen & Bodson), warm start, guaranteed-error stop."""
 
     description = "projected fixed point, warm start, stop guarantees |u-u*| <= tol"
     exact = False
     bound_tol = 0.0
     solution_tol = 1e-5
-    finite_by_construction = True
-
-    _kernel = staticmethod(projected_full)  # the variants (fixed_point_variants.py) swap it
+    kernel_code = 1
+    _rule = staticmethod(fixed_point_rule)  # the variants (fixed_point_variants.py) swap it
     _tol_max = float("inf")  # here tol is a distance in u; the variants' is a relative gap (< 1)
 
     def __init__(self, tol: float = 1e-6, max_iter: int = 200, warm_start: bool = True) -> None:
@@ -241,16 +329,6 @@ class FixedPoint(Allocator):
         self.tol = float(tol)
         self.max_iter = int(max_iter)
         self.warm_start = bool(warm_start)
-        self._u: np.ndarray | None = None
-
-    def reset(self) -> None:
-        self._u = None
-
-    def _solve(self, p: AllocationProblem) -> AllocationResult:
-        u = self._u
-        if not self.warm_start or u is None or u.shape[0] != p.n:
-            u = p.ud.copy()  # the kernel clips it into the box
-            if self.warm_start:
-                self._u = u
-        code, it, fl = self._kernel(p.data, u, _lambda_min_wu(p), self.tol, self.max_iter)
-        return result_of(p, u.copy(), code, it, fl)
+        self._opts[O_MAX_ITER] = self.max_iter
+        self._opts[O_WARM] = float(self.warm_start)
+        self._opts[O_TOL] = self.tol

@@ -26,7 +26,7 @@ F32_TOL = 3e-3
 #: the float build's default tol: 1e-7 is below float rounding of the cost (chosen)
 F32_GAP_TOL = 1e-5
 
-# numba's code 2 covers a non-positive pivot too; fixed_point.result_of words it so
+# the C kernel's codes (numba's rule maps its own to kernel_abi.REASON_OF_CODE)
 _REASON = {2: "non-finite iterate", 3: "zero divisor (L, mu or a diagonal of H; numba raises "
             "ZeroDivisionError there)", -1: "library built for another size"}
 

@@ -44,7 +44,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .fixed_point import FixedPoint
+from .fixed_point import FixedPoint, family_rule
+from .layout import box as _box
+from .layout import field_offsets
 from .linalg import all_finite, chol_solve_subset, cost_packed, form_hf
 from .registry import register
 
@@ -102,19 +104,10 @@ def _stop(data, H, f, lb, ub, u, L, mu, floor, tol, g, x, c0, r):
 
 
 @njit(cache=True)
-def _box(data):
-    """(m, n, ud, lb, ub) of a packed problem: three views, not the nine of ``unpack``."""
-    m = int(data[0])
-    n = int(data[1])
-    o = 4 + m * n + m + m * m + n * n
-    return m, n, data[o:o + n], data[o + n:o + 2 * n], data[o + 2 * n:o + 3 * n]
-
-
-@njit(cache=True)
 def _setup(data, mu):
     """H, f, L (>= lambda_max), mu (<= lambda_min), the cost floor; flops."""
     m, n, ud, lb, ub = _box(data)
-    owu = 4 + m * n + m + m * m
+    owu = field_offsets(m, n)[3]
     H = np.empty((n, n))
     f = np.empty(n)
     fl = form_hf(data, H, f)
@@ -377,12 +370,36 @@ def newton_full(data, u, mu, tol, max_iter):
     return _done(u, 1), max_iter, fl
 
 
+@njit(cache=True)
+def jacobi_rule(data, ctx, fs, is_, opts, u_out):
+    """``fixed_point_jacobi``'s call (``kernel_abi``): fixed_point's warm start and reset."""
+    return family_rule(jacobi_full, data, fs, is_, opts, u_out)
+
+
+@njit(cache=True)
+def fista_rule(data, ctx, fs, is_, opts, u_out):
+    """``fixed_point_fista``'s call (``kernel_abi``): fixed_point's warm start and reset."""
+    return family_rule(fista_full, data, fs, is_, opts, u_out)
+
+
+@njit(cache=True)
+def anderson_rule(data, ctx, fs, is_, opts, u_out):
+    """``fixed_point_anderson``'s call (``kernel_abi``): fixed_point's warm start and reset."""
+    return family_rule(anderson_full, data, fs, is_, opts, u_out)
+
+
+@njit(cache=True)
+def newton_rule(data, ctx, fs, is_, opts, u_out):
+    """``fixed_point_newton``'s call (``kernel_abi``): fixed_point's warm start and reset."""
+    return family_rule(newton_full, data, fs, is_, opts, u_out)
+
+
 class _Variant(FixedPoint):
     """The variants share fixed_point's warm start and reset; only the kernel and the meaning
     of ``tol`` (a relative objective gap their stop rule proves) differ."""
 
     solution_tol = 1e-6
-    _kernel = staticmethod(jacobi_full)
+    _rule = staticmethod(jacobi_rule)
     _tol_max = 1.0
 
     def __init__(self, tol: float = 1e-7, max_iter: int = 200, warm_start: bool = True) -> None:
@@ -396,7 +413,8 @@ class FixedPointJacobi(_Variant):
     """Jacobi-preconditioned projected gradient, warm start, proved-gap stop."""
 
     description = "Jacobi-preconditioned projected gradient, warm start, stop proves gap <= tol"
-    _kernel = staticmethod(jacobi_full)
+    kernel_code = 3
+    _rule = staticmethod(jacobi_rule)
 
 
 @register("fixed_point_fista")
@@ -404,7 +422,8 @@ class FixedPointFista(_Variant):
     """FISTA with gradient adaptive restart, warm start, proved-gap stop."""
 
     description = "accelerated projected gradient (FISTA, adaptive restart), stop proves gap <= tol"
-    _kernel = staticmethod(fista_full)
+    kernel_code = 4
+    _rule = staticmethod(fista_rule)
 
 
 @register("fixed_point_anderson")
@@ -412,7 +431,8 @@ class FixedPointAnderson(_Variant):
     """Safeguarded Anderson acceleration (memory 4) of the projected fixed point."""
 
     description = "safeguarded Anderson acceleration (memory 4) of the projected fixed point"
-    _kernel = staticmethod(anderson_full)
+    kernel_code = 5
+    _rule = staticmethod(anderson_rule)
 
 
 @register("fixed_point_newton")
@@ -420,4 +440,5 @@ class FixedPointNewton(_Variant):
     """Projected Newton on the free set (Bertsekas), Armijo arc search, proved-gap stop."""
 
     description = "projected Newton step on the free set (Bertsekas), stop proves gap <= tol"
-    _kernel = staticmethod(newton_full)
+    kernel_code = 6
+    _rule = staticmethod(newton_rule)

@@ -9,6 +9,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from .layout import WU_DIAG, WV_DIAG, field_offsets
+
 
 @njit(cache=True)
 def form_hf(data, H, f):
@@ -27,14 +29,10 @@ def form_hf_ws(data, H, f, scratch):
     these 2x4 problems creating the views cost more than the arithmetic."""
     m = int(data[0])
     n = int(data[1])
-    ob = 4  # layout.HEADER
-    ov = ob + m * n
-    owv = ov + m
-    owu = owv + m * m
-    oud = owu + n * n
+    ob, ov, owv, owu, oud, olb, oub, end = field_offsets(m, n)
     fl = 0
-    wv_diag = data[2] != 0.0
-    wu_diag = data[3] != 0.0
+    wv_diag = data[WV_DIAG] != 0.0
+    wu_diag = data[WU_DIAG] != 0.0
     # WB = Wv B (row-major in scratch[:m*n])
     if wv_diag:
         for i in range(m):
@@ -186,13 +184,7 @@ def cost_packed(data, u, at):
     read by offset with no allocation. ``at``: 0 evaluate at ``u``, 1 at ``clip(ud)``, 2 at 0."""
     m = int(data[0])
     n = int(data[1])
-    ob = 4
-    ov = ob + m * n
-    owv = ov + m
-    owu = owv + m * m
-    oud = owu + n * n
-    olb = oud + n
-    oub = olb + n
+    ob, ov, owv, owu, oud, olb, oub, end = field_offsets(m, n)
 
     def x(j):
         if at == 1:
@@ -208,7 +200,7 @@ def cost_packed(data, u, at):
         return t
 
     s = 0.0
-    if data[2] != 0.0:
+    if data[WV_DIAG] != 0.0:
         for i in range(m):
             ri = r(i)
             s += data[owv + i * m + i] * ri * ri
@@ -217,7 +209,7 @@ def cost_packed(data, u, at):
             ri = r(i)
             for k in range(m):
                 s += ri * data[owv + i * m + k] * r(k)
-    if data[3] != 0.0:
+    if data[WU_DIAG] != 0.0:
         for i in range(n):
             e = x(i) - data[oud + i]
             s += data[owu + i * n + i] * e * e

@@ -50,7 +50,7 @@ from .flops import cholesky_flops
 from .problem import AllocationProblem, AllocationResult
 from .registry import register
 from .scaling import Scaler
-from .verify import DEFAULT_TOL, FlopModel, finish, finish_scaled
+from .verify import DEFAULT_TOL, FlopModel, finish, finish_scaled, ns_of
 
 SETTINGS = dict(
     eps_abs=1e-9,
@@ -181,6 +181,8 @@ class Osqp(Allocator):
         it = int(info.iter)
         n = p.n
         fl = self._flops(n, n, it, "solve", setup="kkt", extra=self._polish_flops)
-        return finish_scaled(p, sc, res.x, info.status_val == _SOLVED, str(info.status), it, fl,
-                      tol=DEFAULT_TOL, max_iter_hit=info.status_val == _MAX_ITER,
-                      extras={"polish_status": int(info.status_polish)})
+        out = finish_scaled(p, sc, res.x, info.status_val == _SOLVED, str(info.status), it, fl,
+                            tol=DEFAULT_TOL, max_iter_hit=info.status_val == _MAX_ITER,
+                            extras={"polish_status": int(info.status_polish)})
+        out.compute_ns = ns_of(info.solve_time)  # OSQP's own solve time [s] (polish included)
+        return out

@@ -30,7 +30,7 @@ from .base import Allocator
 from .problem import AllocationProblem, AllocationResult
 from .registry import register
 from .scaling import Scaler
-from .verify import DEFAULT_TOL, FlopModel, finish, finish_scaled
+from .verify import DEFAULT_TOL, FlopModel, finish, finish_scaled, ns_of
 
 SETTINGS = dict(
     eps_abs=1e-12,
@@ -39,7 +39,7 @@ SETTINGS = dict(
     eps_duality_gap_abs=1e-12,
     eps_duality_gap_rel=1e-12,
     verbose=False,
-    compute_timings=False,
+    compute_timings=True,  # info.solve_time: AllocationResult.compute_ns (chosen)
 )
 
 _SOLVED = piqp.PIQP_SOLVED
@@ -90,5 +90,7 @@ class Piqp(Allocator):
         res = self._solver.result
         it = int(res.info.iter)
         fl = self._flops(n, 2 * n, it, "refactor", setup="kkt")
-        return finish_scaled(p, sc, res.x, st == _SOLVED, str(st), it, fl, tol=DEFAULT_TOL,
-                      max_iter_hit=st == _MAX_ITER)
+        out = finish_scaled(p, sc, res.x, st == _SOLVED, str(st), it, fl, tol=DEFAULT_TOL,
+                            max_iter_hit=st == _MAX_ITER)
+        out.compute_ns = ns_of(res.info.solve_time)  # PIQP's own solve time [s] (compute_timings)
+        return out

@@ -64,7 +64,7 @@ class AllocationContext:
             raise AllocationError("context.delta: must be finite")
 
 
-_FIELDS = ("B", "v", "Wv", "Wu", "ud", "lb", "ub")
+_FIELDS = layout.FIELDS
 
 
 def _to_float(name: str, x: Any) -> np.ndarray:
@@ -125,6 +125,41 @@ _FORMED_ERRORS = {
 }
 
 
+def _validate(data: np.ndarray, lay: layout.Layout) -> None:
+    """Run the compiled check on a packed buffer, write its diagonal flags into the header,
+    and raise :class:`AllocationError` naming the field of the first defect."""
+    code, where, wv_diag, wu_diag = check_packed(data)
+    data[layout.WV_DIAG] = 1.0 if wv_diag else 0.0
+    data[layout.WU_DIAG] = 1.0 if wu_diag else 0.0
+    if code == layout.OK:
+        return
+    if code == layout.NONFINITE:
+        raise AllocationError(f"{_FIELDS[where]}: contains NaN or inf")
+    if code == layout.LB_GT_UB:
+        lb, ub = data[lay.slices["lb"]], data[lay.slices["ub"]]
+        raise AllocationError(f"lb > ub at index {where} ({lb[where]:.6g} > {ub[where]:.6g})")
+    if code == layout.WV_ASYM:
+        raise AllocationError("Wv: must be symmetric")
+    if code == layout.WU_ASYM:
+        raise AllocationError("Wu: must be symmetric")
+    if code == layout.WV_NEG:
+        raise AllocationError("Wv: must be positive semidefinite (negative diagonal entry)")
+    if code == layout.WU_NONPOS:
+        raise AllocationError("Wu: must be positive definite (diagonal entry <= 0, or "
+                              f"below {layout.DEFINITE_RTOL:g} of the largest)")
+    if code in _FORMED_ERRORS:
+        raise AllocationError(_FORMED_ERRORS[code])
+    if code == layout.NEEDS_EIG:
+        views = lay.views(data)
+        if not wv_diag:
+            _check_definite("Wv", views.Wv, definite=False)
+        if not wu_diag:
+            _check_definite("Wu", views.Wu, definite=True)
+        code, _ = layout.check_formed(data)
+        if code in _FORMED_ERRORS:
+            raise AllocationError(_FORMED_ERRORS[code])
+
+
 class AllocationProblem:
     """One box-constrained weighted least-squares allocation problem (validated on construction).
 
@@ -172,51 +207,50 @@ class AllocationProblem:
         Wu = _weight("Wu", Wu, n)
         if context is not None and not isinstance(context, AllocationContext):
             raise AllocationError("context: must be an AllocationContext or None")
-        data = np.concatenate((np.array([m, n, 0.0, 0.0]), B.ravel(), v, Wv.ravel(), Wu.ravel(),
-                               ud, lb, ub))
-        code, where = check_packed(data)
-        if code != layout.OK:
-            if code == layout.NONFINITE:
-                raise AllocationError(f"{_FIELDS[where]}: contains NaN or inf")
-            if code == layout.LB_GT_UB:
-                raise AllocationError(
-                    f"lb > ub at index {where} ({lb[where]:.6g} > {ub[where]:.6g})")
-            if code == layout.WV_ASYM:
-                raise AllocationError("Wv: must be symmetric")
-            if code == layout.WU_ASYM:
-                raise AllocationError("Wu: must be symmetric")
-            if code == layout.WV_NEG:
-                raise AllocationError("Wv: must be positive semidefinite (negative diagonal entry)")
-            if code == layout.WU_NONPOS:
-                raise AllocationError("Wu: must be positive definite (diagonal entry <= 0, or "
-                                      f"below {layout.DEFINITE_RTOL:g} of the largest)")
-            if code in _FORMED_ERRORS:
-                raise AllocationError(_FORMED_ERRORS[code])
-            if code == layout.NEEDS_EIG:
-                if data[2] == 0.0:
-                    _check_definite("Wv", Wv, definite=False)
-                if data[3] == 0.0:
-                    _check_definite("Wu", Wu, definite=True)
-                code, _ = layout.check_formed(data)
-                if code in _FORMED_ERRORS:
-                    raise AllocationError(_FORMED_ERRORS[code])
-        data.flags.writeable = False
-        o = layout.HEADER
-        self.data = data
-        self.B = data[o:o + m * n].reshape(m, n)
-        o += m * n
-        self.v = data[o:o + m]
-        o += m
-        self.Wv = data[o:o + m * m].reshape(m, m)
-        o += m * m
-        self.Wu = data[o:o + n * n].reshape(n, n)
-        o += n * n
-        self.ud = data[o:o + n]
-        self.lb = data[o + n:o + 2 * n]
-        self.ub = data[o + 2 * n:o + 3 * n]
+        lay = layout.layout(m, n)
+        data = lay.pack(B, v, Wv, Wu, ud, lb, ub)
+        _validate(data, lay)
+        self._own(data, lay)
         self.context = context
         self._H: np.ndarray | None = None
         self._f: np.ndarray | None = None
+
+    def _own(self, data: np.ndarray, lay: layout.Layout) -> None:
+        data.flags.writeable = False
+        self.data = data
+        self.B, self.v, self.Wv, self.Wu, self.ud, self.lb, self.ub = lay.views(data)
+
+    @classmethod
+    def from_packed(cls, data: Any, m: int, n: int,
+                    context: AllocationContext | None = None) -> AllocationProblem:
+        """A problem from an already packed buffer (``layout.py``; a compiled caller builds it).
+
+        The buffer is copied (the problem owns a read-only copy: the caller may keep writing
+        its own), not re-packed; the compiled check runs once and its diagonal flags are
+        written into the copy's header. Bad data raise the same :class:`AllocationError`
+        messages as the constructor.
+        """
+        m, n = int(m), int(n)
+        if m < 1 or n < 1:
+            raise AllocationError(f"B: must have at least one row and one column, got ({m}, {n})")
+        lay = layout.layout(m, n)
+        if type(data) is not np.ndarray or data.dtype != np.float64:
+            data = _to_float("data", data)
+        if data.shape != (lay.size,):
+            raise AllocationError(f"data: expected a packed buffer of shape ({lay.size},) for "
+                                  f"m = {m}, n = {n}, got {data.shape}")
+        if data[0] != m or data[1] != n:
+            raise AllocationError(f"data: header says ({data[0]:g}, {data[1]:g}), expected ({m}, {n})")
+        if context is not None and not isinstance(context, AllocationContext):
+            raise AllocationError("context: must be an AllocationContext or None")
+        data = data.copy()
+        _validate(data, lay)
+        self = cls.__new__(cls)
+        self._own(data, lay)
+        self.context = context
+        self._H = None
+        self._f = None
+        return self
 
     @property
     def m(self) -> int:
@@ -233,7 +267,7 @@ class AllocationProblem:
         H = np.empty((n, n))
         f = np.empty(n)
         form_hf(self.data, H, f)
-        if self.data[2] == 0.0:
+        if self.data[layout.WV_DIAG] == 0.0:
             H = np.ascontiguousarray(0.5 * (H + H.T))
         self._H, self._f = H, f
 
@@ -272,8 +306,11 @@ class AllocationResult:
     ``iterations`` means what the method's literature means by it (each allocator documents
     it); ``flops`` is its floating-point operation count, ``flops_exact`` says whether that was
     counted as it ran (True) or estimated from a model (False); ``solve_ns`` is the wall time
-    of the solve in nanoseconds; ``extras`` holds allocator-specific details (residuals, the
-    reason for a failure, dual values).
+    of the solve in nanoseconds (``Allocator._solve``, Python included); ``compute_ns`` the
+    allocator's own compute time: for the in-house kernels the time of the compiled kernel
+    itself (its cycle counter, converted), for an external solver the solve time it reports
+    (OSQP, Clarabel, ProxQP, PIQP, DAQP), -1 where there is none; ``extras`` holds
+    allocator-specific details (residuals, the reason for a failure, dual values).
     """
 
     u: np.ndarray
@@ -283,6 +320,7 @@ class AllocationResult:
     flops_exact: bool = True
     solve_ns: int = 0
     extras: dict[str, Any] = field(default_factory=dict)
+    compute_ns: int = -1
 
     @property
     def ok(self) -> bool:

@@ -41,7 +41,7 @@ from .flops import cholesky_flops
 from .problem import AllocationProblem, AllocationResult
 from .registry import register
 from .scaling import Scaler
-from .verify import DEFAULT_TOL, FlopModel, finish, finish_scaled
+from .verify import DEFAULT_TOL, FlopModel, finish, finish_scaled, ns_of
 
 EPS = 1e-11
 _SOLVED = proxqp.PROXQP_SOLVED
@@ -58,6 +58,7 @@ def configure(qp: proxqp.dense.QP, eps: float = EPS) -> None:
     s.eps_duality_gap_rel = 0.0
     s.max_iter = 1000
     s.verbose = False
+    s.compute_timings = True  # info.solve_time (us): AllocationResult.compute_ns
 
 
 @register("proxqp")
@@ -110,5 +111,7 @@ class ProxQp(Allocator):
         fl = self._flops(n, n, it, "solve", setup="kkt",
                          extra=int(info.mu_updates) * self._refactor)
         st = info.status
-        return finish_scaled(p, sc, qp.results.x, st == _SOLVED, str(st), it, fl, tol=DEFAULT_TOL,
-                      max_iter_hit=st == _MAX_ITER)
+        out = finish_scaled(p, sc, qp.results.x, st == _SOLVED, str(st), it, fl, tol=DEFAULT_TOL,
+                            max_iter_hit=st == _MAX_ITER)
+        out.compute_ns = ns_of(info.solve_time * 1e-6)  # ProxQP's own solve time [us]
+        return out

@@ -14,10 +14,23 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .base import Allocator
+from .kernel_abi import (
+    I_BODY,
+    I_COLD,
+    I_NS,
+    O_MAX_ITER,
+    ST_BAD_STATE,
+    ST_NONFINITE,
+    ST_OPTIMAL,
+    ST_PIVOT,
+    ST_ZERO_DIV,
+    KernelAllocator,
+    _readcyclecounter,
+    _stamp,
+    clip_ud,
+)
 from .layout import unpack
 from .linalg import all_finite, chol_solve_subset, form_hf, reduced_rhs
-from .problem import AllocationProblem, AllocationResult, Status
 from .registry import register
 
 
@@ -79,20 +92,52 @@ def cgi_full(data, u, max_cascades):
     return ok, it, fl + fl2
 
 
-class _CascadeBase(Allocator):
+@njit(cache=True)
+def cascade_rule(data, ctx, fs, is_, opts, u_out):
+    """``pinv_clip`` / ``cgi``'s call (``kernel_abi``): no warm start; opts ``[cascades]``
+    (1: the clipped pseudo-inverse). Codes: 0, 2 non-positive pivot, 3 non-finite answer."""
+    t0 = _readcyclecounter()
+    n = int(data[1])
+    if u_out.shape[0] != n:
+        is_[I_NS] = -1
+        return ST_BAD_STATE, 0, 0
+    m, n, B, v, Wv, Wu, ud, lb, ub = unpack(data)
+    H = np.empty((n, n))
+    f = np.empty(n)
+    fl = form_hf(data, H, f)
+    st = ST_OPTIMAL
+    try:
+        ok, it, fl2 = cgi_kernel(H, f, lb, ub, u_out, int(opts[O_MAX_ITER]))
+    except Exception:  # ZeroDivisionError
+        ok, it, fl2 = False, 0, 0
+        st = ST_ZERO_DIV
+    if st == ST_ZERO_DIV:
+        pass
+    elif not ok:
+        st = ST_PIVOT
+    elif not all_finite(u_out):
+        st = ST_NONFINITE
+    if st != ST_OPTIMAL:
+        clip_ud(data, u_out)
+        is_[I_COLD] = 1
+    _stamp(is_, opts, t0)
+    return st, it, fl + fl2
+
+
+class _CascadeBase(KernelAllocator):
     exact = False
     bound_tol = 0.0
     solution_tol = 1e-9
-    finite_by_construction = True
     _cascades = 1
+    _rule = staticmethod(cascade_rule)
 
-    def _solve(self, p: AllocationProblem) -> AllocationResult:
-        u = np.empty(p.n)
-        ok, it, fl = cgi_full(p.data, u, self._cascades)
-        if not ok:
-            return AllocationResult(np.clip(p.ud, p.lb, p.ub), Status.FAILED, int(it), int(fl),
-                                    True, extras={"reason": "non-positive pivot or non-finite solution"})
-        return AllocationResult(u, Status.OPTIMAL, int(it), int(fl), True)
+    def __init__(self) -> None:
+        super().__init__()
+        self._opts[O_MAX_ITER] = self._cascades
+
+    @staticmethod
+    def _state_size(m: int, n: int) -> tuple[int, int]:
+        return 0, I_BODY
 
 
 @register("pinv_clip")
@@ -101,6 +146,7 @@ class PinvClip(_CascadeBase):
 
     description = "weighted pseudo-inverse solution clipped to the box (one solve)"
     _cascades = 1
+    kernel_code = 7
 
 
 @register("cgi")
@@ -109,3 +155,4 @@ class CascadedInverse(_CascadeBase):
 
     description = "cascaded generalised inverse: saturate, redistribute, repeat"
     _cascades = 64
+    kernel_code = 8

@@ -22,6 +22,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from .layout import WV_DIAG, box
 from .linalg import form_hf_ws
 
 
@@ -75,14 +76,14 @@ def scale_packed(data, buf):
     f = buf[k + nn:k + nn + n]
     k += nn + n
     form_hf_ws(data, H, f, buf[k:k + m * n + m])
-    if data[2] == 0.0:  # a full Wv: symmetrise, as AllocationProblem.H does
+    if data[WV_DIAG] == 0.0:  # a full Wv: symmetrise, as AllocationProblem.H does
         for i in range(n):
             for j in range(i + 1, n):
                 a = 0.5 * (H[i, j] + H[j, i])
                 H[i, j] = a
                 H[j, i] = a
-    o = 4 + m * n + m + m * m + nn + n
-    ok = scale_qp(H, f, data[o:o + n], data[o + n:o + 2 * n], Hs, fs, lbs, ubs, d)
+    m, n, ud, lb, ub = box(data)
+    ok = scale_qp(H, f, lb, ub, Hs, fs, lbs, ubs, d)
     for i in range(n):
         mfs[i] = -fs[i]
     return ok

@@ -280,6 +280,27 @@ def check_determinism(cls: Callable[[], Allocator], ctx: _Ctx) -> None:
             raise _fail(ctx.name, "determinism", f"problem {i}: two runs differ by {np.max(np.abs(r.u - r2.u)):.3e}")
 
 
+#: how far an allocator's own compute time may exceed the wall time of its call: clocks differ
+#: (a cycle counter against ``perf_counter_ns``) by a calibration error, and a solver's own
+#: timer can start before ours stops (chosen: 5% plus 2 us)
+COMPUTE_SLACK = (0.05, 2000)
+
+
+def check_timings(cls: Callable[[], Allocator], ctx: _Ctx) -> None:
+    """``solve_ns`` is a positive wall time; ``compute_ns`` is -1 (none) or in
+    [0, solve_ns + slack] (:data:`COMPUTE_SLACK`)."""
+    rel, ab = COMPUTE_SLACK
+    for i, r in enumerate(ctx.results):
+        if not (isinstance(r.solve_ns, int) and r.solve_ns > 0):
+            raise _fail(ctx.name, "timings", f"problem {i}: solve_ns = {r.solve_ns!r}, expected an int > 0")
+        c = r.compute_ns
+        if not isinstance(c, int | np.integer):
+            raise _fail(ctx.name, "timings", f"problem {i}: compute_ns = {c!r}, expected an int")
+        if c != -1 and not 0 <= c <= r.solve_ns * (1 + rel) + ab:
+            raise _fail(ctx.name, "timings", f"problem {i}: compute_ns = {c} outside [0, solve_ns "
+                        f"{r.solve_ns} + slack] (and not -1)")
+
+
 def check_zero_demand(cls: Callable[[], Allocator], ctx: _Ctx) -> None:
     tol = CLOSED_FORM_TOL[ctx.exact]
     for i, p in enumerate(ctx.seq[:20]):
@@ -445,6 +466,7 @@ CHECKS: list[tuple[str, Callable[[Callable[[], Allocator], _Ctx], None]]] = [
     ("bad input raises AllocationError", check_bad_input),
     ("bounds held on the smooth sequence", check_bounds),
     ("deterministic", check_determinism),
+    ("timings: compute_ns within solve_ns", check_timings),
     ("zero demand gives ud", check_zero_demand),
     ("unconstrained case matches H^-1 f", check_closed_form),
     ("degenerate B handled", check_degenerate),

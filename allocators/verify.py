@@ -47,6 +47,7 @@ from numba import njit
 from .active_set import active_set_ws
 from .checks import residuals
 from .flops import qp_estimate
+from .layout import box
 from .linalg import cost_packed
 from .problem import AllocationProblem, AllocationResult, Status
 
@@ -65,6 +66,15 @@ CERT_MAX_ITER = 50
 #: returned (1: the answer's active set was right; 2: one bound to add or release).
 POLISH_MAX_ITER = 2
 
+def ns_of(seconds: object) -> int:
+    """A solver's reported time [s] as ``AllocationResult.compute_ns`` (-1 when it gives none)."""
+    try:
+        s = float(seconds)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        return -1
+    return int(s * 1e9) if 0.0 <= s < 1e6 else -1  # NaN fails both comparisons
+
+
 # certify codes
 CERTIFIED, GAP_TOO_LARGE, NOT_FINITE, NO_KKT_POINT = 0, 1, 2, 3
 
@@ -77,11 +87,7 @@ def certify(data, H, f, u, gap_tol, u_star):  # noqa: N803
     ``u_star`` receives the KKT point. Codes: 0 certified, 1 gap above ``gap_tol``, 2 ``u``
     not finite, 3 no KKT point found to rounding (the certificate itself failed).
     """
-    m = int(data[0])
-    n = int(data[1])
-    o = 4 + m * n + m + m * m + n * n + n  # layout: header, B, v, Wv, Wu, ud, then lb, ub
-    lb = data[o:o + n]
-    ub = data[o + n:o + 2 * n]
+    m, n, ud, lb, ub = box(data)
     for i in range(n):
         if not np.isfinite(u[i]):
             return NOT_FINITE, np.nan, np.nan, 0.0, 0

@@ -17,30 +17,91 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .base import Allocator
 from .exact import exact_kernel
+from .kernel_abi import (
+    I_BODY,
+    I_COLD,
+    I_NS,
+    NO_CONTEXT,
+    O_ASSIST,
+    O_BRAKE_ONLY,
+    ST_BAD_PROBLEM,
+    ST_BAD_STATE,
+    ST_NO_FACE,
+    ST_OPTIMAL,
+    ST_ZERO_DIV,
+    KernelAllocator,
+    _readcyclecounter,
+    _stamp,
+    clip_ud,
+)
 from .layout import unpack
 from .linalg import all_finite, form_hf
-from .problem import AllocationError, AllocationProblem, AllocationResult, Status
+from .problem import AllocationContext, AllocationError, AllocationProblem, AllocationResult, Status
 from .registry import register
 
 FL, FR, RL, RR = 0, 1, 2, 3
 
 
-def selected_wheels(turn: int, oversteer: bool | None, assist: bool) -> tuple[int, ...]:
-    """Wheel indices (fl=0, fr=1, rl=2, rr=3) the heuristic brakes."""
-    if turn == 0 or oversteer is None:
-        return ()
+@njit(cache=True)
+def wheel_choice(turn, oversteer, assist, sel):
+    """The heuristic's wheels (compiled): ``turn`` -1/0/+1, ``oversteer`` 1/0 (-1: undecided),
+    ``assist``; writes the indices (fl=0, fr=1, rl=2, rr=3) into ``sel[:k]``, returns k."""
+    if turn == 0 or oversteer < 0:
+        return 0
     left = turn > 0
-    if oversteer:  # outer front (+ outer rear); outer is the right side in a left turn
-        wheels = (FR, RR) if left else (FL, RL)
+    if oversteer > 0:  # outer front (+ outer rear); outer is the right side in a left turn
+        a, b = (FR, RR) if left else (FL, RL)
     else:  # inner rear (+ inner front)
-        wheels = (RL, FL) if left else (RR, FR)
-    return wheels if assist else wheels[:1]
+        a, b = (RL, FL) if left else (RR, FR)
+    sel[0] = a
+    if assist:
+        sel[1] = b
+        return 2
+    return 1
+
+
+def selected_wheels(turn: int, oversteer: bool | None, assist: bool) -> tuple[int, ...]:
+    """Wheel indices (fl=0, fr=1, rl=2, rr=3) the heuristic brakes (:func:`wheel_choice`)."""
+    sel = np.zeros(2, dtype=np.int64)
+    k = wheel_choice(int(turn), -1 if oversteer is None else int(bool(oversteer)), bool(assist), sel)
+    return tuple(int(w) for w in sel[:k])
+
+
+@njit(cache=True)
+def wheel_select_rule(data, ctx, fs, is_, opts, u_out):
+    """``wheel_select``'s call (``kernel_abi``): ctx ``[turn, oversteer, delta]``, opts
+    ``[-, -, -, assist, brake_only]``; the chosen wheels are left in ``is_[I_BODY]`` (their
+    number) and ``is_[I_BODY + 1:]``. Codes: 0, 4 no finite face minimiser, 6 n != 4."""
+    t0 = _readcyclecounter()
+    n = int(data[1])
+    if u_out.shape[0] != n:
+        is_[I_NS] = -1
+        return ST_BAD_STATE, 0, 0
+    if n != 4 or is_.shape[0] < I_BODY + 3:
+        clip_ud(data, u_out)
+        _stamp(is_, opts, t0)
+        return ST_BAD_PROBLEM if n != 4 else ST_BAD_STATE, 0, 0
+    sel = is_[I_BODY + 1:I_BODY + 3]
+    k = wheel_choice(int(ctx[0]), int(ctx[1]), opts[O_ASSIST] != 0.0, sel)
+    is_[I_BODY] = k
+    st = ST_OPTIMAL
+    try:
+        found, faces, fl = wheel_select_kernel(data, sel[:k], opts[O_BRAKE_ONLY] != 0.0, u_out)
+    except Exception:  # ZeroDivisionError
+        found, faces, fl = False, 0, 0
+        st = ST_ZERO_DIV
+    if not found:
+        clip_ud(data, u_out)
+        is_[I_COLD] = 1
+        if st != ST_ZERO_DIV:
+            st = ST_NO_FACE
+    _stamp(is_, opts, t0)
+    return st, faces, fl
 
 
 @register("wheel_select")
-class WheelSelect(Allocator):
+class WheelSelect(KernelAllocator):
     """Stock heuristic: brake the outer front when oversteering, the inner rear when understeering."""
 
     description = "stock heuristic: outer front (oversteer) / inner rear (understeer) wheel"
@@ -48,7 +109,8 @@ class WheelSelect(Allocator):
     converges = False
     needs_context = True
     bound_tol = 0.0
-    finite_by_construction = True
+    kernel_code = 10
+    _rule = staticmethod(wheel_select_rule)
 
     def __init__(self, variant: str | None = None, assist: bool = False,
                  brake_only: bool = True) -> None:
@@ -57,23 +119,32 @@ class WheelSelect(Allocator):
             raise ValueError(f"wheel_select: unknown variant {variant!r} (known: 'assist')")
         self.assist = bool(assist or variant == "assist")
         self.brake_only = bool(brake_only)
+        self._opts[O_ASSIST] = float(self.assist)
+        self._opts[O_BRAKE_ONLY] = float(self.brake_only)
+
+    @staticmethod
+    def _state_size(m: int, n: int) -> tuple[int, int]:
+        return 0, I_BODY + 3
+
+    def _context(self, p: AllocationProblem) -> np.ndarray:
+        return context_array(p.context)
 
     def _solve(self, p: AllocationProblem) -> AllocationResult:
         if p.n != 4:
             raise AllocationError(f"wheel_select: needs 4 columns (fl, fr, rl, rr), got {p.n}")
-        ctx = p.context
-        assert ctx is not None
-        wheels = selected_wheels(ctx.turn, ctx.oversteer, self.assist)
-        u = np.empty(4)
-        found, faces, fl = wheel_select_kernel(p.data, _WHEEL_SETS[wheels], self.brake_only, u)
-        if not found:
-            return AllocationResult(np.clip(p.ud, p.lb, p.ub), Status.FAILED, faces, fl, True,
-                                    extras={"reason": "no finite feasible face minimiser"})
-        return AllocationResult(u, Status.OPTIMAL, faces, fl, True, extras={"wheels": wheels})
+        res = super()._solve(p)
+        if res.status is Status.OPTIMAL:
+            k = int(self._is[I_BODY])
+            res.extras["wheels"] = tuple(int(w) for w in self._is[I_BODY + 1:I_BODY + 1 + k])
+        return res
 
 
-_WHEEL_SETS = {w: np.array(w, dtype=np.int64) for w in
-               [(), (FL,), (FR,), (RL,), (RR,), (FR, RR), (FL, RL), (RL, FL), (RR, FR)]}
+def context_array(ctx: AllocationContext | None) -> np.ndarray:
+    """The ``ctx`` array of ``kernel_abi`` for a context (None: no turn, undecided)."""
+    if ctx is None:
+        return NO_CONTEXT.copy()
+    over = -1.0 if ctx.oversteer is None else float(bool(ctx.oversteer))
+    return np.array([float(ctx.turn), over, float(ctx.delta)])
 
 
 @njit(cache=True)

@@ -254,19 +254,24 @@ def main() -> None:
     ap.add_argument("--count", type=int, default=300)
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--solvers", default=",".join(DIRECT), help="comma-separated subset")
     args = ap.parse_args()
+    names = [s for s in args.solvers.split(",") if s]
+    unknown = sorted(set(names) - set(DIRECT))
+    if unknown:
+        ap.error(f"unknown solver(s) {', '.join(unknown)}; known: {', '.join(DIRECT)}")
     probs = seed_like_sequence(args.count, args.seed)
     raws = [raw_of(p) for p in probs]
     # warm every code path once (numba caches, imports)
-    for name in DIRECT:
+    for name in names:
         time_direct(name, raws[:5])
         time_ours(get(name), probs[:5])
         time_ours(get(f"qpsolvers:{name}"), probs[:5])
     print(f"{args.count} seed-like problems, median per-call wall time [us], best of "
           f"{args.repeat} passes")
     print(f"{'solver':<18} {'direct':>8} {'ours':>8} {'ours/dir':>8} {'qpsolvers':>10} "
-          f"{'wrap/dir':>8} {'max|u_ours-u_dir|':>18}")
-    for name in DIRECT:
+          f"{'wrap/dir':>8} {'max|u_ours-u_dir|':>18}  target (issue 13)")
+    for name in names:
         d = o = w = np.inf
         du = 0.0
         for _ in range(args.repeat):  # interleaved passes: drift of the machine hits all
@@ -276,7 +281,8 @@ def main() -> None:
             d, o, w = min(d, td), min(o, to), min(w, tw)
             du = max(du, float(np.max(np.abs(np.clip(xd, [r[4] for r in raws],
                                                       [r[5] for r in raws]) - xo))))
-        print(f"{name:<18} {d:8.1f} {o:8.1f} {o / d:8.2f} {w:10.1f} {w / d:8.1f} {du:18.1e}")
+        target = f"ours/dir <= 1.3: {'met' if o / d <= 1.3 else 'NOT met'}" if name == "daqp" else ""
+        print(f"{name:<18} {d:8.2f} {o:8.2f} {o / d:8.2f} {w:10.1f} {w / d:8.1f} {du:18.1e}  {target}")
 
 
 if __name__ == "__main__":

@@ -1,0 +1,208 @@
+"""The calling convention of the in-house compiled allocators (``kernels.solve_kernel``).
+
+Every in-house allocator is one compiled *rule* ``rule(data, ctx, fs, is_, opts, u_out) ->
+(status code, iterations, flops)``: its warm start, its solve, and its reset on failure, in
+one function that both its Python ``_solve`` and a compiled caller (the closed loop) call.
+The arrays (all C-contiguous, owned by the allocator instance: ``Allocator.kernel_state()``
+returns the live ones):
+
+- ``data``: the packed problem (``layout.py``), read only;
+- ``ctx``: float64[3] ``[turn (-1, 0, 1), oversteer (1 / 0, -1 for None), delta [rad]]``
+  (:data:`NO_CONTEXT` for allocators that do not read it);
+- ``fs``: float64 state: ``fs[:n]`` the warm-start ``u`` where there is one, then workspace;
+- ``is_``: int64 state: ``[cold, m, n, compute_ns, ...]`` (:data:`I_COLD` ... :data:`I_BODY`),
+  then the allocator's own integers (``active_set``: working set (n), index scratch (n);
+  ``wheel_select``: the number of braked wheels, then their indices);
+- ``opts``: float64[:data:`N_OPTS`] options (:data:`O_MAX_ITER` ...);
+- ``u_out``: float64[n], receives the answer: finite and within the bounds on every status
+  (``clip(ud, lb, ub)`` on a failure).
+
+Status codes: :data:`STATUS_OF_CODE` maps a code to its :class:`~allocators.problem.Status`,
+:data:`REASON_OF_CODE` to the reason a failed result carries. A failure (code >= 2) sets
+``is_[I_COLD]`` (the reset rule: the next problem is solved as if it came first).
+The kernel's own compute time (its cycle counter times ``opts[O_NS_PER_TICK]``) is left in
+``is_[I_NS]`` (-1 when the counter is not calibrated).
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any, ClassVar
+
+import numpy as np
+from llvmlite import ir
+from numba import njit, types
+from numba.extending import intrinsic
+
+from .base import Allocator
+from .layout import field_offsets
+from .problem import AllocationProblem, AllocationResult, Status
+
+# --- status codes
+(ST_OPTIMAL, ST_MAX_ITER, ST_PIVOT, ST_NONFINITE, ST_NO_FACE, ST_BAD_STATE, ST_BAD_PROBLEM,
+ ST_ZERO_DIV) = range(8)
+#: code -> Status
+STATUS_OF_CODE: tuple[Status, ...] = (Status.OPTIMAL, Status.MAX_ITER, Status.FAILED,
+                                      Status.FAILED, Status.FAILED, Status.FAILED, Status.FAILED,
+                                      Status.FAILED)
+#: code -> the reason a failed result gives ("" for the two successes)
+REASON_OF_CODE: tuple[str, ...] = (
+    "", "", "non-positive pivot", "non-finite solution", "no finite feasible face minimiser",
+    "state arrays do not fit the problem (kernel_state(m, n) sizes them)",
+    "problem outside the allocator's scope (exact: n <= 8; wheel_select: n == 4) or "
+    "unknown kernel code",
+    "zero divisor (ZeroDivisionError inside the kernel: L, mu or a diagonal of H is zero)")
+
+# --- opts slots (float64)
+O_MAX_ITER = 0  # max_iter; pinv_clip / cgi: the number of cascades (1 / 64)
+O_WARM = 1  # 1.0: warm start from the previous call; 0.0: cold every call
+O_TOL = 2  # fixed_point*: tol; fixed_point_seed: d_threshold
+O_ASSIST = 3  # wheel_select: 1.0 the assist variant (two wheels)
+O_BRAKE_ONLY = 4  # wheel_select: 1.0 braking only (u <= 0 on the chosen wheels)
+O_NS_PER_TICK = 5  # ns per cycle-counter tick (0: do not time)
+N_OPTS = 6
+
+# --- is_ slots (int64)
+I_COLD = 0  # != 0: no warm start (set by a failure and by reset_kernel)
+I_M, I_N = 1, 2  # the shape the warm state belongs to (another shape starts cold)
+I_NS = 3  # the kernel's own compute time of the last call [ns], -1 when not timed
+I_BODY = 4  # first slot of the allocator's own integers
+
+#: ctx of the allocators that do not read it
+NO_CONTEXT = np.array([0.0, -1.0, 0.0])
+
+
+@intrinsic
+def _readcyclecounter(typingctx):  # type: ignore[no-untyped-def]
+    """The CPU cycle counter (``rdtsc`` on x86-64): the one clock numba code can read."""
+    sig = types.int64()
+
+    def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
+        fnty = ir.FunctionType(ir.IntType(64), [])
+        fn = builder.module.declare_intrinsic("llvm.readcyclecounter", fnty=fnty)
+        return builder.call(fn, [])
+
+    return sig, codegen
+
+
+@njit(cache=True)
+def ticks() -> int:
+    """The cycle counter (compiled callers time a kernel with two of these)."""
+    return _readcyclecounter()
+
+
+@njit(inline="always")
+def _stamp(is_, opts, t0):  # noqa: ANN001, ANN202
+    k = opts[O_NS_PER_TICK]
+    is_[I_NS] = int((_readcyclecounter() - t0) * k) if k > 0.0 else -1
+
+
+@njit(inline="always")
+def clip_ud(data, u_out):  # noqa: ANN001, ANN202
+    """``u_out = clip(ud, lb, ub)``: the answer of every failure."""
+    m = int(data[0])
+    n = int(data[1])
+    ob, ov, owv, owu, oud, olb, oub, end = field_offsets(m, n)
+    for i in range(n):
+        u_out[i] = min(max(data[oud + i], data[olb + i]), data[oub + i])
+
+
+@njit(cache=True)
+def reset_kernel(code, fs, is_):  # noqa: ANN001, ANN201
+    """The reset rule of every in-house allocator (``code`` is for symmetry with
+    ``solve_kernel``): drop the warm start, so the next problem is solved as if it came first."""
+    is_[I_COLD] = 1
+
+
+_NS_PER_TICK: list[float] = []
+
+
+def ns_per_tick() -> float:
+    """Nanoseconds per cycle-counter tick, measured once per process (about 2 ms against
+    ``time.perf_counter_ns``; 0.0 when the counter does not advance: then nothing is timed)."""
+    if not _NS_PER_TICK:
+        c0, t0 = ticks(), time.perf_counter_ns()
+        while time.perf_counter_ns() - t0 < 2_000_000:
+            pass
+        c1, t1 = ticks(), time.perf_counter_ns()
+        _NS_PER_TICK.append((t1 - t0) / (c1 - c0) if c1 > c0 else 0.0)
+    return _NS_PER_TICK[0]
+
+
+def new_opts(max_iter: float = 0.0, warm: bool = False, tol: float = 0.0, assist: bool = False,
+             brake_only: bool = False) -> np.ndarray:
+    """An opts array (:data:`N_OPTS` slots) with the cycle counter's scale filled in."""
+    o = np.zeros(N_OPTS)
+    o[O_MAX_ITER], o[O_WARM], o[O_TOL] = max_iter, float(warm), tol
+    o[O_ASSIST], o[O_BRAKE_ONLY], o[O_NS_PER_TICK] = float(assist), float(brake_only), ns_per_tick()
+    return o
+
+
+class KernelAllocator(Allocator):
+    """An in-house allocator whose solve is one compiled rule (module docstring).
+
+    A subclass sets ``kernel_code`` (``kernels.KERNEL_CODES``), ``_rule`` (its compiled rule,
+    as a staticmethod), fills ``self._opts`` in ``__init__`` (after ``super().__init__()``)
+    and, when it keeps state beyond ``is_[:I_BODY]``, ``_state_size``. ``_solve`` calls the
+    rule on the live arrays; ``reset`` applies the reset rule to them.
+    """
+
+    kernel_code: ClassVar[int] = -1
+    finite_by_construction = True  # the rules return clip(ud) on every failure
+    uses_context: ClassVar[bool] = False
+
+    def __init__(self, **options: Any) -> None:
+        super().__init__(**options)
+        self._opts = new_opts()
+        self._fs = np.zeros(0)
+        self._is = np.zeros(I_BODY, dtype=np.int64)
+        self._is[I_COLD] = 1
+        self._is[I_NS] = -1
+        self._cap = (0, 0)
+
+    @staticmethod
+    def _state_size(m: int, n: int) -> tuple[int, int]:
+        """(float slots, int slots) of the state for an (m, n) problem."""
+        return n, I_BODY
+
+    def _fit(self, m: int, n: int) -> None:
+        nf, ni = self._state_size(m, n)
+        if self._fs.shape[0] < nf:
+            self._fs = np.zeros(nf)
+        if self._is.shape[0] < ni:
+            old = self._is
+            self._is = np.zeros(ni, dtype=np.int64)
+            self._is[:I_BODY] = old[:I_BODY]
+            self._is[I_COLD] = 1
+        self._cap = (max(self._cap[0], m), max(self._cap[1], n))
+
+    def kernel_state(self, m: int | None = None, n: int | None = None
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The LIVE (fs, is_, opts) this allocator's ``_solve`` uses, sized for an (m, n)
+        problem when given (arrays only grow: after ``kernel_state(m, n)`` the same objects
+        serve every problem up to that size, in Python and in a compiled caller alike)."""
+        if m is not None and n is not None:
+            self._fit(int(m), int(n))
+        return self._fs, self._is, self._opts
+
+    def reset(self) -> None:
+        reset_kernel(self.kernel_code, self._fs, self._is)
+
+    def _context(self, p: AllocationProblem) -> np.ndarray:
+        return NO_CONTEXT
+
+    def _solve(self, p: AllocationProblem) -> AllocationResult:
+        m, n = p.B.shape
+        if m > self._cap[0] or n > self._cap[1]:
+            self._fit(m, n)
+        u = np.empty(n)
+        st, it, fl = self._rule(p.data, self._context(p), self._fs, self._is, self._opts, u)
+        return self._result(u, st, it, fl)
+
+    def _result(self, u: np.ndarray, st: int, it: int, fl: int) -> AllocationResult:
+        if st < 2:
+            return AllocationResult(u, STATUS_OF_CODE[st], it, fl, True, 0, {}, int(self._is[I_NS]))
+        return AllocationResult(u, STATUS_OF_CODE[st], it, fl, True, 0,
+                                {"reason": REASON_OF_CODE[st]}, int(self._is[I_NS]))
+
+    _rule = None  # a subclass's compiled rule (staticmethod)
