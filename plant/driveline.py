@@ -174,6 +174,41 @@ def driveline_deriv(x: np.ndarray, T_em: float, omega_wl: float, omega_wr: float
 
 
 @njit(cache=True)
+def driveline_input_deriv(T_em: float, pk: np.ndarray, dx: np.ndarray) -> None:
+    """The non-shaft part of :func:`driveline_deriv` (the split integrator's explicit part):
+    Eq 20 with the input torque alone, ``M dw = 0.5 i_main T_em [1, 1]``, and no twist rate
+    (the shaft terms are in :func:`shaft_matrix`)."""
+    i11, i12 = diff_inertia(pk)
+    dw = 0.5 * pk[_IM] * T_em / (i11 + i12)  # M^-1 [1, 1] = [1, 1] / (I11 + I12)
+    dx[0] = dw
+    dx[1] = dw
+    dx[2] = 0.0
+    dx[3] = 0.0
+
+
+@njit(cache=True)
+def shaft_matvec(out: np.ndarray, sd: int, om0: int, M: np.ndarray, v: np.ndarray,
+                 scale: float, acc: bool) -> None:
+    """``out_z (+)= scale M v_z`` on one axle's shaft coordinates ``z = [v[sd:sd+4],
+    v[om0:om0+2]]`` (side-gear speeds, twists, wheel speeds); ``M`` 36 values, row-major."""
+    g0 = v[sd]
+    g1 = v[sd + 1]
+    g2 = v[sd + 2]
+    g3 = v[sd + 3]
+    g4 = v[om0]
+    g5 = v[om0 + 1]
+    for r in range(6):
+        b = 6 * r
+        s = scale * (M[b] * g0 + M[b + 1] * g1 + M[b + 2] * g2 + M[b + 3] * g3
+                     + M[b + 4] * g4 + M[b + 5] * g5)
+        i = sd + r if r < 4 else om0 + r - 4
+        if acc:
+            out[i] += s
+        else:
+            out[i] = s
+
+
+@njit(cache=True)
 def driveline_initial_state(omega_wl: float, omega_wr: float, T_em: float,
                             pk: np.ndarray, x: np.ndarray) -> None:
     """Steady state at constant wheel speeds: side gears at the wheel speeds, each shaft
@@ -189,16 +224,17 @@ def static_twist(torque: float, params: DrivelineParams) -> float:
     return torque / params.k_hs
 
 
-def driveline_eigenvalues(params: DrivelineParams, wheel_inertia: float) -> np.ndarray:
-    """Eigenvalues [1/s] of one axle's linear dynamics with both wheels as free inertias
-    (tires removed: the stiffest case for the shafts). For choosing the integration step."""
+def shaft_matrix(params: DrivelineParams, wheel_inertia: float) -> np.ndarray:
+    """The linear half-shaft coupling of one axle (Eq 20-22 and the shaft term of Eq 29) as
+    ``dz/dt = A z`` on ``z = [w_lhs, w_rhs, th_l, th_r, omega_wl, omega_wr]``: both wheels free
+    inertias, no input torque, no tire or brake. This is the stiff part the split integrator
+    of :mod:`plant.vehicle` advances exactly (:func:`shaft_propagator`)."""
     i11, i12 = params.inertia_matrix
     M = np.array([[i11, i12], [i12, i11]])
     Minv = np.linalg.inv(M)
     k, c, iw = params.k_hs, params.c_hs, wheel_inertia
-    # states: w_lhs, w_rhs, th_l, th_r, w_wl, w_wr
     A = np.zeros((6, 6))
-    # side gears: M dw = -(k th + c (w - w_w))
+    # side gears: M dw = -(k th + c (w - w_w))  (Eq 20 with Eq 22's shaft torque)
     F = np.zeros((2, 6))
     F[0, 2] = -k
     F[0, 0] = -c
@@ -207,8 +243,48 @@ def driveline_eigenvalues(params: DrivelineParams, wheel_inertia: float) -> np.n
     F[1, 1] = -c
     F[1, 5] = c
     A[0:2, :] = Minv @ F
-    A[2, 0], A[2, 4] = 1.0, -1.0
+    A[2, 0], A[2, 4] = 1.0, -1.0  # Eq 22: th is the integral of w_ihs - w_i
     A[3, 1], A[3, 5] = 1.0, -1.0
-    A[4, 2], A[4, 0], A[4, 4] = k / iw, c / iw, -c / iw
+    A[4, 2], A[4, 0], A[4, 4] = k / iw, c / iw, -c / iw  # Eq 29's T_hs / I_w
     A[5, 3], A[5, 1], A[5, 5] = k / iw, c / iw, -c / iw
-    return np.linalg.eigvals(A)
+    return A
+
+
+def _phi_functions(A: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(e^A, phi1(A), phi2(A), phi3(A))`` with ``phi_k(z) = sum_j z^j / (j + k)!`` (so
+    ``phi1 = (e^z - 1)/z``), from one exponential of the augmented block matrix
+    ``[[A, I, 0, 0], [0, 0, I, 0], [0, 0, 0, I], [0, 0, 0, 0]]`` (Saad 1992; valid for a
+    singular A, as the shafts' is: rigid rotation is free)."""
+    from scipy.linalg import expm  # lazy: only the Vehicle set-up needs it
+
+    n = A.shape[0]
+    B = np.zeros((4 * n, 4 * n))
+    B[:n, :n] = A
+    for k in range(3):
+        B[k * n:(k + 1) * n, (k + 1) * n:(k + 2) * n] = np.eye(n)
+    X = expm(B)
+    return X[:n, :n], X[:n, n:2 * n], X[:n, 2 * n:3 * n], X[:n, 3 * n:4 * n]
+
+
+ETD_MATRICES = ("E2", "P2", "E", "F1", "F2", "F3")
+
+
+def shaft_etd_matrices(params: DrivelineParams, wheel_inertia: float, h: float) -> np.ndarray:
+    """The six 6x6 matrices of the exponential RK4 (Cox & Matthews 2002, ETDRK4) for the
+    linear part ``L`` = :func:`shaft_matrix` over a step ``h``, stacked (6, 6, 6) in the
+    order of ``ETD_MATRICES``: ``E2 = e^{Lh/2}``, ``P2 = (h/2) phi1(Lh/2)``, ``E = e^{Lh}``,
+    ``F1 = h (phi1 - 3 phi2 + 4 phi3)(Lh)``, ``F2 = h (phi2 - 2 phi3)(Lh)``,
+    ``F3 = h (4 phi3 - phi2)(Lh)``. With ``L = 0`` they are ``I, h/2, I, h/6, h/6, h/6``:
+    classical RK4 (the step is ``E x + F1 N0 + 2 F2 (Na + Nb) + F3 Nc``)."""
+    L = shaft_matrix(params, wheel_inertia)
+    e2, p1h, _, _ = _phi_functions(L * (0.5 * h))
+    e, p1, p2, p3 = _phi_functions(L * h)
+    out = np.stack([e2, 0.5 * h * p1h, e, h * (p1 - 3 * p2 + 4 * p3), h * (p2 - 2 * p3),
+                    h * (4 * p3 - p2)])
+    return np.ascontiguousarray(out)
+
+
+def driveline_eigenvalues(params: DrivelineParams, wheel_inertia: float) -> np.ndarray:
+    """Eigenvalues [1/s] of one axle's linear dynamics with both wheels as free inertias
+    (tires removed: the stiffest case for the shafts). For choosing the integration step."""
+    return np.linalg.eigvals(shaft_matrix(params, wheel_inertia))

@@ -281,6 +281,23 @@ class HandlingParams:
         return self.model == "suv"
 
 
+INTEGRATION_SCHEMES = ("etd", "rk4")
+
+
+@dataclasses.dataclass(frozen=True)
+class IntegrationParams:
+    """How the plant integrates its 1 ms control step (``[integration]`` of vehicle.toml;
+    ``plant.vehicle`` docstring): ``scheme = "etd"`` (exponential RK4: the half-shaft
+    spring-damper integrated exactly, the rest classical RK4; brake friction near lock
+    implicit) or ``"rk4"`` (classical RK4 on everything, the scheme before
+    issue 14, which needs ``substeps = 2``); ``substeps`` mechanical steps and
+    ``ehb_substeps`` EHB steps per control step."""
+
+    scheme: str = "etd"
+    substeps: float = 1.0
+    ehb_substeps: float = 1.0
+
+
 @dataclasses.dataclass(frozen=True)
 class VehicleParams:
     chassis: ChassisParams
@@ -289,6 +306,7 @@ class VehicleParams:
     tires: TireParams
     source: str = ""
     handling: HandlingParams = HandlingParams()
+    integration: IntegrationParams = IntegrationParams()
 
     def replace(self, **changes: Any) -> VehicleParams:
         """A copy with sub-fields changed: ``replace(chassis={"drag_on": 0.0})``."""
@@ -314,7 +332,7 @@ def load_vehicle(path: str | Path | None = None,
         if name not in doc:
             raise ParameterError(f"{where} [{name}]: missing table")
     extra = sorted(set(doc) - {"chassis", "wheel", "steering", "speed_driver", "path_driver",
-                               "handling"})
+                               "handling", "integration"})
     if extra:
         raise ParameterError(f"{where}: unknown table(s) {', '.join(extra)}")
     ch = from_table(ChassisParams, doc["chassis"], f"{where} [chassis]",
@@ -332,8 +350,22 @@ def load_vehicle(path: str | Path | None = None,
     hd = load_handling(doc.get("handling", {}), f"{where} [handling]")
     if hd.model == "suv":
         ch = dataclasses.replace(ch, steer_compliance=hd.compliance_f)
+    it = load_integration(doc.get("integration", {}), f"{where} [integration]")
     return VehicleParams(chassis=ch, wheel=wh, steering=st, tires=load_tires(tires_path),
-                         source=where, handling=hd)
+                         source=where, handling=hd, integration=it)
+
+
+def load_integration(table: dict[str, Any], where: str) -> IntegrationParams:
+    """The ``[integration]`` table (missing: the default, ``etd`` with one step)."""
+    it = from_table(IntegrationParams, table, where, positive=("substeps", "ehb_substeps"))
+    if it.scheme not in INTEGRATION_SCHEMES:
+        raise ParameterError(f"{where}.scheme: unknown {it.scheme!r}; known: "
+                             f"{', '.join(INTEGRATION_SCHEMES)}")
+    for name in ("substeps", "ehb_substeps"):
+        v = getattr(it, name)
+        if v != int(v):
+            raise ParameterError(f"{where}.{name}: must be a whole number, got {v!r}")
+    return it
 
 
 def load_handling(table: dict[str, Any], where: str) -> HandlingParams:

@@ -150,9 +150,9 @@ O_AL, O_V, O_MU, O_THS, O_TB, O_TW = (MI[f"{n}_fl"] for n in
                                       "e_batt", "e_fuel", "e_tire"))
 O_GEAR = MI["gear"]
 
-# work array rows (rows WK_EK.. hold the EHB's RK4 stages in their first 5 columns)
-WK_K1, WK_K2, WK_K3, WK_K4, WK_XT, WK_TBN, WK_EK = range(7)
-N_WK = WK_EK + 5
+# work array rows (row WK_EK holds the EHB's five RK4 stage vectors of 5 values each)
+WK_K1, WK_K2, WK_K3, WK_K4, WK_XT, WK_TBN, WK_EK, WK_XA = range(8)
+N_WK = WK_XA + 1
 MAX_EHB_SUBSTEPS = 8  # WK_TBN holds 4*(nehb+1) node torques
 # scratch (per-derivative) layout
 SC_TSH = 0  # [4] half-shaft torques on the wheels
@@ -163,10 +163,40 @@ SC_VB = 14  # battery terminal voltage [V]
 SC_WEMF = 15  # front motor speed
 SC_WEMR = 16  # rear motor speed
 SC_TENG = 17  # engine torque into the front differential
-SC_TB0 = 20  # [4] brake torques at the sub-step start
-SC_TB1 = 24  # [4] ... at its end
-SC_TBM = 28  # [4] ... their mean (sub-step middle)
-N_SC = 32
+SC_TB0 = 20  # [4] brake torques during a sub-step
+SC_TB1 = 24  # [4] ... at the step's end
+SC_IMP = 28  # 1.0 if the last step was integrated by RK4 (scheme "rk4" or the etd fallback)
+SC_Z = 32  # [4] zeros: "no torque" (the split integrator's explicit part); never written
+N_SC = 36
+
+SCHEMES = ("rk4", "etd")
+SCHEME_RK4, SCHEME_ETD = 0, 1
+ETD_TB_MIN = 600.0  # Nm; chosen: brake rate 600/(I_w omega_brake) = 0.5/ms, harmless explicitly
+ETD_FALLBACK_SUBSTEPS = 2  # chosen: the RK4 sub-steps that were stable near lock before issue 14
+
+# ----------------------------------------------------------------------- kernel arrays P, S
+# P: every parameter and constant of one plant, float64 (Vehicle.kernel_arrays()[0]).
+KP_MODE = 0  # powertrain: 0 hybrid, 1 conventional, 2 ideal (MODE_*)
+KP_DT = 1  # control step [s]
+KP_NSUB = 2  # mechanical sub-steps per control step
+KP_NEHB = 3  # EHB RK4 steps per control step
+KP_RATIO = 4  # steering ratio (handwheel / road wheel)
+KP_DMAX = 5  # road-wheel angle limit [rad]
+KP_SCHEME = 6  # SCHEME_RK4 or SCHEME_ETD
+KP_COEF = 7  # index in P of the tire coefficient rows (4 x tire.NCOEF, row-major)
+KP_PHI = 8  # index in P of the shaft ETD matrices (front N_PHI, rear N_PHI values)
+KP_OFFS = 9  # [len(PARAM_BLOCKS) + 1] index in P of each parameter block, then their end
+KP_NFB = 20  # RK4 sub-steps of the etd scheme's fallback near wheel lock
+KP_HEAD = 24  # the parameter blocks start here (pack() of each, PARAM_BLOCKS order)
+N_PHI6 = 36  # one 6x6 matrix, row-major
+N_PHI = 6 * N_PHI6  # the six of plant.driveline.ETD_MATRICES for one axle
+# S: state and workspace of one plant, float64 (Vehicle.kernel_arrays()[1]).
+KS_X = 0  # [NX] state (STATE_NAMES; gear and t_shift stored as floats)
+KS_U = KS_X + NX  # [N_CMD] the processed (held) commands of the last step
+KS_AUX = KS_U + N_CMD  # [bd.N_AUX] body auxiliaries of the last derivative
+KS_SC = KS_AUX + bd.N_AUX  # [N_SC] scratch (SC_*)
+KS_WK = KS_SC + N_SC  # [N_WK * NX] work rows (WK_*)
+N_KS = KS_WK + N_WK * NX
 
 
 # --------------------------------------------------------------------------- njit core
@@ -174,15 +204,21 @@ N_SC = 32
 @njit(cache=True)
 def _deriv(x: np.ndarray, u: np.ndarray, tbr: np.ndarray, mode: int, pc: np.ndarray,
            pw: np.ndarray, pmf: np.ndarray, pmr: np.ndarray, pdf: np.ndarray,
-           pdr: np.ndarray, pg: np.ndarray, coef: np.ndarray,
+           pdr: np.ndarray, pg: np.ndarray, coef: np.ndarray, split: bool,
            dx: np.ndarray, aux: np.ndarray, sc: np.ndarray) -> None:
     """Derivative of the mechanical states (body, motors, drivelines, engine, energy
     integrals); ``u`` is the processed (held) command vector (road-wheel angle in
     ``u[C_DSW]``, motor commands clipped); ``tbr[4]`` the brake torque magnitudes acting now.
-    The EHB and the battery are integrated outside (see :func:`_step`): the EHB depends only on
-    its requests, the battery only on the motors' power."""
+    The EHB and the battery are integrated outside (see :func:`plant_step`): the EHB depends only on
+    its requests, the battery only on the motors' power.
+
+    ``split``: the explicit part of the split integrator only: without the half-shaft
+    coupling (Eq 22's torque on side gears and wheels, the twist rates; see
+    :func:`plant.driveline.shaft_matrix`), which :func:`_etd` integrates exponentially."""
     delta = u[C_DSW]
     tsh = sc[SC_TSH:SC_TSH + 4]
+    zero = sc[SC_Z:SC_Z + 4]
+    tbody = tsh
     for j in range(S_TF, NX):
         dx[j] = 0.0
     if mode == MODE_IDEAL:
@@ -197,10 +233,15 @@ def _deriv(x: np.ndarray, u: np.ndarray, tbr: np.ndarray, mode: int, pc: np.ndar
             tr = x[S_TR]
             dx[S_TF] = mot.motor_torque_rate(tf, u[C_TEMF], pmf)  # Eq 18
             dx[S_TR] = mot.motor_torque_rate(tr, u[C_TEMR], pmr)
-            dl.driveline_deriv(xdf, tf, om[0], om[1], pdf, dx[S_DF:S_DF + 4])  # Eq 19-22
-            dl.driveline_deriv(xdr, tr, om[2], om[3], pdr, dx[S_DR:S_DR + 4])
-            dl.driveline_shaft_torques(xdf, om[0], om[1], pdf, tsh[0:2])
-            dl.driveline_shaft_torques(xdr, om[2], om[3], pdr, tsh[2:4])
+            if split:
+                dl.driveline_input_deriv(tf, pdf, dx[S_DF:S_DF + 4])  # Eq 20, input only
+                dl.driveline_input_deriv(tr, pdr, dx[S_DR:S_DR + 4])
+                tbody = zero
+            else:
+                dl.driveline_deriv(xdf, tf, om[0], om[1], pdf, dx[S_DF:S_DF + 4])  # Eq 19-22
+                dl.driveline_deriv(xdr, tr, om[2], om[3], pdr, dx[S_DR:S_DR + 4])
+                dl.driveline_shaft_torques(xdf, om[0], om[1], pdf, tsh[0:2])
+                dl.driveline_shaft_torques(xdr, om[2], om[3], pdr, tsh[2:4])
         else:  # conventional: V6 through the 6-speed automatic into the front differential
             tice = x[S_TICE]
             gear = int(x[S_GEAR])
@@ -208,13 +249,17 @@ def _deriv(x: np.ndarray, u: np.ndarray, tbr: np.ndarray, mode: int, pc: np.ndar
             dx[S_TICE] = eng.engine_torque_rate(tice, u[C_TENG], wc, gear, pg)
             t_in = eng.engine_axle_torque(tice, wc, gear, pg)
             sc[SC_TENG] = t_in
-            dl.driveline_deriv(xdf, t_in, om[0], om[1], pdf, dx[S_DF:S_DF + 4])
-            dl.driveline_shaft_torques(xdf, om[0], om[1], pdf, tsh[0:2])
-            tsh[2] = 0.0  # rear wheels free-rolling
-            tsh[3] = 0.0
+            if split:
+                dl.driveline_input_deriv(t_in, pdf, dx[S_DF:S_DF + 4])
+                tbody = zero
+            else:
+                dl.driveline_deriv(xdf, t_in, om[0], om[1], pdf, dx[S_DF:S_DF + 4])
+                dl.driveline_shaft_torques(xdf, om[0], om[1], pdf, tsh[0:2])
+                tsh[2] = 0.0  # rear wheels free-rolling
+                tsh[3] = 0.0
             we = eng.engine_speed_in_gear(tice, wc, gear, pg)
             dx[S_EFUEL] = eng.engine_fuel_power(we, tice, pg)  # Eq 8 integrand
-    bd.body_deriv(x, delta, tsh, tbr, pc, pw, coef, dx, aux)
+    bd.body_deriv(x, delta, tbody, tbr, pc, pw, coef, dx, aux)
     dx[S_EBRAKE] = aux[bd.A_PBRAKE]
     dx[S_ETIRE] = aux[bd.A_PTIRE]
 
@@ -233,13 +278,14 @@ def _brake_torques(xeh: np.ndarray, pe: np.ndarray, p_out: np.ndarray,
 @njit(cache=True)
 def _ehb_substep(xeh: np.ndarray, treq: np.ndarray, pe: np.ndarray, h: float,
                  ek: np.ndarray) -> None:
-    """One RK4 step of the EHB alone (its states depend only on the torque requests)."""
+    """One RK4 step of the EHB alone (its states depend only on the torque requests);
+    ``ek``: 25 values of workspace."""
     n = 5
-    k1 = ek[0]
-    k2 = ek[1]
-    k3 = ek[2]
-    k4 = ek[3]
-    xt = ek[4]
+    k1 = ek[0:5]
+    k2 = ek[5:10]
+    k3 = ek[10:15]
+    k4 = ek[15:20]
+    xt = ek[20:25]
     ehb.ehb_deriv(xeh, treq, pe, k1)
     for j in range(n):
         xt[j] = xeh[j] + 0.5 * h * k1[j]
@@ -268,58 +314,164 @@ def _brake_at(tn: np.ndarray, ne: int, f: float, out: np.ndarray) -> None:
 
 
 @njit(cache=True)
-def _rk4(x: np.ndarray, u: np.ndarray, mode: int, pc: np.ndarray, pw: np.ndarray,
-         pmf: np.ndarray, pmr: np.ndarray, pdf: np.ndarray, pdr: np.ndarray, pe: np.ndarray,
-         pg: np.ndarray, coef: np.ndarray, dt: float, nsub: int, nehb: int, wk: np.ndarray,
-         aux: np.ndarray, sc: np.ndarray) -> None:
-    """One control step ``dt`` in place on ``x``.
-
-    The EHB depends only on its (held) requests, so it is advanced first over the whole step
-    by ``nehb`` RK4 steps of its own; its disc torques at those nodes are interpolated
-    linearly for the ``nsub`` classical RK4 sub-steps of everything else."""
-    n = x.shape[0]
-    k1 = wk[WK_K1]
-    k2 = wk[WK_K2]
-    k3 = wk[WK_K3]
-    k4 = wk[WK_K4]
-    xt = wk[WK_XT]
-    ek = wk[WK_EK:WK_EK + 5, 0:5]
-    tn = wk[WK_TBN]
-    tb = sc[SC_TB0:SC_TB0 + 4]
+def _ehb_advance(x: np.ndarray, u: np.ndarray, mode: int, pe: np.ndarray, dt: float,
+                 nehb: int, wk: np.ndarray, sc: np.ndarray) -> int:
+    """Advance the EHB over the whole step by ``nehb`` RK4 steps of its own (Eq 23-27) and
+    store its disc torques at those nodes in row WK_TBN (Eq 27-28); returns the number of
+    intervals (1 in ``ideal`` mode, where the requests act at once)."""
+    tn = wk[WK_TBN * NX:(WK_TBN + 1) * NX]
+    ek = wk[WK_EK * NX:WK_EK * NX + 25]
     pcal = sc[SC_PC:SC_PC + 4]
     treq = u[C_TEHB:C_TEHB + 4]
-    ne = 1
     if mode == MODE_IDEAL:
         for i in range(4):
             tn[i] = treq[i]
             tn[4 + i] = treq[i]
-    else:
-        ne = nehb
-        xeh = x[S_EHB:S_EHB + 5]
-        _brake_torques(xeh, pe, pcal, tn[0:4])
-        he = dt / ne
-        for k in range(ne):
-            _ehb_substep(xeh, treq, pe, he, ek)  # Eq 23-27
-            _brake_torques(xeh, pe, pcal, tn[4 * (k + 1):4 * (k + 2)])  # Eq 27-28
+        return 1
+    xeh = x[S_EHB:S_EHB + 5]
+    _brake_torques(xeh, pe, pcal, tn[0:4])
+    he = dt / nehb
+    for k in range(nehb):
+        _ehb_substep(xeh, treq, pe, he, ek)  # Eq 23-27
+        _brake_torques(xeh, pe, pcal, tn[4 * (k + 1):4 * (k + 2)])  # Eq 27-28
+    return nehb
+
+
+@njit(cache=True)
+def _rk4(x: np.ndarray, u: np.ndarray, mode: int, pc: np.ndarray, pw: np.ndarray,
+         pmf: np.ndarray, pmr: np.ndarray, pdf: np.ndarray, pdr: np.ndarray, pe: np.ndarray,
+         pg: np.ndarray, coef: np.ndarray, dt: float, nsub: int, ne: int, wk: np.ndarray,
+         aux: np.ndarray, sc: np.ndarray) -> None:
+    """One control step ``dt`` in place on ``x`` by ``nsub`` classical RK4 sub-steps (scheme
+    "rk4", the one before issue 14, and the fallback of "etd" near wheel lock).
+
+    The EHB depends only on its (held) requests, so it was advanced first over the whole step
+    (:func:`_ehb_advance`, ``ne`` intervals); its disc torques at those nodes are
+    interpolated linearly for the sub-steps of everything else."""
+    n = NX
+    k1 = wk[WK_K1 * NX:(WK_K1 + 1) * NX]
+    k2 = wk[WK_K2 * NX:(WK_K2 + 1) * NX]
+    k3 = wk[WK_K3 * NX:(WK_K3 + 1) * NX]
+    k4 = wk[WK_K4 * NX:(WK_K4 + 1) * NX]
+    xt = wk[WK_XT * NX:(WK_XT + 1) * NX]
+    tn = wk[WK_TBN * NX:(WK_TBN + 1) * NX]
+    tb = sc[SC_TB0:SC_TB0 + 4]
     h = dt / nsub
     for m in range(nsub):
         f0 = m / nsub
         _brake_at(tn, ne, f0, tb)
-        _deriv(x, u, tb, mode, pc, pw, pmf, pmr, pdf, pdr, pg, coef, k1, aux, sc)
+        _deriv(x, u, tb, mode, pc, pw, pmf, pmr, pdf, pdr, pg, coef, False, k1, aux, sc)
         for j in range(n):
             xt[j] = x[j] + 0.5 * h * k1[j]
         _brake_at(tn, ne, f0 + 0.5 / nsub, tb)
-        _deriv(xt, u, tb, mode, pc, pw, pmf, pmr, pdf, pdr, pg, coef, k2, aux, sc)
+        _deriv(xt, u, tb, mode, pc, pw, pmf, pmr, pdf, pdr, pg, coef, False, k2, aux, sc)
         for j in range(n):
             xt[j] = x[j] + 0.5 * h * k2[j]
-        _deriv(xt, u, tb, mode, pc, pw, pmf, pmr, pdf, pdr, pg, coef, k3, aux, sc)
+        _deriv(xt, u, tb, mode, pc, pw, pmf, pmr, pdf, pdr, pg, coef, False, k3, aux, sc)
         for j in range(n):
             xt[j] = x[j] + h * k3[j]
         _brake_at(tn, ne, (m + 1.0) / nsub, tb)
-        _deriv(xt, u, tb, mode, pc, pw, pmf, pmr, pdf, pdr, pg, coef, k4, aux, sc)
+        _deriv(xt, u, tb, mode, pc, pw, pmf, pmr, pdf, pdr, pg, coef, False, k4, aux, sc)
         for j in range(n):
             if j < S_EHB or j >= S_EHB + 5:  # the EHB states were advanced above
                 x[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+
+
+@njit(cache=True)
+def _etd(x: np.ndarray, u: np.ndarray, mode: int, pc: np.ndarray, pw: np.ndarray,
+         pmf: np.ndarray, pmr: np.ndarray, pdf: np.ndarray, pdr: np.ndarray, pe: np.ndarray,
+         pg: np.ndarray, coef: np.ndarray, mf: np.ndarray, mr: np.ndarray, dt: float,
+         nsub: int, ne: int, wk: np.ndarray, aux: np.ndarray, sc: np.ndarray) -> None:
+    """One control step ``dt`` in place on ``x``, scheme "etd" (module docstring): per
+    sub-step ``h`` the exponential RK4 of Cox & Matthews on ``x' = L x + N(x)``, ``L`` the
+    half-shaft coupling of each driven axle (``mf``, ``mr``: the six matrices of
+    :func:`plant.driveline.shaft_etd_matrices`, 216 values each) and ``N`` the rest
+    (:func:`_deriv` with ``split``); on every state outside the shafts it is classical RK4.
+    The EHB as in :func:`_rk4`."""
+    n = NX
+    k1 = wk[WK_K1 * NX:(WK_K1 + 1) * NX]
+    k2 = wk[WK_K2 * NX:(WK_K2 + 1) * NX]
+    k3 = wk[WK_K3 * NX:(WK_K3 + 1) * NX]
+    k4 = wk[WK_K4 * NX:(WK_K4 + 1) * NX]
+    xt = wk[WK_XT * NX:(WK_XT + 1) * NX]
+    xa = wk[WK_XA * NX:(WK_XA + 1) * NX]
+    tn = wk[WK_TBN * NX:(WK_TBN + 1) * NX]
+    tb = sc[SC_TB0:SC_TB0 + 4]
+    nax = 2 if mode == MODE_HYBRID else (1 if mode == MODE_CONVENTIONAL else 0)
+    E2, P2, E, F1, F2, F3 = 0, N_PHI6, 2 * N_PHI6, 3 * N_PHI6, 4 * N_PHI6, 5 * N_PHI6
+    h = dt / nsub
+    for m in range(nsub):
+        f0 = m / nsub
+        _brake_at(tn, ne, f0, tb)
+        _deriv(x, u, tb, mode, pc, pw, pmf, pmr, pdf, pdr, pg, coef, True, k1, aux, sc)
+        for j in range(n):
+            xa[j] = x[j] + 0.5 * h * k1[j]
+        for ax in range(nax):
+            M = mf if ax == 0 else mr
+            sd = S_DF if ax == 0 else S_DR
+            om0 = bd.OM + 2 * ax
+            dl.shaft_matvec(xa, sd, om0, M[E2:E2 + N_PHI6], x, 1.0, False)
+            dl.shaft_matvec(xa, sd, om0, M[P2:P2 + N_PHI6], k1, 1.0, True)
+        _brake_at(tn, ne, f0 + 0.5 / nsub, tb)
+        _deriv(xa, u, tb, mode, pc, pw, pmf, pmr, pdf, pdr, pg, coef, True, k2, aux, sc)
+        for j in range(n):
+            xt[j] = x[j] + 0.5 * h * k2[j]
+        for ax in range(nax):
+            M = mf if ax == 0 else mr
+            sd = S_DF if ax == 0 else S_DR
+            om0 = bd.OM + 2 * ax
+            dl.shaft_matvec(xt, sd, om0, M[E2:E2 + N_PHI6], x, 1.0, False)
+            dl.shaft_matvec(xt, sd, om0, M[P2:P2 + N_PHI6], k2, 1.0, True)
+        _deriv(xt, u, tb, mode, pc, pw, pmf, pmr, pdf, pdr, pg, coef, True, k3, aux, sc)
+        for j in range(n):
+            xt[j] = x[j] + h * k3[j]
+        for ax in range(nax):
+            M = mf if ax == 0 else mr
+            sd = S_DF if ax == 0 else S_DR
+            om0 = bd.OM + 2 * ax
+            dl.shaft_matvec(xt, sd, om0, M[E2:E2 + N_PHI6], xa, 1.0, False)
+            dl.shaft_matvec(xt, sd, om0, M[P2:P2 + N_PHI6], k3, 2.0, True)
+            dl.shaft_matvec(xt, sd, om0, M[P2:P2 + N_PHI6], k1, -1.0, True)
+        _brake_at(tn, ne, (m + 1.0) / nsub, tb)
+        _deriv(xt, u, tb, mode, pc, pw, pmf, pmr, pdf, pdr, pg, coef, True, k4, aux, sc)
+        for ax in range(nax):  # the shaft coordinates of the new state, into xt
+            M = mf if ax == 0 else mr
+            sd = S_DF if ax == 0 else S_DR
+            om0 = bd.OM + 2 * ax
+            dl.shaft_matvec(xt, sd, om0, M[E:E + N_PHI6], x, 1.0, False)
+            dl.shaft_matvec(xt, sd, om0, M[F1:F1 + N_PHI6], k1, 1.0, True)
+            dl.shaft_matvec(xt, sd, om0, M[F2:F2 + N_PHI6], k2, 2.0, True)
+            dl.shaft_matvec(xt, sd, om0, M[F2:F2 + N_PHI6], k3, 2.0, True)
+            dl.shaft_matvec(xt, sd, om0, M[F3:F3 + N_PHI6], k4, 1.0, True)
+        for j in range(n):
+            if j < S_EHB or j >= S_EHB + 5:  # the EHB states were advanced above
+                x[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+        for ax in range(nax):
+            sd = S_DF if ax == 0 else S_DR
+            om0 = bd.OM + 2 * ax
+            for r in range(4):
+                x[sd + r] = xt[sd + r]
+            x[om0] = xt[om0]
+            x[om0 + 1] = xt[om0 + 1]
+
+
+@njit(cache=True)
+def _near_lock(x: np.ndarray, tn: np.ndarray, ne: int, pw: np.ndarray, dt: float) -> bool:
+    """Whether a braked wheel is in, or may reach within this step, the brakes' linear zone
+    ``|omega| < omega_brake`` (a locked or stopped wheel): there the friction's rate
+    ``T_b / (I_w omega_brake)`` (up to 3.6e3 1/s, plus 1.5e3 of the contact damper at
+    standstill) is too stiff for one explicit 1 ms step. Only torques over ``ETD_TB_MIN``
+    count (below, the rate is under 0.5/ms)."""
+    iw = pw[bd.W_IW]
+    omb = pw[bd.W_OMB]
+    for i in range(4):
+        tmax = 0.0
+        for k in range(ne + 1):
+            tmax = max(tmax, tn[4 * k + i])
+        # the brake alone moves omega by dt T_b / I_w in a step; margin 3x, plus 4 zone widths
+        if tmax > ETD_TB_MIN and abs(x[bd.OM + i]) < 4.0 * omb + 3.0 * dt * tmax / iw:
+            return True
+    return False
 
 
 @njit(cache=True)
@@ -339,22 +491,40 @@ def _electrical(x: np.ndarray, pb: np.ndarray, pmf: np.ndarray, pmr: np.ndarray,
 
 
 @njit(cache=True)
-def _blocks(pall: np.ndarray, offs: np.ndarray):  # type: ignore[no-untyped-def]
-    return (pall[offs[B_CH]:offs[B_CH + 1]], pall[offs[B_WH]:offs[B_WH + 1]],
-            pall[offs[B_BAT]:offs[B_BAT + 1]], pall[offs[B_MF]:offs[B_MF + 1]],
-            pall[offs[B_MR]:offs[B_MR + 1]], pall[offs[B_DF]:offs[B_DF + 1]],
-            pall[offs[B_DR]:offs[B_DR + 1]], pall[offs[B_EHB]:offs[B_EHB + 1]],
-            pall[offs[B_ENG]:offs[B_ENG + 1]])
+def _blocks(P: np.ndarray):  # type: ignore[no-untyped-def]
+    """The parameter blocks of ``P`` (PARAM_BLOCKS order; empty ones are zero-length)."""
+    o = KP_OFFS
+    return (P[int(P[o + B_CH]):int(P[o + B_CH + 1])], P[int(P[o + B_WH]):int(P[o + B_WH + 1])],
+            P[int(P[o + B_BAT]):int(P[o + B_BAT + 1])],
+            P[int(P[o + B_MF]):int(P[o + B_MF + 1])],
+            P[int(P[o + B_MR]):int(P[o + B_MR + 1])],
+            P[int(P[o + B_DF]):int(P[o + B_DF + 1])],
+            P[int(P[o + B_DR]):int(P[o + B_DR + 1])],
+            P[int(P[o + B_EHB]):int(P[o + B_EHB + 1])],
+            P[int(P[o + B_ENG]):int(P[o + B_ENG + 1])])
 
 
 @njit(cache=True)
-def _outputs(t: float, x: np.ndarray, u: np.ndarray, cmd: np.ndarray, mode: int,
-             pall: np.ndarray, offs: np.ndarray, coef: np.ndarray, wk: np.ndarray,
-             aux: np.ndarray, sc: np.ndarray, out: np.ndarray, fresh: bool) -> None:
-    """Fill the measurement vector at state ``x`` (one extra derivative evaluation).
+def _coef(P: np.ndarray) -> np.ndarray:
+    """The tire coefficient rows (4, NCOEF), a view into ``P``."""
+    i = int(P[KP_COEF])
+    return P[i:i + 4 * tire.NCOEF].reshape((4, tire.NCOEF))
+
+
+@njit(cache=True)
+def _outputs(t: float, P: np.ndarray, S: np.ndarray, cmd: np.ndarray, out: np.ndarray,
+             fresh: bool) -> None:
+    """Fill the measurement vector at the state in ``S`` (one extra derivative evaluation).
     ``fresh``: the brake torques/pressures and the electrical quantities in ``sc`` are
-    already those of ``x`` (end of :func:`_step`), so they are not recomputed."""
-    pc, pw, pb, pmf, pmr, pdf, pdr, pe, pg = _blocks(pall, offs)
+    already those of ``x`` (end of :func:`plant_step`), so they are not recomputed."""
+    pc, pw, pb, pmf, pmr, pdf, pdr, pe, pg = _blocks(P)
+    coef = _coef(P)
+    mode = int(P[KP_MODE])
+    x = S[KS_X:KS_X + NX]
+    u = S[KS_U:KS_U + N_CMD]
+    aux = S[KS_AUX:KS_AUX + bd.N_AUX]
+    sc = S[KS_SC:KS_SC + N_SC]
+    k1 = S[KS_WK + WK_K1 * NX:KS_WK + (WK_K1 + 1) * NX]
     tb = sc[SC_TB1:SC_TB1 + 4]
     pcal = sc[SC_PC:SC_PC + 4]
     if mode == MODE_IDEAL:
@@ -372,8 +542,7 @@ def _outputs(t: float, x: np.ndarray, u: np.ndarray, cmd: np.ndarray, mode: int,
         sc[SC_VB] = 0.0
         sc[SC_WEMF] = 0.0
         sc[SC_WEMR] = 0.0
-    k1 = wk[WK_K1]
-    _deriv(x, u, tb, mode, pc, pw, pmf, pmr, pdf, pdr, pg, coef, k1, aux, sc)
+    _deriv(x, u, tb, mode, pc, pw, pmf, pmr, pdf, pdr, pg, coef, False, k1, aux, sc)
     vx = x[ch.VX]
     vy = x[ch.VY]
     out[O_T] = t
@@ -390,6 +559,7 @@ def _outputs(t: float, x: np.ndarray, u: np.ndarray, cmd: np.ndarray, mode: int,
     out[O_P] = x[ch.P]
     out[O_DSW] = cmd[C_DSW]
     out[O_DELTA] = u[C_DSW]
+    pa = pe[E_PAMB] if mode != MODE_IDEAL else 0.0
     for i in range(4):
         out[O_S + i] = x[bd.SL + i]
         out[O_FX + i] = aux[bd.A_FX + i]
@@ -397,7 +567,7 @@ def _outputs(t: float, x: np.ndarray, u: np.ndarray, cmd: np.ndarray, mode: int,
         out[O_FZ + i] = aux[bd.A_FZ + i]
         out[O_OM + i] = x[bd.OM + i]
         out[O_TEHB + i] = tb[i]
-        out[O_PC + i] = pcal[i] - pe[E_PAMB] if mode != MODE_IDEAL else 0.0  # gauge
+        out[O_PC + i] = pcal[i] - pa if mode != MODE_IDEAL else 0.0  # gauge
         out[O_AL + i] = x[bd.AL + i]
         out[O_V + i] = aux[bd.A_V + i]
         out[O_MU + i] = coef[i, tire.C_MU]
@@ -422,7 +592,7 @@ def _outputs(t: float, x: np.ndarray, u: np.ndarray, cmd: np.ndarray, mode: int,
     out[O_SOC] = x[S_SOC]
     out[O_VBATT] = sc[SC_VB]
     out[O_PBATT] = sc[SC_VB] * sc[SC_IB]
-    out[O_PACC] = x[S_EHB + 4] - pe[E_PAMB] if mode != MODE_IDEAL else 0.0  # gauge
+    out[O_PACC] = x[S_EHB + 4] - pa if mode != MODE_IDEAL else 0.0  # gauge
     out[O_TENG] = x[S_TICE]
     out[O_EBRAKE] = x[S_EBRAKE]
     out[O_EBATT] = x[S_EBATT]
@@ -432,14 +602,29 @@ def _outputs(t: float, x: np.ndarray, u: np.ndarray, cmd: np.ndarray, mode: int,
 
 
 @njit(cache=True)
-def _step(t: float, x: np.ndarray, cmd: np.ndarray, mode: int, pall: np.ndarray,
-          offs: np.ndarray, coef: np.ndarray, ratio: float, delta_max: float, dt: float,
-          nsub: int, nehb: int, wk: np.ndarray, aux: np.ndarray, sc: np.ndarray, u: np.ndarray,
-          out: np.ndarray) -> None:
-    """One control step: process the held commands, ``nsub`` RK4 sub-steps (EHB, body,
-    powertrain), the battery by the trapezoidal rule over the step, measurements."""
-    pc, pw, pb, pmf, pmr, pdf, pdr, pe, pg = _blocks(pall, offs)
-    for j in range(cmd.shape[0]):
+def plant_step(t: float, P: np.ndarray, S: np.ndarray, cmd: np.ndarray, y: np.ndarray) -> None:
+    """One 1 ms control step of the plant, callable from numba and from Python.
+
+    ``t`` [s] the time at the step's start (``y[O_T]`` becomes ``t + dt``); ``P`` the
+    parameters and ``S`` the state/workspace of :meth:`Vehicle.kernel_arrays` (layouts
+    ``KP_*``, ``KS_*``); ``cmd`` the command vector (``COMMAND_NAMES``, held over the step);
+    ``y`` receives the measurements (``MEASUREMENT_NAMES``) at the step's end. ``S`` is
+    advanced in place. Order: process the held commands, the integrator of ``P[KP_SCHEME]``
+    (EHB, body, powertrain), the battery by the trapezoidal rule over the step, measurements."""
+    pc, pw, pb, pmf, pmr, pdf, pdr, pe, pg = _blocks(P)
+    coef = _coef(P)
+    mode = int(P[KP_MODE])
+    dt = P[KP_DT]
+    nsub = int(P[KP_NSUB])
+    nehb = int(P[KP_NEHB])
+    ratio = P[KP_RATIO]
+    delta_max = P[KP_DMAX]
+    x = S[KS_X:KS_X + NX]
+    u = S[KS_U:KS_U + N_CMD]
+    aux = S[KS_AUX:KS_AUX + bd.N_AUX]
+    sc = S[KS_SC:KS_SC + N_SC]
+    wk = S[KS_WK:KS_WK + N_WK * NX]
+    for j in range(N_CMD):
         u[j] = cmd[j]
     d = cmd[C_DSW] / ratio
     if d > delta_max:
@@ -474,7 +659,18 @@ def _step(t: float, x: np.ndarray, cmd: np.ndarray, mode: int, pall: np.ndarray,
         if g1 != g0:
             x[S_GEAR] = g1
             x[S_SHIFT] = 0.0
-    _rk4(x, u, mode, pc, pw, pmf, pmr, pdf, pdr, pe, pg, coef, dt, nsub, nehb, wk, aux, sc)
+    ne = _ehb_advance(x, u, mode, pe, dt, nehb, wk, sc)  # Eq 23-28, first (module docstring)
+    scheme = int(P[KP_SCHEME])
+    if scheme == SCHEME_ETD and _near_lock(x, wk[WK_TBN * NX:(WK_TBN + 1) * NX], ne, pw, dt):
+        scheme = SCHEME_RK4  # fallback near wheel lock: RK4 with KP_NFB sub-steps
+        nsub = int(P[KP_NFB])
+    sc[SC_IMP] = 1.0 if scheme == SCHEME_RK4 else 0.0
+    if scheme == SCHEME_ETD:
+        ip = int(P[KP_PHI])
+        _etd(x, u, mode, pc, pw, pmf, pmr, pdf, pdr, pe, pg, coef, P[ip:ip + N_PHI],
+             P[ip + N_PHI:ip + 2 * N_PHI], dt, nsub, ne, wk, aux, sc)
+    else:
+        _rk4(x, u, mode, pc, pw, pmf, pmr, pdf, pdr, pe, pg, coef, dt, nsub, ne, wk, aux, sc)
     if mode == MODE_CONVENTIONAL:
         x[S_SHIFT] += dt
     if mode == MODE_HYBRID:
@@ -485,28 +681,26 @@ def _step(t: float, x: np.ndarray, cmd: np.ndarray, mode: int, pall: np.ndarray,
                                       + bat.battery_soc_rate(i1, pb))
         x[S_EBATT] += 0.5 * dt * (p0 + sc[SC_VB] * i1)
     tb = sc[SC_TB1:SC_TB1 + 4]
-    tn = wk[WK_TBN]
+    tn = wk[WK_TBN * NX:(WK_TBN + 1) * NX]
     ne = nehb if mode != MODE_IDEAL else 1
     for i in range(4):
         tb[i] = tn[4 * ne + i]  # disc torques at the step's end (pressures are in sc too)
-    _outputs(t + dt, x, u, cmd, mode, pall, offs, coef, wk, aux, sc, out, True)
+    _outputs(t + dt, P, S, cmd, y, True)
 
 
 @njit(cache=True)
-def _run(t0: float, x: np.ndarray, cmds: np.ndarray, mode: int, pall: np.ndarray,
-         offs: np.ndarray, coef: np.ndarray, ratio: float, delta_max: float, dt: float,
-         nsub: int, nehb: int, wk: np.ndarray, aux: np.ndarray, sc: np.ndarray, u: np.ndarray,
-         outs: np.ndarray) -> None:
+def _run(t0: float, P: np.ndarray, S: np.ndarray, cmds: np.ndarray, outs: np.ndarray) -> None:
     """Open-loop run: ``cmds[k]`` held over step k; measurements into ``outs[k]``."""
+    dt = P[KP_DT]
     for k in range(cmds.shape[0]):
-        _step(t0 + k * dt, x, cmds[k], mode, pall, offs, coef, ratio, delta_max, dt, nsub,
-              nehb, wk, aux, sc, u, outs[k])
+        plant_step(t0 + k * dt, P, S, cmds[k], outs[k])
 
 
 @njit(cache=True)
-def _init_powertrain(x: np.ndarray, mode: int, pall: np.ndarray, offs: np.ndarray,
-                     soc: float) -> None:
-    pc, pw, pb, pmf, pmr, pdf, pdr, pe, pg = _blocks(pall, offs)
+def _init_powertrain(P: np.ndarray, S: np.ndarray, soc: float) -> None:
+    pc, pw, pb, pmf, pmr, pdf, pdr, pe, pg = _blocks(P)
+    mode = int(P[KP_MODE])
+    x = S[KS_X:KS_X + NX]
     om = x[bd.OM:bd.OM + 4]
     dl.driveline_initial_state(om[0], om[1], 0.0, pdf, x[S_DF:S_DF + 4])
     if mode == MODE_HYBRID:
@@ -661,19 +855,27 @@ class Vehicle:
     (``battery, motor_f, motor_r, drive_f, drive_r, ehb, engine``)."""
 
     def __init__(self, params: VehicleParams | None = None, powertrain: str = "hybrid",
-                 mu: float | Sequence[float] = 1.0, dt: float = 1e-3, substeps: int = 2,
-                 ehb_substeps: int = 1, components: Mapping[str, Any] | None = None) -> None:
+                 mu: float | Sequence[float] = 1.0, dt: float = 1e-3, substeps: int | None = None,
+                 ehb_substeps: int | None = None, components: Mapping[str, Any] | None = None,
+                 scheme: str | None = None) -> None:
         if powertrain not in POWERTRAINS:
             raise PlantError(f"powertrain: unknown {powertrain!r}; known: {', '.join(POWERTRAINS)}")
         if not (dt > 0 and math.isfinite(dt)):
             raise PlantError(f"dt: must be > 0, got {dt!r}")
+        self.params = load_vehicle() if params is None else params
+        integ = self.params.integration
+        substeps = int(integ.substeps) if substeps is None else substeps
+        ehb_substeps = int(integ.ehb_substeps) if ehb_substeps is None else ehb_substeps
+        scheme = integ.scheme if scheme is None else scheme
         if int(substeps) != substeps or substeps < 1:
             raise PlantError(f"substeps: must be a positive integer, got {substeps!r}")
-        self.params = load_vehicle() if params is None else params
+        if scheme not in SCHEMES:
+            raise PlantError(f"scheme: unknown {scheme!r}; known: {', '.join(SCHEMES)}")
         self.powertrain = powertrain
         self.mode = POWERTRAINS.index(powertrain)
         self.dt = float(dt)
         self.substeps = int(substeps)
+        self.scheme = scheme
         if int(ehb_substeps) != ehb_substeps or not 1 <= ehb_substeps <= MAX_EHB_SUBSTEPS:
             raise PlantError(f"ehb_substeps: must be an integer in 1..{MAX_EHB_SUBSTEPS}, "
                              f"got {ehb_substeps!r}")
@@ -689,15 +891,41 @@ class Vehicle:
         for name in PARAM_BLOCKS[2:]:
             blocks.append(pack(comps[name]) if name in comps else np.zeros(0))
         self._offs = np.cumsum([0] + [b.size for b in blocks]).astype(np.int64)
-        self._pall = np.concatenate(blocks)
+        npall = int(self._offs[-1])
+        i_coef = KP_HEAD + npall
+        i_phi = i_coef + 4 * tire.NCOEF
+        P = np.zeros(i_phi + 2 * N_PHI)
+        P[KP_MODE] = self.mode
+        P[KP_DT] = self.dt
+        P[KP_NSUB] = self.substeps
+        P[KP_NEHB] = self.ehb_substeps
+        P[KP_RATIO] = float(self.params.steering.ratio)
+        P[KP_DMAX] = float(self.params.steering.delta_max)
+        P[KP_SCHEME] = SCHEMES.index(scheme)
+        P[KP_NFB] = ETD_FALLBACK_SUBSTEPS * self.substeps
+        P[KP_COEF] = i_coef
+        P[KP_PHI] = i_phi
+        P[KP_OFFS:KP_OFFS + len(blocks) + 1] = KP_HEAD + self._offs
+        P[KP_HEAD:KP_HEAD + npall] = np.concatenate(blocks)
+        # the exponential integrator's matrices of the half-shafts (module docstring)
+        h = self.dt / self.substeps
+        for j, key in enumerate(("drive_f", "drive_r")):
+            if key in comps:
+                mats = dl.shaft_etd_matrices(comps[key], self.params.wheel.I_w, h)
+                P[i_phi + j * N_PHI:i_phi + (j + 1) * N_PHI] = mats.ravel()
+        self._P = P
+        self._S = np.zeros(N_KS)
+        # views into P and S (the arrays plant_step advances)
+        self._pall = P[KP_HEAD:KP_HEAD + npall]
+        self._coef = P[i_coef:i_coef + 4 * tire.NCOEF].reshape(4, tire.NCOEF)
+        self.x = self._S[KS_X:KS_X + NX]
+        self._u = self._S[KS_U:KS_U + N_CMD]
+        self._aux = self._S[KS_AUX:KS_AUX + bd.N_AUX]
+        self._sc = self._S[KS_SC:KS_SC + N_SC]
+        self._wk = self._S[KS_WK:KS_WK + N_WK * NX].reshape(N_WK, NX)
         self._table = tire.surface_table(self.params.tires, self.params.handling)
         self._ratio = float(self.params.steering.ratio)
         self._dmax = float(self.params.steering.delta_max)
-        self.x = np.zeros(NX)
-        self._wk = np.zeros((N_WK, NX))
-        self._aux = np.zeros(bd.N_AUX)
-        self._sc = np.zeros(N_SC)
-        self._u = np.zeros(N_CMD)
         self._cmd = np.zeros(N_CMD)
         self._out = np.zeros(N_OUT)
         self._k = 0
@@ -705,11 +933,19 @@ class Vehicle:
         self.set_mu(mu)
         self.reset()
 
+    def kernel_arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(P, S)`` for :func:`plant_step`: the live parameter and state/workspace arrays
+        (the same objects :meth:`step_array` advances; layouts ``KP_*`` and ``KS_*`` in
+        ``plant.vehicle``). ``set_mu``/``set_tire_scale`` write into ``P`` in place and
+        ``reset`` into ``S``, so a compiled caller keeps them; the step counter behind
+        :attr:`t` is the caller's business (``plant_step`` takes ``t``)."""
+        return self._P, self._S
+
     # -- configuration
     def set_mu(self, mu: float | Sequence[float]) -> None:
         """Adhesion per wheel (one value or fl, fr, rl, rr); takes effect at the next step."""
         self._mu = _mu_array(mu)
-        self._coef = tire.coefficients_nb(self._mu, self._table)
+        self._coef[:] = tire.coefficients_nb(self._mu, self._table)  # in place: a view of P
         self._apply_tire_scale()
 
     def set_tire_scale(self, bx: Sequence[float] = (1.0, 1.0, 1.0, 1.0),
@@ -722,7 +958,7 @@ class Vehicle:
         if bxa.shape != (4,) or bya.shape != (4,) or not (np.all(bxa > 0) and np.all(bya > 0)):
             raise PlantError("set_tire_scale: bx and by must be 4 positive factors each")
         self._tire_scale = (bxa, bya)
-        self._coef = tire.coefficients_nb(self._mu, self._table)
+        self._coef[:] = tire.coefficients_nb(self._mu, self._table)
         self._apply_tire_scale()
 
     def _apply_tire_scale(self) -> None:
@@ -765,21 +1001,17 @@ class Vehicle:
         self.x[ch.VX] = speed
         self.x[bd.OM:bd.OM + 4] = speed / self.params.wheel.r_w
         if self.mode != MODE_IDEAL:
-            _init_powertrain(self.x, self.mode, self._pall, self._offs, float(soc))
+            _init_powertrain(self._P, self._S, float(soc))
         self._k = 0
         self._cmd[:] = 0.0
         self._u[:] = 0.0
-        _outputs(0.0, self.x, self._u, self._cmd, self.mode, self._pall, self._offs,
-                 self._coef, self._wk, self._aux, self._sc, self._out, False)
+        _outputs(0.0, self._P, self._S, self._cmd, self._out, False)
         return Measurements(self._out.copy())
 
     def step_array(self, cmd: np.ndarray) -> np.ndarray:
         """Fast path: command vector (``N_CMD`` float64) in, measurement vector (``N_OUT``) out.
         The returned array is reused by the next call: copy it to keep it."""
-        _step(self._k * self.dt, self.x, cmd, self.mode, self._pall, self._offs, self._coef,
-              self._ratio, self._dmax, self.dt, self.substeps, self.ehb_substeps, self._wk,
-              self._aux, self._sc,
-              self._u, self._out)
+        plant_step(self._k * self.dt, self._P, self._S, cmd, self._out)
         self._k += 1
         return self._out
 
@@ -796,10 +1028,7 @@ class Vehicle:
         if cmds.ndim != 2 or cmds.shape[1] != N_CMD or not np.all(np.isfinite(cmds)):
             raise PlantError(f"run: commands must be a finite (n, {N_CMD}) array")
         outs = np.zeros((cmds.shape[0], N_OUT))
-        _run(self._k * self.dt, self.x, cmds, self.mode, self._pall, self._offs, self._coef,
-             self._ratio, self._dmax, self.dt, self.substeps, self.ehb_substeps, self._wk,
-              self._aux, self._sc,
-             self._u, outs)
+        _run(self._k * self.dt, self._P, self._S, cmds, outs)
         self._k += cmds.shape[0]
         return outs
 
