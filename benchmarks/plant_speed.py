@@ -1,9 +1,11 @@
 """Speed of one 1 ms plant step (all sub-steps) called from Python.
 
-    /work/venv/bin/python benchmarks/plant_speed.py [--steps N] [--powertrain hybrid]
+    .venv/bin/python benchmarks/plant_speed.py [--steps N] [--powertrain hybrid] [--scheme etd]
 
-Target: <= 20 us median for the hybrid plant (SPEC issue 4). The operating point is a
-VSC-like one: 25 m/s, steering, both motors driving, two calipers pressurised.
+Target: <= 6 us median per step (issue 14; SPEC issue 4 had 20 us). The operating point is a
+VSC-like one: 25 m/s, steering, both motors driving, two calipers pressurised. By default both
+schemes are measured in the same run: "etd" (the default, one 1 ms step) and "rk4" with two
+0.5 ms sub-steps (the scheme before issue 14), for comparison.
 """
 
 from __future__ import annotations
@@ -16,8 +18,11 @@ import numpy as np
 from plant.vehicle import Vehicle, command_array
 
 
-def measure(powertrain: str, steps: int, substeps: int) -> dict[str, float]:
-    v = Vehicle(powertrain=powertrain, substeps=substeps)
+TARGET_US = 6.0
+
+
+def measure(powertrain: str, steps: int, scheme: str, substeps: int) -> dict[str, float]:
+    v = Vehicle(powertrain=powertrain, substeps=substeps, scheme=scheme)
     v.reset(speed=25.0)
     cmd = command_array(delta_sw=0.5, T_em_f=50.0, T_em_r=60.0, T_ehb=[300.0, 0.0, 200.0, 0.0],
                         T_eng=100.0, T_drive=[0.0, 0.0, 200.0, 200.0])
@@ -41,14 +46,20 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=5000)
     ap.add_argument("--powertrain", default="all")
-    ap.add_argument("--substeps", type=int, default=2)
+    ap.add_argument("--scheme", default="both", choices=("both", "etd", "rk4"))
     a = ap.parse_args()
     pts = ("hybrid", "conventional", "ideal") if a.powertrain == "all" else (a.powertrain,)
-    print(f"one 1 ms plant step ({a.substeps} RK4 sub-steps), {a.steps} steps")
-    print(f"{'powertrain':<14}{'step_array median':>18}{'p99':>10}{'step() mean':>14}")
-    for pt in pts:
-        r = measure(pt, a.steps, a.substeps)
-        print(f"{pt:<14}{r['median_us']:>15.1f} us{r['p99_us']:>7.1f} us{r['step_us']:>11.1f} us")
+    schemes = (("etd", 1), ("rk4", 2)) if a.scheme == "both" else (
+        (a.scheme, 1 if a.scheme == "etd" else 2),)
+    print(f"one 1 ms plant step, {a.steps} steps; target {TARGET_US:.0f} us (step_array median)")
+    print(f"{'scheme':<12}{'powertrain':<14}{'step_array median':>18}{'p99':>10}"
+          f"{'step() mean':>14}{'target':>10}")
+    for sch, nsub in schemes:
+        for pt in pts:
+            r = measure(pt, a.steps, sch, nsub)
+            ok = "ok" if r["median_us"] <= TARGET_US else "over"
+            print(f"{sch + f' x{nsub}':<12}{pt:<14}{r['median_us']:>15.1f} us"
+                  f"{r['p99_us']:>7.1f} us{r['step_us']:>11.1f} us{TARGET_US:>7.0f} us {ok}")
 
 
 if __name__ == "__main__":

@@ -37,7 +37,7 @@ import numpy as np
 from numba import njit
 
 from plant.params import ParameterError, data_path, from_table, pack, read_toml
-from plant.tables import check_increasing, offsets
+from plant.tables import check_increasing, interp1, offsets
 
 N_OCV = 13
 F13 = tuple[(float,) * N_OCV]  # type: ignore[misc]
@@ -131,7 +131,7 @@ def pack_battery(bp: BatteryParams) -> np.ndarray:
 @njit(cache=True)
 def battery_ocv(soc: float, pk: np.ndarray) -> float:
     """Pack open-circuit voltage [V] (Fig 19 curve times the cells in series)."""
-    return pk[_NS] * np.interp(soc, pk[_OS:_OS + N_OCV], pk[_OV:_OV + N_OCV])
+    return pk[_NS] * interp1(soc, pk[_OS:_OS + N_OCV], pk[_OV:_OV + N_OCV])
 
 
 @njit(cache=True)

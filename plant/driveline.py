@@ -186,26 +186,54 @@ def driveline_input_deriv(T_em: float, pk: np.ndarray, dx: np.ndarray) -> None:
     dx[3] = 0.0
 
 
+@njit(cache=True, inline="always")
+def _gather(v: np.ndarray, sd: int, om0: int) -> tuple[float, float, float, float, float, float]:
+    return v[sd], v[sd + 1], v[sd + 2], v[sd + 3], v[om0], v[om0 + 1]
+
+
+@njit(cache=True, inline="always")
+def _row(M: np.ndarray, o: int, g: tuple[float, float, float, float, float, float]) -> float:
+    return (M[o] * g[0] + M[o + 1] * g[1] + M[o + 2] * g[2] + M[o + 3] * g[3]
+            + M[o + 4] * g[4] + M[o + 5] * g[5])
+
+
 @njit(cache=True)
-def shaft_matvec(out: np.ndarray, sd: int, om0: int, M: np.ndarray, v: np.ndarray,
-                 scale: float, acc: bool) -> None:
-    """``out_z (+)= scale M v_z`` on one axle's shaft coordinates ``z = [v[sd:sd+4],
-    v[om0:om0+2]]`` (side-gear speeds, twists, wheel speeds); ``M`` 36 values, row-major."""
-    g0 = v[sd]
-    g1 = v[sd + 1]
-    g2 = v[sd + 2]
-    g3 = v[sd + 3]
-    g4 = v[om0]
-    g5 = v[om0 + 1]
+def shaft_matvec2(out: np.ndarray, sd: int, om0: int, M: np.ndarray, ia: int, va: np.ndarray,
+                  ib: int, vb: np.ndarray, sb: float, vc: np.ndarray, sc: float) -> None:
+    """``out_z = A va_z + B (sb vb_z + sc vc_z)`` on one axle's shaft coordinates
+    ``z = [v[sd:sd+4], v[om0:om0+2]]`` (side-gear speeds, twists, wheel speeds); ``A, B`` the
+    6x6 row-major matrices at ``M[ia:]``, ``M[ib:]``."""
+    ga = _gather(va, sd, om0)
+    g1 = _gather(vb, sd, om0)
+    g2 = _gather(vc, sd, om0)
+    gb = (sb * g1[0] + sc * g2[0], sb * g1[1] + sc * g2[1], sb * g1[2] + sc * g2[2],
+          sb * g1[3] + sc * g2[3], sb * g1[4] + sc * g2[4], sb * g1[5] + sc * g2[5])
+    for r in range(4):
+        out[sd + r] = _row(M, ia + 6 * r, ga) + _row(M, ib + 6 * r, gb)
+    for r in range(2):
+        out[om0 + r] = _row(M, ia + 24 + 6 * r, ga) + _row(M, ib + 24 + 6 * r, gb)
+
+
+@njit(cache=True)
+def shaft_etd_final(out: np.ndarray, sd: int, om0: int, M: np.ndarray, x: np.ndarray,
+                    k1: np.ndarray, k2: np.ndarray, k3: np.ndarray, k4: np.ndarray) -> None:
+    """The last line of ETDRK4 on one axle's shaft coordinates (:func:`shaft_etd_matrices`
+    stacked in ``M``): ``out_z = E x + F1 k1 + 2 F2 (k2 + k3) + F3 k4``."""
+    gx = _gather(x, sd, om0)
+    g1 = _gather(k1, sd, om0)
+    a = _gather(k2, sd, om0)
+    b = _gather(k3, sd, om0)
+    g23 = (2.0 * (a[0] + b[0]), 2.0 * (a[1] + b[1]), 2.0 * (a[2] + b[2]),
+           2.0 * (a[3] + b[3]), 2.0 * (a[4] + b[4]), 2.0 * (a[5] + b[5]))
+    g4 = _gather(k4, sd, om0)
     for r in range(6):
-        b = 6 * r
-        s = scale * (M[b] * g0 + M[b + 1] * g1 + M[b + 2] * g2 + M[b + 3] * g3
-                     + M[b + 4] * g4 + M[b + 5] * g5)
-        i = sd + r if r < 4 else om0 + r - 4
-        if acc:
-            out[i] += s
+        o = 6 * r
+        v = (_row(M, 72 + o, gx) + _row(M, 108 + o, g1) + _row(M, 144 + o, g23)
+             + _row(M, 180 + o, g4))
+        if r < 4:
+            out[sd + r] = v
         else:
-            out[i] = s
+            out[om0 + r - 4] = v
 
 
 @njit(cache=True)

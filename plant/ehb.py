@@ -38,7 +38,7 @@ import numpy as np
 from numba import njit
 
 from plant.params import ParameterError, data_path, from_table, pack, read_toml
-from plant.tables import check_increasing, offsets
+from plant.tables import check_increasing, interp1, offsets
 
 N_PUMP = 7
 N_PV = 9
@@ -161,7 +161,7 @@ def _pv(V: float, vt: np.ndarray, pt: np.ndarray) -> float:
         return V * (pt[1] - pt[0]) / (vt[1] - vt[0])
     if V >= vt[n - 1]:
         return pt[n - 1] + (V - vt[n - 1]) * (pt[n - 1] - pt[n - 2]) / (vt[n - 1] - vt[n - 2])
-    return np.interp(V, vt, pt)
+    return interp1(V, vt, pt)
 
 
 @njit(cache=True)
@@ -177,8 +177,8 @@ def caliper_volume(i: int, p_abs: float, pk: np.ndarray) -> float:
     """Inverse of :func:`caliper_pressure` on the table range (for initial states)."""
     g = max(p_abs - pk[_PA], 0.0)
     if i < 2:
-        return np.interp(g, pk[_PF:_PF + N_PV], pk[_VF:_VF + N_PV])
-    return np.interp(g, pk[_PR:_PR + N_PV], pk[_VR:_VR + N_PV])
+        return interp1(g, pk[_PF:_PF + N_PV], pk[_VF:_VF + N_PV])
+    return interp1(g, pk[_PR:_PR + N_PV], pk[_VR:_VR + N_PV])
 
 
 @njit(cache=True)
@@ -192,6 +192,8 @@ def torque_gain(i: int, pk: np.ndarray) -> float:
 @njit(cache=True)
 def orifice_flow(u: float, area: float, dp: float, pk: np.ndarray) -> float:
     """Eq 25 [m^3/s], regularised (linear for |dp| < p_lam)."""
+    if u == 0.0:  # closed valve (most calls: one of each pair is closed)
+        return 0.0
     c = u * area * pk[_ALF] * math.sqrt(2.0 / pk[_RHO])  # Eq 25
     pl = pk[_PLAM]
     if dp >= pl:
@@ -204,7 +206,7 @@ def orifice_flow(u: float, area: float, dp: float, pk: np.ndarray) -> float:
 @njit(cache=True)
 def pump_flow(p_acc: float, pk: np.ndarray) -> float:
     """Eq 23 [m^3/s]."""
-    return np.interp(p_acc - pk[_PA], pk[_PDP:_PDP + N_PUMP], pk[_PQ:_PQ + N_PUMP])  # Eq 23
+    return interp1(p_acc - pk[_PA], pk[_PDP:_PDP + N_PUMP], pk[_PQ:_PQ + N_PUMP])  # Eq 23
 
 
 @njit(cache=True)

@@ -56,7 +56,7 @@ import numpy as np
 from numba import njit
 
 from plant.params import ParameterError, data_path, from_table, pack, read_toml
-from plant.tables import check_increasing, interp2, offsets
+from plant.tables import check_increasing, interp1, interp2, offsets
 
 N_CURVE = 12
 N_ER = 10
@@ -187,8 +187,8 @@ def engine_torque_limits(omega_e: float, pk: np.ndarray) -> tuple[float, float]:
     """(T_lo, T_hi) [Nm] at engine speed ``omega_e`` [rad/s]: closed-throttle drag, full load."""
     rpm = omega_e / RPM
     cr = pk[_CR:_CR + N_CURVE]
-    hi = np.interp(rpm, cr, pk[_TF:_TF + N_CURVE])
-    lo = -np.interp(rpm, cr, pk[_TD:_TD + N_CURVE])
+    hi = interp1(rpm, cr, pk[_TF:_TF + N_CURVE])
+    lo = -interp1(rpm, cr, pk[_TD:_TD + N_CURVE])
     mx = pk[_MAXR]
     if rpm > mx - 200.0:
         hi *= max(0.0, (mx - rpm) / 200.0)

@@ -372,9 +372,10 @@ def _rk4(x: np.ndarray, u: np.ndarray, mode: int, pc: np.ndarray, pw: np.ndarray
             xt[j] = x[j] + h * k3[j]
         _brake_at(tn, ne, (m + 1.0) / nsub, tb)
         _deriv(xt, u, tb, mode, pc, pw, pmf, pmr, pdf, pdr, pg, coef, False, k4, aux, sc)
-        for j in range(n):
-            if j < S_EHB or j >= S_EHB + 5:  # the EHB states were advanced above
-                x[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+        for j in range(S_EHB):  # the EHB states were advanced before
+            x[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+        for j in range(S_EHB + 5, n):
+            x[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
 
 
 @njit(cache=True)
@@ -398,54 +399,42 @@ def _etd(x: np.ndarray, u: np.ndarray, mode: int, pc: np.ndarray, pw: np.ndarray
     tn = wk[WK_TBN * NX:(WK_TBN + 1) * NX]
     tb = sc[SC_TB0:SC_TB0 + 4]
     nax = 2 if mode == MODE_HYBRID else (1 if mode == MODE_CONVENTIONAL else 0)
-    E2, P2, E, F1, F2, F3 = 0, N_PHI6, 2 * N_PHI6, 3 * N_PHI6, 4 * N_PHI6, 5 * N_PHI6
+    # offsets of E2, P2 in an axle's matrices (the final line's E, F1..F3 in shaft_etd_final)
+    E2, P2 = 0, N_PHI6
     h = dt / nsub
+    hh = 0.5 * h
     for m in range(nsub):
         f0 = m / nsub
         _brake_at(tn, ne, f0, tb)
         _deriv(x, u, tb, mode, pc, pw, pmf, pmr, pdf, pdr, pg, coef, True, k1, aux, sc)
         for j in range(n):
-            xa[j] = x[j] + 0.5 * h * k1[j]
-        for ax in range(nax):
-            M = mf if ax == 0 else mr
-            sd = S_DF if ax == 0 else S_DR
-            om0 = bd.OM + 2 * ax
-            dl.shaft_matvec(xa, sd, om0, M[E2:E2 + N_PHI6], x, 1.0, False)
-            dl.shaft_matvec(xa, sd, om0, M[P2:P2 + N_PHI6], k1, 1.0, True)
+            xa[j] = x[j] + hh * k1[j]
+        for ax in range(nax):  # a = E2 x + P2 N(x)
+            dl.shaft_matvec2(xa, S_DF if ax == 0 else S_DR, bd.OM + 2 * ax,
+                             mf if ax == 0 else mr, E2, x, P2, k1, 1.0, k1, 0.0)
         _brake_at(tn, ne, f0 + 0.5 / nsub, tb)
         _deriv(xa, u, tb, mode, pc, pw, pmf, pmr, pdf, pdr, pg, coef, True, k2, aux, sc)
         for j in range(n):
-            xt[j] = x[j] + 0.5 * h * k2[j]
-        for ax in range(nax):
-            M = mf if ax == 0 else mr
-            sd = S_DF if ax == 0 else S_DR
-            om0 = bd.OM + 2 * ax
-            dl.shaft_matvec(xt, sd, om0, M[E2:E2 + N_PHI6], x, 1.0, False)
-            dl.shaft_matvec(xt, sd, om0, M[P2:P2 + N_PHI6], k2, 1.0, True)
+            xt[j] = x[j] + hh * k2[j]
+        for ax in range(nax):  # b = E2 x + P2 N(a)
+            dl.shaft_matvec2(xt, S_DF if ax == 0 else S_DR, bd.OM + 2 * ax,
+                             mf if ax == 0 else mr, E2, x, P2, k2, 1.0, k2, 0.0)
         _deriv(xt, u, tb, mode, pc, pw, pmf, pmr, pdf, pdr, pg, coef, True, k3, aux, sc)
         for j in range(n):
             xt[j] = x[j] + h * k3[j]
-        for ax in range(nax):
-            M = mf if ax == 0 else mr
-            sd = S_DF if ax == 0 else S_DR
-            om0 = bd.OM + 2 * ax
-            dl.shaft_matvec(xt, sd, om0, M[E2:E2 + N_PHI6], xa, 1.0, False)
-            dl.shaft_matvec(xt, sd, om0, M[P2:P2 + N_PHI6], k3, 2.0, True)
-            dl.shaft_matvec(xt, sd, om0, M[P2:P2 + N_PHI6], k1, -1.0, True)
+        for ax in range(nax):  # c = E2 a + P2 (2 N(b) - N(x))
+            dl.shaft_matvec2(xt, S_DF if ax == 0 else S_DR, bd.OM + 2 * ax,
+                             mf if ax == 0 else mr, E2, xa, P2, k3, 2.0, k1, -1.0)
         _brake_at(tn, ne, (m + 1.0) / nsub, tb)
         _deriv(xt, u, tb, mode, pc, pw, pmf, pmr, pdf, pdr, pg, coef, True, k4, aux, sc)
         for ax in range(nax):  # the shaft coordinates of the new state, into xt
-            M = mf if ax == 0 else mr
-            sd = S_DF if ax == 0 else S_DR
-            om0 = bd.OM + 2 * ax
-            dl.shaft_matvec(xt, sd, om0, M[E:E + N_PHI6], x, 1.0, False)
-            dl.shaft_matvec(xt, sd, om0, M[F1:F1 + N_PHI6], k1, 1.0, True)
-            dl.shaft_matvec(xt, sd, om0, M[F2:F2 + N_PHI6], k2, 2.0, True)
-            dl.shaft_matvec(xt, sd, om0, M[F2:F2 + N_PHI6], k3, 2.0, True)
-            dl.shaft_matvec(xt, sd, om0, M[F3:F3 + N_PHI6], k4, 1.0, True)
-        for j in range(n):
-            if j < S_EHB or j >= S_EHB + 5:  # the EHB states were advanced above
-                x[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+            dl.shaft_etd_final(xt, S_DF if ax == 0 else S_DR, bd.OM + 2 * ax,
+                               mf if ax == 0 else mr, x, k1, k2, k3, k4)
+        h6 = h / 6.0
+        for j in range(S_EHB):  # the EHB states were advanced before
+            x[j] += h6 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+        for j in range(S_EHB + 5, n):
+            x[j] += h6 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
         for ax in range(nax):
             sd = S_DF if ax == 0 else S_DR
             om0 = bd.OM + 2 * ax
