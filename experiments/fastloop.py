@@ -7,7 +7,7 @@ the supported specs (:func:`fast_path_supported`) inside one ``@njit(cache=True)
 call: the reference generator (Eq 4, 5, 7, 63), the SMCs (Eq 64-84), the allocation terms
 and slip bound (Eq 85-95), the in-house allocator kernel, the observer (Eq 58-59), the slip
 SMC (Eq 111), the distributor (Eq 112-114), ``allocators.checks.problem_metrics`` and the
-plant's ``_step``. Only the speed driver (Eq 10, ``plant.driver.SpeedDriver``: plain Python
+plant's ``plant_step``. Only the speed driver (Eq 10, ``plant.driver.SpeedDriver``: plain Python
 there) is restated, operation for operation. The Python setup (vehicle, controller blocks,
 allocator options, variation) is :mod:`experiments.loop`'s own; the packed parameters of
 those objects are handed to the compiled loop, and their states are arrays it resets at
@@ -96,7 +96,7 @@ from plant.vehicle import (
     N_CMD,
     N_OUT,
     Vehicle,
-    _step,
+    plant_step,
 )
 from vsc import controllers as vc
 from vsc.abs_tcs import N_X_ABS, abs_kernel
@@ -512,8 +512,7 @@ def _loop(k0: int, k1: int, dt: float, ctrl_kind: int, alloc_code: int,
         for i in range(4):
             cmd[C_TEHB + i] = t_ehb[i]
         cmd[C_TENG] = t_eng
-        _step(k * dt, x, cmd, mode, pall, offs, coef_plant, ratio, dmax, dt, nsub, nehb, wk,
-              aux, sc, u_pl, y)
+        plant_step(k * dt, pall, wk, cmd, y)  # pall, wk: the plant's kernel arrays P, S
         for j in range(y.shape[0]):
             if not math.isfinite(y[j]):
                 return ERR_NONFINITE, k
@@ -710,8 +709,8 @@ def simulate_fast(spec: RunSpec) -> RunResult:
     cold = np.ones(1, dtype=np.int64)
     args = (
         float(spec.dt), kind, code, fs, inp, cmd, mu_cached, coef, u_prev, cold,
-        veh.x, veh.mode, veh._pall, veh._offs, veh._coef, veh._ratio, veh._dmax,
-        veh.substeps, veh.ehb_substeps, veh._wk, veh._aux, veh._sc, veh._u, y,
+        veh.x, veh.mode, veh.kernel_arrays()[0], veh._offs, veh._coef, veh._ratio, veh._dmax,
+        veh.substeps, veh.ehb_substeps, veh.kernel_arrays()[1], veh._aux, veh._sc, veh._u, y,
         pk_mf, pk_mr, pk_eng,
         np.ascontiguousarray(sw_t), np.ascontiguousarray(sw_rad), float(var.steer_scale), ped,
         ped_mode, sp_t, sp_v, sd, xs, math.radians(1.0),

@@ -163,3 +163,68 @@ def test_bad_inputs(tmp_path):
     f.write_text(text.replace("k_hs = 1.0e5 ", "k_hs = -1.0e5", 1))
     with pytest.raises(ParameterError, match=r"\[driveline_front\]\.k_hs: must be > 0"):
         load_driveline("front", f)
+
+
+# ------------------------------------------------------------ the plant's exponential integrator
+
+def _etd_run(dp, wheel_inertia, h, n, z0, forcing):
+    """ETDRK4 (plant.vehicle._etd's shaft part, the same kernels) on one axle alone:
+    ``z' = L z + N`` with a constant ``N`` (8-vector: side gears, twists, wheels, 2 unused)."""
+    from plant.driveline import shaft_etd_final, shaft_etd_matrices, shaft_matvec2
+
+    M = shaft_etd_matrices(dp, wheel_inertia, h).ravel()
+    x = np.array(list(z0) + [0.0, 0.0])  # layout: sd = 0 (4 values), om0 = 4 (2 values)
+    k = np.array(list(forcing) + [0.0, 0.0])
+    xa, xt = np.zeros(8), np.zeros(8)
+    out = [x[:6].copy()]
+    for _ in range(n):
+        shaft_matvec2(xa, 0, 4, M, 0, x, 36, k, 1.0, k, 0.0)
+        shaft_matvec2(xt, 0, 4, M, 0, xa, 36, k, 2.0, k, -1.0)
+        shaft_etd_final(xt, 0, 4, M, x, k, k, k, k)
+        x[:6] = xt[:6]
+        out.append(x[:6].copy())
+    return np.array(out)
+
+
+def test_etd_shaft_free_oscillation_matches_the_closed_form():
+    """Wheels held (huge inertia), both shafts twisted by th0, side gears at rest: the
+    symmetric side-gear mode is the damped oscillator ``I_s th'' + c th' + k th = 0`` with
+    ``I_s = I11 + I12`` (Eq 20-22); one 1 ms step per sample, |lambda h| ~ 1 and more."""
+    dp = load_driveline("front")
+    i11, i12 = dp.inertia_matrix
+    i_s = i11 + i12
+    k, c = dp.k_hs, dp.c_hs
+    wn = math.sqrt(k / i_s)
+    zeta = c / (2.0 * math.sqrt(k * i_s))
+    wd = wn * math.sqrt(1.0 - zeta**2)
+    th0 = 1e-3
+    h, n = 1e-3, 80
+    z = _etd_run(dp, 1e12, h, n, [0.0, 0.0, th0, th0, 0.0, 0.0], [0.0] * 6)
+    t = np.arange(n + 1) * h
+    exact = th0 * np.exp(-zeta * wn * t) * (np.cos(wd * t) + zeta * wn / wd * np.sin(wd * t))
+    np.testing.assert_allclose(z[:, 2], exact, rtol=0, atol=1e-9 * th0)
+    np.testing.assert_allclose(z[:, 3], exact, rtol=0, atol=1e-9 * th0)
+    assert abs(exact[5] / th0) > 0.01  # the oscillation is not yet gone after 5 steps
+
+
+def test_etd_shaft_steady_twist_under_constant_torque():
+    """Constant input torque, wheels free: after the transients the axle accelerates as one,
+    the wheel's share of the torque ``0.5 i T I_w / (I_s + I_w)`` twisting each shaft."""
+    dp = load_driveline("rear")
+    pk = pack(dp)
+    from plant.driveline import driveline_input_deriv
+
+    T = 150.0
+    d = np.zeros(4)
+    driveline_input_deriv(T, pk, d)
+    i11, i12 = dp.inertia_matrix
+    i_s = i11 + i12
+    z = _etd_run(dp, I_WHEEL, 1e-3, 500, [0.0] * 6, list(d) + [0.0, 0.0])
+    th_exact = 0.5 * dp.i_main * T * I_WHEEL / (i_s + I_WHEEL) / dp.k_hs
+    assert z[-1, 2] == pytest.approx(th_exact, rel=1e-9)
+    assert z[-1, 3] == pytest.approx(th_exact, rel=1e-9)
+    # and the whole axle accelerates at 0.5 i T / (I_s + I_w): no slip between side gear and wheel
+    acc = 0.5 * dp.i_main * T / (i_s + I_WHEEL)
+    assert z[-1, 4] == pytest.approx(acc * 0.5, rel=1e-6)
+    assert z[-1, 0] - z[-1, 4] == pytest.approx(0.0, abs=1e-9)
+

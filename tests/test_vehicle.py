@@ -92,23 +92,89 @@ def test_deterministic_and_step_equals_run(hybrid: Vehicle) -> None:
     np.testing.assert_array_equal(a, c)
 
 
+HALVING_TOL = {"vx": 1e-3, "vy": 1e-3, "r": 1e-3, "x": 1e-3, "y": 1e-3, "phi": 1e-4,
+               "ax": 0.02, "s_fl": 1e-3, "twist_rl": 1e-5, "p_fl": 0.05e5, "Fx_fl": 20.0,
+               "Fy_fl": 20.0, "soc": 1e-7, "I_batt": 0.5}
+
+
+def _assert_close_runs(a: np.ndarray, b: np.ndarray) -> None:
+    assert np.all(np.isfinite(a)) and np.all(np.isfinite(b))
+    for k, t in HALVING_TOL.items():
+        assert np.max(np.abs(a[:, MI[k]] - b[:, MI[k]])) < t, k
+
+
 def test_halving_the_substep_changes_nothing_material() -> None:
-    """Default 0.5 ms mechanical sub-step and 1 ms EHB step vs half of each."""
+    """Default integration (scheme "etd": one 1 ms step, one EHB step) vs half of each; the
+    tolerances are those the 0.5 ms RK4 scheme met before issue 14."""
     cmds = _maneuver()
     res = {}
-    for nsub, nehb in ((2, 1), (4, 2)):
+    for nsub, nehb in ((1, 1), (2, 2)):
         v = Vehicle(powertrain="hybrid", substeps=nsub, ehb_substeps=nehb)
+        assert v.scheme == "etd"
         v.reset(speed=25.0)
         res[nsub] = v.run(cmds)
-    a, b = res[2], res[4]
-    assert np.all(np.isfinite(a))
-    tol = {"vx": 1e-3, "vy": 1e-3, "r": 1e-3, "x": 1e-3, "y": 1e-3, "phi": 1e-4,
-           "ax": 0.02, "s_fl": 1e-3, "twist_rl": 1e-5, "p_fl": 0.05e5, "Fx_fl": 20.0,
-           "Fy_fl": 20.0, "soc": 1e-7, "I_batt": 0.5}
-    for k, t in tol.items():
-        assert np.max(np.abs(a[:, MI[k]] - b[:, MI[k]])) < t, k
+    a, b = res[1], res[2]
+    _assert_close_runs(a, b)
     # and the run actually did something
     assert np.max(np.abs(a[:, MI["r"]])) > 0.3 and a[-1, MI["vx"]] < 15.0
+
+
+def test_etd_step_agrees_with_fine_rk4() -> None:
+    """The 1 ms exponential step against classical RK4 at 0.25 ms (the old scheme, halved
+    twice), same tolerances: the shaft treatment changes the numerics, not the model."""
+    cmds = _maneuver()
+    v = Vehicle(powertrain="hybrid")
+    v.reset(speed=25.0)
+    a = v.run(cmds)
+    w = Vehicle(powertrain="hybrid", scheme="rk4", substeps=4, ehb_substeps=1)
+    w.reset(speed=25.0)
+    _assert_close_runs(a, w.run(cmds))
+
+
+def test_one_plain_rk4_step_is_unstable_where_etd_is_not() -> None:
+    """Why one 1 ms step needs the etd scheme: plain RK4 in one step amplifies the side-gear
+    mode (wheels free: lambda h = -2.46 +- 1.47j, |R(lambda h)| = 1.05 per step) and cannot
+    hold a locked wheel (brake rate T_b / (I_w omega_brake) ~ 1.7e3 1/s at 2000 Nm, plus the
+    contact damper); on the test manoeuvre (two wheels lock in the braking) it diverges, etd
+    (with its RK4 fallback near lock) stays within the halving tolerances of fine RK4
+    (test_etd_step_agrees_with_fine_rk4)."""
+    cmds = _maneuver()
+    bad = Vehicle(powertrain="hybrid", scheme="rk4", substeps=1)
+    bad.reset(speed=25.0)
+    with np.errstate(all="ignore"):
+        o = bad.run(cmds)
+    assert not np.all(np.abs(o[:, MI["twist_rl"]]) < 0.1)  # NaN or huge
+    good = Vehicle(powertrain="hybrid")
+    good.reset(speed=25.0)
+    o = good.run(cmds)
+    assert np.all(np.isfinite(o)) and np.max(np.abs(o[:, MI["twist_rl"]])) < 0.01
+
+
+def test_kernel_arrays_are_the_live_state() -> None:
+    """plant_step on kernel_arrays() advances what step_array advances; set_mu writes into P."""
+    from plant.vehicle import N_OUT, plant_step
+
+    cmds = _maneuver(300)
+    v = Vehicle(powertrain="hybrid")
+    v.reset(speed=25.0)
+    ref = np.array([v.step_array(c).copy() for c in cmds])
+    v.reset(speed=25.0)
+    P, S = v.kernel_arrays()
+    y = np.zeros(N_OUT)
+    out = []
+    for k, c in enumerate(cmds):
+        if k % 2:
+            plant_step(k * v.dt, P, S, c, y)
+            out.append(y.copy())
+        else:
+            v._k = k
+            out.append(v.step_array(c).copy())
+    np.testing.assert_array_equal(np.array(out), ref)
+    assert v.kernel_arrays()[0] is P and v.kernel_arrays()[1] is S
+    assert np.shares_memory(v.x, S)
+    v.set_mu(0.3)
+    plant_step(0.0, P, S, cmds[0], y)
+    assert y[MI["mu_fl"]] == pytest.approx(0.3)
 
 
 def test_hybrid_battery_and_motor_signs(hybrid: Vehicle) -> None:
@@ -150,3 +216,24 @@ def test_split_mu_braking_yaws_to_the_high_mu_side() -> None:
     assert np.allclose(v.coefficients[:, 0], [1.0, 0.1, 1.0, 0.1])
     v.set_mu(0.5)
     assert np.all(v.mu == 0.5)
+
+
+def test_etd_falls_back_to_rk4_only_near_wheel_lock() -> None:
+    """Stopped and held by 4000 Nm per front brake (its friction rate 3.3e3 1/s, too stiff for
+    one explicit 1 ms step): the fallback (2 x 0.5 ms RK4) holds the wheels still; at speed
+    with moderate braking the step is the exponential one."""
+    from plant.vehicle import SC_IMP
+
+    v = Vehicle(powertrain="hybrid")
+    v.reset(speed=25.0)
+    v.run(np.tile(command_array(T_ehb=[300.0, 300.0, 200.0, 200.0]), (200, 1)))
+    assert v._sc[SC_IMP] == 0.0
+    v.reset(speed=0.0)
+    o = v.run(np.tile(command_array(T_ehb=[4000.0, 4000.0, 1800.0, 1800.0], T_em_r=50.0),
+                      (2000, 1)))
+    assert v._sc[SC_IMP] == 1.0
+    w = o[-500:, MI["omega_fl"]]
+    # held: the regularised friction lets it creep (0.03 rad/s against the rear motor's push),
+    # steadily, without chatter
+    assert np.all(np.isfinite(o)) and np.max(np.abs(w)) < 0.05 and np.ptp(w) < 1e-6
+    assert o[-1, MI["T_ehb_fl"]] == pytest.approx(4000.0, rel=0.05)
