@@ -17,7 +17,6 @@ import numpy as np
 
 from plant.vehicle import Vehicle, command_array
 
-
 TARGET_US = 6.0
 
 

@@ -2,7 +2,46 @@
 
 ``Vehicle(params, powertrain="hybrid"|"conventional"|"ideal")``; ``reset(speed=...)``;
 ``step(commands) -> Measurements`` advances one 1 ms control step (zero-order hold on the
-commands) with ``substeps`` RK4 sub-steps, all inside one njit call.
+commands), all inside one njit call.
+
+Compiled callers: :func:`plant_step` ``(t, P, S, cmd, y) -> None`` is the whole step as one
+``@njit`` kernel on two flat float64 arrays, ``P, S = Vehicle.kernel_arrays()`` (the live
+arrays ``step_array`` advances). ``P`` (parameters, read-only in the step): header
+``P[KP_MODE]`` powertrain (0 hybrid, 1 conventional, 2 ideal), ``P[KP_DT]`` dt,
+``P[KP_NSUB]``/``P[KP_NEHB]`` sub-steps, ``P[KP_RATIO]`` steering ratio, ``P[KP_DMAX]``
+road-wheel limit, ``P[KP_SCHEME]`` 0 rk4 / 1 etd, ``P[KP_NFB]`` fallback sub-steps,
+``P[KP_COEF]`` index of the tire rows (4 x ``tire.NCOEF``), ``P[KP_PHI]`` index of the
+shaft matrices (2 x ``N_PHI``), ``P[KP_OFFS + b]`` index of parameter block ``b``
+(``PARAM_BLOCKS`` order, ``pack()`` of each; one more entry: their end); the blocks start
+at ``KP_HEAD = 24``. ``S`` (state and workspace): ``S[KS_X:KS_X+NX]`` the state
+(``STATE_NAMES``; gear and shift timer as floats), then ``KS_U`` processed commands,
+``KS_AUX`` body auxiliaries, ``KS_SC`` scratch, ``KS_WK`` work rows; ``N_KS`` values in all.
+``y`` (``N_OUT``) receives the measurements. No allocation, no Python objects.
+
+Integration (``[integration]`` of vehicle.toml; issue 14). The stiff part of the plant is
+linear: the half-shaft spring-damper (Eq 22, ``T_ihs = k_hs th_i + c_hs (w_ihs - w_i)``) between
+the differential's side gears (Eq 20, inertia matrix Eq 21) and the wheels (Eq 29's ``T_ihs``
+term). With the wheels free its fastest mode has ``lambda = -2459 +- 1466j 1/s``
+(``plant.driveline.driveline_eigenvalues``): one classical RK4 step of 1 ms amplifies it by
+``|R(lambda h)| = 1.05`` per step, which is why the plant used two 0.5 ms sub-steps. Scheme
+``"etd"`` (default) writes each driven axle's
+``z = [w_lhs, w_rhs, th_l, th_r, omega_l, omega_r]`` as ``z' = L z + N(x)``, ``L`` that
+coupling (``plant.driveline.shaft_matrix``: Eq 20-22 and the shaft term of Eq 29, constant)
+and ``N`` everything else (motor/engine torque on the side gears, tire, brake and rolling
+torques on the wheels, all other states), and takes one exponential RK4 step (Cox & Matthews
+2002, "ETDRK4"; the matrices ``e^{Lh/2}``, ``phi_k(Lh)`` are computed once per vehicle by
+``plant.driveline.shaft_etd_matrices``). ETDRK4 is exact for the linear spring-damper
+(tests/test_plant_driveline.py: the free damped oscillation and the steady twist under constant
+torque against their closed forms), keeps steady states, and on every state outside the
+shafts it *is* classical RK4. The other stiff term is a wheel held by its brake in the
+friction's linear zone ``|omega| < omega_brake`` (a locked or stopped wheel: rate
+``T_b / (I_w omega_brake)`` up to 3.6e3 1/s, plus the contact damper's 1.5e3 1/s at
+standstill); a step in which a wheel braked with more than ``ETD_TB_MIN`` may reach that zone
+is taken by the old scheme instead (``ETD_FALLBACK_SUBSTEPS`` = 2 RK4 sub-steps of 0.5 ms,
+stable there as before). Scheme ``"rk4"`` is classical RK4 with ``substeps`` sub-steps on
+everything (the scheme before issue 14 with ``substeps = 2``). In both, the EHB (Eq 23-27,
+depends only on its requests) is advanced first by its own RK4 steps and its disc torques
+(Eq 28) interpolated in time; the battery uses the trapezoidal rule over the step.
 
 Command vector (``COMMAND_NAMES``; ``Commands`` builds it):
 
@@ -826,12 +865,15 @@ class Vehicle:
     FWD, EHB) or ``"ideal"`` (wheel torques ``T_drive_*`` and brake torques applied directly;
     for checks of the body alone). ``dt`` is the control step (1 ms, seed Section 5.5).
 
-    Integration: ``substeps`` classical RK4 steps per control step for the mechanics (default
-    2, i.e. 0.5 ms). The stiffest parts are the differential's side-gear mode on the elastic
-    half-shafts (|lambda| ~ 2.9e3 1/s, Eq 20-22 with k_hs = 100 kNm/rad) and a wheel held by
-    its brake at standstill (|lambda| = T_b/(I_w omega_brake) <= 3.6e3 1/s at 200 bar):
-    |lambda h| <= 1.8 at 0.5 ms, inside RK4's stability region (2.78 on the real axis);
-    tests/test_vehicle.py shows that halving the sub-step changes nothing material.
+    Integration (module docstring): ``scheme`` "etd" (default, from ``[integration]`` of
+    vehicle.toml) takes ``substeps`` (default 1) exponential RK4 steps per control step,
+    the half-shaft spring-damper integrated exactly, and falls back to two 0.5 ms RK4
+    sub-steps while a braked wheel is near lock; "rk4" takes ``substeps`` classical RK4 steps
+    (2 before issue 14). The stiffest parts are the differential's side-gear mode on the
+    elastic half-shafts (|lambda| ~ 2.9e3 1/s, Eq 20-22 with k_hs = 100 kNm/rad) and a wheel
+    held by its brake at standstill (|lambda| = T_b/(I_w omega_brake) <= 3.6e3 1/s at 200
+    bar); tests/test_vehicle.py shows that halving the step changes nothing material and that
+    the 1 ms etd step agrees with 0.25 ms RK4 to the same tolerances.
     The EHB (Eq 23-27) depends only on its requests, so it is advanced separately by
     ``ehb_substeps`` RK4 steps per control step (default 1: its stiffest mode, a caliper
     release, has a 1.3 ms time constant; 1 ms vs 0.125 ms differ by < 0.01 bar) and its disc
@@ -904,14 +946,7 @@ class Vehicle:
                 P[i_phi + j * N_PHI:i_phi + (j + 1) * N_PHI] = mats.ravel()
         self._P = P
         self._S = np.zeros(N_KS)
-        # views into P and S (the arrays plant_step advances)
-        self._pall = P[KP_HEAD:KP_HEAD + npall]
-        self._coef = P[i_coef:i_coef + 4 * tire.NCOEF].reshape(4, tire.NCOEF)
-        self.x = self._S[KS_X:KS_X + NX]
-        self._u = self._S[KS_U:KS_U + N_CMD]
-        self._aux = self._S[KS_AUX:KS_AUX + bd.N_AUX]
-        self._sc = self._S[KS_SC:KS_SC + N_SC]
-        self._wk = self._S[KS_WK:KS_WK + N_WK * NX].reshape(N_WK, NX)
+        self._bind_views()
         self._table = tire.surface_table(self.params.tires, self.params.handling)
         self._ratio = float(self.params.steering.ratio)
         self._dmax = float(self.params.steering.delta_max)
@@ -921,6 +956,29 @@ class Vehicle:
         self._tire_scale: tuple[np.ndarray, np.ndarray] | None = None
         self.set_mu(mu)
         self.reset()
+
+    _VIEWS = ("_pall", "_coef", "x", "_u", "_aux", "_sc", "_wk")
+
+    def _bind_views(self) -> None:
+        """The attributes that are views into ``P`` and ``S`` (the arrays plant_step advances)."""
+        P, S = self._P, self._S
+        i_coef = int(P[KP_COEF])
+        self._pall = P[KP_HEAD:int(P[KP_OFFS + len(PARAM_BLOCKS)])]
+        self._coef = P[i_coef:i_coef + 4 * tire.NCOEF].reshape(4, tire.NCOEF)
+        self.x = S[KS_X:KS_X + NX]
+        self._u = S[KS_U:KS_U + N_CMD]
+        self._aux = S[KS_AUX:KS_AUX + bd.N_AUX]
+        self._sc = S[KS_SC:KS_SC + N_SC]
+        self._wk = S[KS_WK:KS_WK + N_WK * NX].reshape(N_WK, NX)
+
+    def __getstate__(self) -> dict[str, Any]:
+        # copies and pickles carry P and S; the views are rebuilt on them (a deep copy of a
+        # view would be a detached array)
+        return {k: v for k, v in self.__dict__.items() if k not in self._VIEWS}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._bind_views()
 
     def kernel_arrays(self) -> tuple[np.ndarray, np.ndarray]:
         """``(P, S)`` for :func:`plant_step`: the live parameter and state/workspace arrays

@@ -177,6 +177,21 @@ def test_kernel_arrays_are_the_live_state() -> None:
     assert y[MI["mu_fl"]] == pytest.approx(0.3)
 
 
+def test_copies_keep_their_views_on_their_own_arrays() -> None:
+    """A deep copy (experiments copy a prototype vehicle) or a pickle has its state views on
+    its own P and S: reset on the copy is what its plant_step advances."""
+    import copy
+    import pickle
+
+    v = Vehicle(powertrain="hybrid")
+    for w in (copy.deepcopy(v), pickle.loads(pickle.dumps(v))):
+        w.reset(speed=20.0)
+        P, S = w.kernel_arrays()
+        assert P is not v.kernel_arrays()[0] and S is not v.kernel_arrays()[1]
+        assert np.shares_memory(w.x, S) and np.shares_memory(w._coef, P)
+        assert w.step_array(np.zeros(N_CMD))[MI["vx"]] == pytest.approx(20.0, rel=1e-3)
+
+
 def test_hybrid_battery_and_motor_signs(hybrid: Vehicle) -> None:
     hybrid.reset(speed=20.0, soc=0.6)
     o = hybrid.run(np.tile(command_array(T_em_f=100.0, T_em_r=100.0), (500, 1)))[-1]
