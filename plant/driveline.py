@@ -24,6 +24,15 @@ We follow the seed (k_hs = 100 kNm/rad) and report stress from the transmitted e
 which is independent of that choice.
 
 State per axle: ``x = [w_lhs, w_rhs, th_l, th_r]`` (rad/s, rad). Left = fl or rl.
+
+Integration (issue 14, ``plant.vehicle`` docstring): the shaft coupling of Eq 20-22 together
+with the shaft term of Eq 29 is linear with constant coefficients, ``z' = L z`` on
+``z = [w_lhs, w_rhs, th_l, th_r, omega_l, omega_r]`` (:func:`shaft_matrix`); its fastest mode
+(``-2459 +- 1466j 1/s`` with free wheels) is what forced 0.5 ms RK4 sub-steps. The plant's
+"etd" scheme integrates ``L`` exactly inside an exponential RK4 step
+(:func:`shaft_etd_matrices`: ``e^{Lh}`` and the phi-functions, once per vehicle;
+:func:`shaft_matvec2`, :func:`shaft_etd_final` apply them), the input torque of Eq 20 being
+the explicit part (:func:`driveline_input_deriv`).
 """
 
 from __future__ import annotations
