@@ -7,9 +7,10 @@ the same warm-start and reset rule its Python ``allocate`` applies), ``control_p
 ``fill_commands``, the plant step and ``loop_log``: the sequence of
 :func:`experiments.loop._simulate_python`, nothing restated. The logs are the same bit for
 bit (tests/test_drivers.py), except the timing columns: ``alloc_call_ns`` (the Python call) is
-NaN here, ``alloc_compute_ns`` is the kernel's own time read from the CPU cycle counter
-(``llvm.readcyclecounter``) and converted to ns by its ratio to ``time.perf_counter_ns`` over
-the run, and ``ctrl_ns`` the controller's compiled time per step, measured the same way.
+NaN here, ``alloc_compute_ns`` is the kernel's own time as the kernel measures it in both drivers
+(allocators/kernel_abi.py), and ``ctrl_ns`` the controller's compiled time per step, read
+from the CPU cycle counter (``allocators.kernels.ticks``) and converted by its measured rate
+(``ns_per_tick``).
 
 Speed: the steps run in chunks of :data:`CHUNK` with the GIL released; the per-call metrics
 (``loop.alloc_metrics``: bound violation, |Bu - v| and the gap to ``exact``, about half a
@@ -23,11 +24,17 @@ import time
 from typing import Any
 
 import numpy as np
-from allocators.kernels import KERNEL_CODES, STATUS_FROM_CODE, reset_kernel, solve_kernel
-from llvmlite import ir
-from numba import njit, types
-from numba.extending import intrinsic
+from numba import njit
 
+from allocators.kernels import (
+    I_NS,
+    KERNEL_CODES,
+    STATUS_OF_CODE,
+    ns_per_tick,
+    reset_kernel,
+    solve_kernel,
+    ticks,
+)
 from experiments.alloc_guard import stats_from_log
 from experiments.gaps import gap_applies
 from experiments.loop import (
@@ -56,24 +63,6 @@ CHUNK = MetricsPipe.CHUNK  # steps per compiled call: their metrics run beside t
 ERR_NONE, ERR_NONFINITE, ERR_MU = 0, 1, 2
 
 
-@intrinsic
-def _readcyclecounter(typingctx):  # type: ignore[no-untyped-def]
-    """The CPU cycle counter (``rdtsc`` on x86-64): the one clock numba code can read."""
-    sig = types.int64()
-
-    def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
-        fnty = ir.FunctionType(ir.IntType(64), [])
-        fn = builder.module.declare_intrinsic("llvm.readcyclecounter", fnty=fnty)
-        return builder.call(fn, [])
-
-    return sig, codegen
-
-
-@njit(cache=True)
-def _ticks() -> int:
-    return _readcyclecounter()
-
-
 @njit(cache=True, nogil=True)
 def run_steps(k0: int, k1: int, dt: float, kind: int, P: np.ndarray, PO: np.ndarray,
               X: np.ndarray, XO: np.ndarray, data: np.ndarray, ctx: np.ndarray,
@@ -91,28 +80,26 @@ def run_steps(k0: int, k1: int, dt: float, kind: int, P: np.ndarray, PO: np.ndar
             vc.control_reset(kind, P, PO, X, XO, inp)
             if acode >= 0:
                 reset_kernel(acode, afs, ais)
-        c0 = _readcyclecounter()
+        c0 = ticks()
         call = vc.control_pre(kind, P, PO, X, XO, inp, data, ctx, out)
         if call < 0:
             return ERR_MU, k
         if call == 1:
-            a0 = _readcyclecounter()
             sc, it, fl = solve_kernel(acode, data, ctx, afs, ais, aopt, ures)
-            ta = _readcyclecounter() - a0
             st = smap[sc]
             vc.control_post(kind, P, PO, X, XO, inp, True, ures, st, out)
-            ctrl_ticks[k] = _readcyclecounter() - c0
+            ctrl_ticks[k] = ticks() - c0
             status[k] = st
             for j in range(data.shape[0]):
                 data_log[k, j] = data[j]
             for i in range(4):
                 u_log[k, i] = ures[i]
-            ex[k, E_CNS] = ta  # ticks; converted to ns by the caller
+            ex[k, E_CNS] = ais[I_NS]  # the kernel's own time [ns], as its Python call reports
             ex[k, E_ITER] = it
             ex[k, E_FLOPS] = fl
         else:
             vc.control_post(kind, P, PO, X, XO, inp, False, u0, -1, out)
-            ctrl_ticks[k] = _readcyclecounter() - c0
+            ctrl_ticks[k] = ticks() - c0
         fill_commands(LX, LXO, out, cmd)
         plant_step(k * dt, PP, PS, cmd, y)
         for j in range(y.shape[0]):
@@ -127,7 +114,7 @@ def _allocator_arrays(ctrl: Any) -> tuple[int, np.ndarray, np.ndarray, np.ndarra
     alloc = getattr(ctrl, "allocator", None)
     if alloc is None:
         return -1, np.zeros(1), np.zeros(1, dtype=np.int64), np.zeros(1)
-    fs, is_, opts = alloc.kernel_state()
+    fs, is_, opts = alloc.kernel_state(int(ctrl.data[0]), int(ctrl.data[1]))
     return int(KERNEL_CODES[alloc.name]), fs, is_, opts
 
 
@@ -139,7 +126,7 @@ def simulate_compiled(spec: RunSpec) -> RunResult:
     ctrl, veh, y = su.ctrl, su.veh, su.y
     n = su.n
     acode, afs, ais, aopt = _allocator_arrays(ctrl)
-    smap = np.array([vc.STATUS_CODE[str(s)] for s in STATUS_FROM_CODE], dtype=np.int64)
+    smap = np.array([vc.STATUS_CODE[str(s)] for s in STATUS_OF_CODE], dtype=np.int64)
     PP, PS = veh.kernel_arrays()
     log = RunLog(n, ctrl.data.shape[0], False)
     inp = np.zeros(vc.N_IN)
@@ -149,9 +136,6 @@ def simulate_compiled(spec: RunSpec) -> RunResult:
     args = (float(spec.dt), ctrl.kind, ctrl.P, ctrl.PO, ctrl.X, ctrl.XO, ctrl.data, ctrl.ctx,
             ctrl.out, su.LP, su.LO, su.LX, su.LXO, y, inp, cmd, PP, PS, acode, afs, ais, aopt,
             smap, ures, log.ts, log.ex, log.status, log.ctrl_ns, log.data_log, log.u_log)
-    _ticks()
-    w0 = time.perf_counter_ns()
-    c0 = _ticks()
     err, k_end = ERR_NONE, 0
     metrics = MetricsPipe(log, exact_gap)
     try:
@@ -162,15 +146,11 @@ def simulate_compiled(spec: RunSpec) -> RunResult:
             metrics.upto(k_end)
     finally:
         metrics.close(k_end)
-    c1 = _ticks()
-    w1 = time.perf_counter_ns()
     if err == ERR_NONFINITE:
         raise _fail_nonfinite(spec, y, k_end)
     if err == ERR_MU:
         raise _mu_error(inp)
-    ticks_per_ns = (c1 - c0) / max(w1 - w0, 1)
-    log.ex[:, E_CNS] = np.round(log.ex[:, E_CNS] / ticks_per_ns)
-    log.ctrl_ns[:] = np.round(log.ctrl_ns / ticks_per_ns).astype(np.int64)
+    log.ctrl_ns[:] = np.round(log.ctrl_ns * ns_per_tick()).astype(np.int64)
     series = log.series()
     meta = run_meta(su, "compiled")
     meta["setup_s"] = setup_s

@@ -13,7 +13,8 @@ directory gets ``problems.parquet`` beside ``timeseries.parquet``, written befor
   per unit slip, v in N and N m, u a slip). The Eq 91 cost is
   ``1/2 (Bu-v)' Wv (Bu-v) + 1/2 (u-ud)' Wu (u-ud)``, ``lb <= u <= ub``.
 
-The compiled driver (``experiments/compiled_loop.py``) does not record problems (a run with ``record_problems`` takes the Python driver).
+The compiled driver (``experiments/compiled_loop.py``) does not record problems: a run
+with ``record_problems`` takes the Python driver.
 """
 
 from __future__ import annotations

@@ -602,11 +602,7 @@ class _Controller:
             ctx = AllocationContext(turn=int(self.ctx[0]), oversteer=bool(ov != 0.0),
                                     delta=float(self.ctx[2]))
         m, n = int(self.data[0]), int(self.data[1])
-        if hasattr(AllocationProblem, "from_packed"):  # TEMP until allocators lands it
-            return AllocationProblem.from_packed(self.data, m, n, ctx)
-        _m, _n, B, v, Wv, Wu, ud, lb, ub = unpack(self.data)
-        return AllocationProblem(B.copy(), v.copy(), Wv.copy(), Wu.copy(), lb.copy(), ub.copy(),
-                                 ud.copy(), ctx)
+        return AllocationProblem.from_packed(self.data, m, n, ctx)
 
     def reset(self, inp: np.ndarray) -> None:
         inp = np.ascontiguousarray(inp, dtype=np.float64)
