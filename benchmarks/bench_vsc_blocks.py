@@ -27,14 +27,18 @@ from vsc.slip_control import SlipController
 from vsc.stock import TorqueIntervention, brake_wheel_selection
 
 
-def bench(name: str, fn, n: int = 20000) -> float:
+def bench(name: str, fn, n: int = 20000, repeat: int = 3) -> float:
+    """Least of ``repeat`` timings of ``n`` calls (the machine is shared: the least is the
+    least disturbed) [us per call]."""
     fn()
-    t0 = time.perf_counter()
-    for _ in range(n):
-        fn()
-    us = (time.perf_counter() - t0) / n * 1e6
-    print(f"{name:28s} {us:7.2f} us/call")
-    return us
+    best = float("inf")
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        for _ in range(n):
+            fn()
+        best = min(best, (time.perf_counter() - t0) / n * 1e6)
+    print(f"{name:28s} {best:7.2f} us/call")
+    return best
 
 
 def _references():  # type: ignore[no-untyped-def]
@@ -48,6 +52,61 @@ def _references():  # type: ignore[no-untyped-def]
     except ImportError:
         return None
     return test_driver, test_vsc_observer, test_vsc_fuzzy
+
+
+def _compiled_loops():  # type: ignore[no-untyped-def]
+    """One njit loop per kernel: the cost of a call inside compiled code (the compiled driver)."""
+    from numba import njit
+
+    from plant.driver import path_driver_kernel, speed_driver_kernel
+    from vsc.fuzzy import fuzzy1_kernel, fuzzy2_kernel
+    from vsc.observer import mu_estimator_kernel
+
+    @njit(cache=False)
+    def speed(p, x, n):  # type: ignore[no-untyped-def]
+        a = 0.0
+        for k in range(n):
+            a += speed_driver_kernel(p, x, 20.0, 19.5 + 1e-6 * k, 1e-3)[0]
+        return a
+
+    @njit(cache=False)
+    def path(p, x, pa, fifo, n):  # type: ignore[no-untyped-def]
+        a = 0.0
+        for k in range(n):
+            a += path_driver_kernel(p, x, pa, fifo, 10.0 + 1e-6 * k, 0.3, 0.01, 20.0, 0.1, 1e-3)
+        return a
+
+    @njit(cache=False)
+    def mu(p, x, g, t, fx, s, al, fz, v, out, n):  # type: ignore[no-untyped-def]
+        for _k in range(n):
+            mu_estimator_kernel(p, x, g, t, fx, s, al, fz, v, 0.02, out)
+        return out[0]
+
+    @njit(cache=False)
+    def fz1(p, z, n):  # type: ignore[no-untyped-def]
+        a = 0.0
+        for k in range(n):
+            a += fuzzy1_kernel(p, z, 0.01 + 1e-9 * k, 0.1)
+        return a
+
+    @njit(cache=False)
+    def fz2(p, z, n):  # type: ignore[no-untyped-def]
+        a = 0.0
+        for k in range(n):
+            a += fuzzy2_kernel(p, z, 0.01 + 1e-9 * k, -0.02, 1.0)
+        return a
+
+    return speed, path, mu, fz1, fz2
+
+
+def _per_call(fn, args: tuple, n: int) -> float:  # type: ignore[no-untyped-def]
+    fn(*args, 10)
+    best = float("inf")
+    for _ in range(3):
+        t0 = time.perf_counter()
+        fn(*args, n)
+        best = min(best, (time.perf_counter() - t0) / n * 1e6)
+    return best
 
 
 def bench_kernels(p: dict) -> None:
@@ -68,7 +127,6 @@ def bench_kernels(p: dict) -> None:
     fz = np.full(4, 4500.0)
     v = np.full(4, 20.0)
     out = np.empty(4)
-    rows = []
     print("\nblocks that became kernels (issue 14): old class / new class / bare kernel [us/call]")
     pose = (10.0, 0.3, 0.01, 20.0, 0.1)
     new = [bench("SpeedDriver.update", lambda: sd.update(20.0, 19.5)),
@@ -84,6 +142,13 @@ def bench_kernels(p: dict) -> None:
                 est.p, est.x, est.mu_grid, est.tire_table, fx, s, al, fz, v, 0.02, out), 5000),
             bench("fuzzy1_kernel", lambda: fuzzy1_kernel(f1.p, f1.z, 0.01, 0.1)),
             bench("fuzzy2_kernel", lambda: fuzzy2_kernel(f2.p, f2.z, 0.01, -0.02, 1.0))]
+    speed, path, mu, fz1, fz2 = _compiled_loops()
+    inside = [_per_call(speed, (sd.p, sd.x), 200000),
+              _per_call(path, (pd.p, pd.x, pd.path, pd.fifo), 20000),
+              _per_call(mu, (est.p, est.x, est.mu_grid, est.tire_table, fx, s, al, fz, v, out),
+                        2000),
+              _per_call(fz1, (f1.p, f1.z), 200000),
+              _per_call(fz2, (f2.p, f2.z), 200000)]
     if refs is None:
         print("(old classes: tests/ not importable, skipped)")
         return
@@ -92,16 +157,18 @@ def bench_kernels(p: dict) -> None:
     oest = to.RefFrictionEstimator(p["mu_estimator"], to.ref_tire_force_fn())
     of1, of2 = tf.RefFuzzy1(p["fuzzy"]), tf.RefFuzzy2(p["fuzzy"])
     old = [bench("old SpeedDriver.update", lambda: osd.update(20.0, 19.5)),
-           bench("old PathDriver.update", lambda: opd.update(*pose)),
+           bench("old PathDriver.update", lambda: opd.update(*pose), 300),
            bench("old FrictionEstimator.update",
-                 lambda: oest.update(fx, s, al, fz, v, 0.02), 5000),
+                 lambda: oest.update(fx, s, al, fz, v, 0.02), 1000),
            bench("old Fuzzy1.step", lambda: of1.step(0.01, 0.1)),
            bench("old Fuzzy2.step", lambda: of2.step(0.01, -0.02))]
     names = ("SpeedDriver", "PathDriver", "FrictionEstimator", "Fuzzy1", "Fuzzy2")
-    print(f"\n{'block':20s} {'old':>8s} {'class':>8s} {'kernel':>8s}  old/class  (no target)")
-    for nm, o, c, k in zip(names, old, new, bare, strict=True):
-        rows.append((nm, o, c, k))
-        print(f"{nm:20s} {o:8.2f} {c:8.2f} {k:8.2f}  {o / c:8.1f}x")
+    print("\nus per call: the old pure-Python class, the new class, the bare kernel from Python, the"
+          "\nkernel inside compiled code (the compiled driver). No target: the loop's budget is the"
+          "\nwhole step (benchmarks/loop_speed.py).")
+    print(f"{'block':20s} {'old':>9s} {'class':>8s} {'kernel':>8s} {'compiled':>9s}  old/class")
+    for nm, o, c, k, i in zip(names, old, new, bare, inside, strict=True):
+        print(f"{nm:20s} {o:9.2f} {c:8.2f} {k:8.2f} {i:9.3f}  {o / c:8.1f}x")
 
 
 def main() -> None:

@@ -213,11 +213,15 @@ def mu_estimator_kernel(p: np.ndarray, x: np.ndarray, mu_grid: np.ndarray,
     a_d = dt / (p[MP_TAU_DECAY] + dt)
     fz_min = p[MP_FZ_MIN]
     for i in range(4):
-        mu_star, width, any_ok = mu_invert_kernel(p, mu_grid, tire_table, fx_hat[i], s[i],
-                                                  alpha[i], fz[i])
         usable = abs(s[i]) >= p[MP_S_MIN] and fz[i] >= fz_min and v[i] >= p[MP_V_MIN]
-        conf = usable and any_ok and width <= p[MP_WIDTH_TOL]
-        x[MX_WIDTH + i] = width if usable else np.inf
+        conf = False
+        width = np.inf
+        mu_star = 0.0
+        if usable:  # (an unusable wheel's inversion is never used: not inverted)
+            mu_star, width, any_ok = mu_invert_kernel(p, mu_grid, tire_table, fx_hat[i], s[i],
+                                                      alpha[i], fz[i])
+            conf = any_ok and width <= p[MP_WIDTH_TOL]
+        x[MX_WIDTH + i] = width
         afx = abs(fx_hat[i])
         tol = max(p[MP_FORCE_TOL_REL] * afx, p[MP_FORCE_TOL_ABS])
         lower = (afx - tol) / max(fz[i], fz_min) if fz[i] >= fz_min else 0.0
