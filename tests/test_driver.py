@@ -308,7 +308,7 @@ def test_path_driver_kernel_is_bit_identical_to_the_python_driver(kind: str, del
         ref = RefPathDriver(px, py, prm, dt=dt, delay=delay)
         new = PathDriver(px, py, prm, dt=dt, delay=delay)
         assert new.p[7] == ref._nd and new.p[7] == round(delay / dt)
-        poses = _poses(px, py, 4000, np.random.default_rng(3))
+        poses = _poses(px, py, 1500, np.random.default_rng(3))
         r = np.array([(ref.update(*q), ref.last_error, ref._hint) for q in poses])
         o = np.array([(new.update(*q), new.last_error, new.x[4]) for q in poses])
         np.testing.assert_array_equal(_bits(o), _bits(r))

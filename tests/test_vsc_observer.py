@@ -131,6 +131,13 @@ def test_force_fn_must_be_callable():
         FrictionEstimator(MP, 3.0)
 
 
+def test_estimator_kernel_path_checks_the_wheel_count():
+    """The kernel reads four wheels unchecked: the class refuses anything else."""
+    est = FrictionEstimator(MP)
+    with pytest.raises(ValueError, match="4 wheels each"):
+        est.update(np.zeros(3), np.zeros(4), np.zeros(4), np.zeros(4), np.zeros(4), 0.02)
+
+
 def test_estimator_with_the_plant_tire():
     pytest.importorskip("plant.tire")
     from vsc.observer import tire_force_fn

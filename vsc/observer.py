@@ -340,9 +340,12 @@ class FrictionEstimator:
     def update(self, fx_hat: np.ndarray, s: np.ndarray, alpha: np.ndarray, fz: np.ndarray,
                v: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
         if self.tire_table is not None:
-            mu_estimator_kernel(self.p, self.x, self.mu_grid, self.tire_table,
-                                _f64(fx_hat), _f64(s), _f64(alpha), _f64(fz), _f64(v),
-                                float(dt), self._mu_out)
+            args = [_f64(a) for a in (fx_hat, s, alpha, fz, v)]
+            if any(a.shape != (4,) for a in args):
+                raise ValueError("FrictionEstimator.update: fx_hat, s, alpha, fz, v must be 4 "
+                                 f"wheels each, got shapes {[a.shape for a in args]}")
+            mu_estimator_kernel(self.p, self.x, self.mu_grid, self.tire_table, *args, float(dt),
+                                self._mu_out)
             return self._mu_out.copy(), self.confident
         return self._update_python(fx_hat, s, alpha, fz, v, dt)
 
