@@ -47,7 +47,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 from numba import njit
@@ -564,7 +564,7 @@ def _mu_error(inp: np.ndarray) -> ValueError:
                       f"{[float(v) for v in inp[vc.I_MU:vc.I_MU + 4]]}")
 
 
-def simulate(spec: RunSpec) -> RunResult:
+def simulate(spec: RunSpec, bus: Bus | None = None) -> RunResult:
     """Run one maneuver closed loop. Raises SimulationError when the run cannot finish.
 
     ``spec.driver``: "python" (any allocator; per-call timing of ``Allocator.allocate``),
@@ -572,10 +572,16 @@ def simulate(spec: RunSpec) -> RunResult:
     where :func:`compiled_supported`, else python). Both drivers run the same kernels and
     give the same logs bit for bit except the timing columns.
 
+    ``bus``: with ``spec.mil``, the bus every plant <-> controller signal crosses (the CAN bus
+    of ``experiments.mil.simulate_mil``); the Python driver runs it.
+
     A real Ctrl-C interrupts; a KeyboardInterrupt raised by an allocator is its failure
     (experiments/alloc_guard.py)."""
     if spec.driver not in DRIVERS:
         raise ValueError(f"unknown driver {spec.driver!r}; known: {', '.join(DRIVERS)}")
+    if spec.mil != (bus is not None):
+        raise ValueError("RunSpec(mil=True) runs with a bus: use experiments.mil.simulate_mil"
+                         if spec.mil else "a bus is for a RunSpec(mil=True)")
     driver = spec.driver
     if driver == "auto":
         driver = "compiled" if compiled_supported(spec) else "python"
@@ -588,7 +594,7 @@ def simulate(spec: RunSpec) -> RunResult:
         return simulate_compiled(spec)
     with watch_user_interrupt():
         try:
-            return _simulate_python(spec)
+            return _simulate_python(spec, bus)
         except AllocatorTooSlow as exc:
             raise SimulationError(f"{spec.label()}: {exc}") from None
 
@@ -663,41 +669,20 @@ def run_meta(su: LoopSetup, driver: str) -> dict[str, Any]:
     return meta
 
 
-class _Bus:
-    """The CAN bus of a MIL run between the loop's kernels (Python driver only)."""
+class Bus(Protocol):
+    """What a MIL run puts between the loop's kernels (Python driver only): the sensor frames
+    (plant -> controller, in place on the input vector) and the command frames (controller
+    -> plant, in place on the command vector). experiments/mil.py gives the CAN bus; the
+    simulation itself imports no CAN code."""
 
-    def __init__(self, veh: Vehicle) -> None:
-        from experiments.can import CanCodec
-        from experiments.can.bus import SENSOR_SIGNALS
+    clamp_counts: dict[str, int]
 
-        self.codec = CanCodec()
-        self.sens_in = {nm: vc.IX[nm] for nm in SENSOR_SIGNALS if nm not in ("accelerator",
-                                                                              "brake")}
-        self.ratio = float(veh.params.steering.ratio)
+    def sensors(self, inp: np.ndarray) -> None: ...
 
-    def sensors(self, inp: np.ndarray) -> None:
-        """Sensor frames: plant -> controller, in place on the input vector."""
-        seen = self.codec.through_bus({**{nm: float(inp[i]) for nm, i in self.sens_in.items()},
-                                       "accelerator": float(inp[vc.I_ACC]),
-                                       "brake": float(inp[vc.I_BRK])}, "sensors")
-        for nm, i in self.sens_in.items():
-            inp[i] = seen[nm]
-        inp[vc.I_ACC] = seen["accelerator"]
-        inp[vc.I_BRK] = seen["brake"]
-        inp[vc.I_DELTA] = seen["delta_sw"] / self.ratio  # the controller's own road-wheel angle
-
-    def commands(self, cmd: np.ndarray) -> None:
-        """Command frames: controller -> plant, in place on the command vector."""
-        got = self.codec.through_bus({"T_em_f": float(cmd[C_TEMF]), "T_em_r": float(cmd[C_TEMR]),
-                                      **{f"T_ehb_{w}": float(cmd[C_TEHB + i])
-                                         for i, w in enumerate(vc.W4)}}, "commands")
-        cmd[C_TEMF] = got["T_em_f"]
-        cmd[C_TEMR] = got["T_em_r"]
-        for i, w in enumerate(vc.W4):
-            cmd[C_TEHB + i] = got[f"T_ehb_{w}"]
+    def commands(self, cmd: np.ndarray) -> None: ...
 
 
-def _simulate_python(spec: RunSpec) -> RunResult:
+def _simulate_python(spec: RunSpec, bus: Bus | None = None) -> RunResult:
     """The Python driver: the compiled kernels of the loop and the controller, the allocator
     called from Python (behind the guard) on every step that needs it."""
     t0 = time.perf_counter()
@@ -712,7 +697,6 @@ def _simulate_python(spec: RunSpec) -> RunResult:
     log = RunLog(n, data.shape[0], spec.record_problems)
     ts, ex, status, data_log, u_log = log.ts, log.ex, log.status, log.data_log, log.u_log
     problems: list[tuple[int, np.ndarray]] | None = [] if spec.record_problems else None
-    bus = _Bus(veh) if spec.mil else None
     bus_ns = np.zeros(n, dtype=np.int64)
     late = np.zeros(n, dtype=bool)
     inp = np.zeros(vc.N_IN)
@@ -790,7 +774,7 @@ def _simulate_python(spec: RunSpec) -> RunResult:
     meta = run_meta(su, "python")
     meta["setup_s"] = setup_s
     if bus is not None:
-        meta["can_clamps"] = {k2: v2 for k2, v2 in bus.codec.clamp_counts.items() if v2}
+        meta["can_clamps"] = {k2: v2 for k2, v2 in bus.clamp_counts.items() if v2}
     meta["flops_exact"] = flops_exact
     if alloc is not None:
         meta["allocator"] = alloc.name

@@ -24,7 +24,54 @@ from typing import Any
 import numpy as np
 
 from experiments import outputs
-from experiments.loop import RunSpec, simulate
+from experiments.loop import RunResult, RunSpec, simulate
+from plant.params import load_vehicle
+from plant.vehicle import C_TEHB, C_TEMF, C_TEMR
+from vsc import controllers as vc
+
+
+class CanLoopBus:
+    """The CAN bus of Appendix E between the closed loop's kernels (``experiments.loop.Bus``)."""
+
+    def __init__(self, steering_ratio: float) -> None:
+        from experiments.can import CanCodec
+        from experiments.can.bus import SENSOR_SIGNALS
+
+        self.codec = CanCodec()
+        self.sens_in = {nm: vc.IX[nm] for nm in SENSOR_SIGNALS if nm not in ("accelerator",
+                                                                              "brake")}
+        self.ratio = float(steering_ratio)
+        self.clamp_counts = self.codec.clamp_counts
+
+    def sensors(self, inp: np.ndarray) -> None:
+        """Sensor frames: plant -> controller, in place on the input vector."""
+        seen = self.codec.through_bus({**{nm: float(inp[i]) for nm, i in self.sens_in.items()},
+                                       "accelerator": float(inp[vc.I_ACC]),
+                                       "brake": float(inp[vc.I_BRK])}, "sensors")
+        for nm, i in self.sens_in.items():
+            inp[i] = seen[nm]
+        inp[vc.I_ACC] = seen["accelerator"]
+        inp[vc.I_BRK] = seen["brake"]
+        inp[vc.I_DELTA] = seen["delta_sw"] / self.ratio  # the controller's own road-wheel angle
+
+    def commands(self, cmd: np.ndarray) -> None:
+        """Command frames: controller -> plant, in place on the command vector."""
+        got = self.codec.through_bus({"T_em_f": float(cmd[C_TEMF]), "T_em_r": float(cmd[C_TEMR]),
+                                      **{f"T_ehb_{w}": float(cmd[C_TEHB + i])
+                                         for i, w in enumerate(vc.W4)}}, "commands")
+        cmd[C_TEMF] = got["T_em_f"]
+        cmd[C_TEMR] = got["T_em_r"]
+        for i, w in enumerate(vc.W4):
+            cmd[C_TEHB + i] = got[f"T_ehb_{w}"]
+
+
+def simulate_mil(spec: RunSpec) -> RunResult:
+    """``experiments.loop.simulate`` with every plant <-> controller signal over the CAN bus."""
+    if not spec.mil:
+        spec = RunSpec(**{**spec.__dict__, "mil": True})
+    ratio = load_vehicle(spec.vehicle_file).steering.ratio
+    return simulate(spec, bus=CanLoopBus(ratio))
+
 
 COMPARED = ("vx", "r", "beta", "T_em_f", "T_em_r", "T_ehb_fl", "T_ehb_fr", "T_ehb_rl", "T_ehb_rr")
 UNITS = {"vx": ("kph", 3.6), "r": ("deg/s", 180 / np.pi), "beta": ("deg", 180 / np.pi)}
@@ -54,8 +101,8 @@ def deadline(ts: dict[str, np.ndarray], budget_ns: int = 1_000_000) -> dict[str,
 def run_pair(maneuver: str, controller: str, solver: str | None,
              realtime: bool = False) -> dict[str, Any]:
     sil = simulate(RunSpec(maneuver, controller, solver, exact_gap=False))
-    mil = simulate(RunSpec(maneuver, controller, solver, exact_gap=False, mil=True,
-                           realtime=realtime))
+    mil = simulate_mil(RunSpec(maneuver, controller, solver, exact_gap=False, mil=True,
+                               realtime=realtime))
     row: dict[str, Any] = {"maneuver": sil.meta["maneuver"], "controller": controller,
                            "solver": solver or ""}
     row.update(compare(sil.timeseries, mil.timeseries))

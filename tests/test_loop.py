@@ -61,14 +61,16 @@ def test_proposed_tracks_speed_and_yaw():
     assert np.max(np.abs(ts["vx_des"] - ts["vx"])[w]) * 3.6 < 3.0
     assert np.degrees(np.sqrt(np.mean((ts["r_des"] - ts["r"])[w] ** 2))) < 2.0
     # every allocation call was logged, and exact allocators have zero gap
-    calls = np.isfinite(ts["alloc_call_ns"])
+    calls = np.isfinite(ts["alloc_iter"])
     assert calls.all() and np.nanmax(ts["alloc_gap"]) <= 1e-9
     assert set(np.unique(ts["alloc_status"])) <= {"optimal", "max_iter"}
 
 
 def test_mil_agrees_with_sil_within_bus_resolution():
     sil = simulate(RunSpec("lane_change_wet", "proposed", "active_set")).timeseries
-    res = simulate(RunSpec("lane_change_wet", "proposed", "active_set", mil=True))
+    from experiments.mil import simulate_mil
+
+    res = simulate_mil(RunSpec("lane_change_wet", "proposed", "active_set", mil=True))
     mil = res.timeseries
     assert np.max(np.abs(sil["vx"] - mil["vx"])) < 0.2  # m/s
     assert np.degrees(np.max(np.abs(sil["r"] - mil["r"]))) < 2.0  # deg/s
