@@ -303,21 +303,23 @@ def _phi_functions(A: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, n
     return X[:n, :n], X[:n, n:2 * n], X[:n, 2 * n:3 * n], X[:n, 3 * n:4 * n]
 
 
-ETD_MATRICES = ("E2", "P2", "E", "F1", "F2", "F3")
+ETD_MATRICES = ("E2", "P2", "E", "F1", "F2", "F3", "Q")
 
 
 def shaft_etd_matrices(params: DrivelineParams, wheel_inertia: float, h: float) -> np.ndarray:
-    """The six 6x6 matrices of the exponential RK4 (Cox & Matthews 2002, ETDRK4) for the
-    linear part ``L`` = :func:`shaft_matrix` over a step ``h``, stacked (6, 6, 6) in the
+    """The 6x6 matrices of the exponential RK4 (Cox & Matthews 2002, ETDRK4) for the
+    linear part ``L`` = :func:`shaft_matrix` over a step ``h``, stacked (7, 6, 6) in the
     order of ``ETD_MATRICES``: ``E2 = e^{Lh/2}``, ``P2 = (h/2) phi1(Lh/2)``, ``E = e^{Lh}``,
     ``F1 = h (phi1 - 3 phi2 + 4 phi3)(Lh)``, ``F2 = h (phi2 - 2 phi3)(Lh)``,
-    ``F3 = h (4 phi3 - phi2)(Lh)``. With ``L = 0`` they are ``I, h/2, I, h/6, h/6, h/6``:
+    ``F3 = h (4 phi3 - phi2)(Lh)``, and ``Q = h phi1(Lh)`` for the three-stage variant
+    (Cox & Matthews' ETD3RK: ``b = E x + Q (2 Na - N0)``, step ``E x + F1 N0 + 4 F2 Na +
+    F3 Nb``). With ``L = 0`` they are ``I, h/2, I, h/6, h/6, h/6``:
     classical RK4 (the step is ``E x + F1 N0 + 2 F2 (Na + Nb) + F3 Nc``)."""
     L = shaft_matrix(params, wheel_inertia)
     e2, p1h, _, _ = _phi_functions(L * (0.5 * h))
     e, p1, p2, p3 = _phi_functions(L * h)
     out = np.stack([e2, 0.5 * h * p1h, e, h * (p1 - 3 * p2 + 4 * p3), h * (p2 - 2 * p3),
-                    h * (4 * p3 - p2)])
+                    h * (4 * p3 - p2), h * p1])
     return np.ascontiguousarray(out)
 
 

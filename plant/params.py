@@ -281,19 +281,19 @@ class HandlingParams:
         return self.model == "suv"
 
 
-INTEGRATION_SCHEMES = ("etd", "rk4")
+INTEGRATION_SCHEMES = ("etd", "etd3", "rk4")
 
 
 @dataclasses.dataclass(frozen=True)
 class IntegrationParams:
     """How the plant integrates its 1 ms control step (``[integration]`` of vehicle.toml;
-    ``plant.vehicle`` docstring): ``scheme = "etd"`` (exponential RK4: the half-shaft
-    spring-damper integrated exactly, the rest classical RK4; brake friction near lock
-    implicit) or ``"rk4"`` (classical RK4 on everything, the scheme before
+    ``plant.vehicle`` docstring): ``scheme = "etd3"`` or ``"etd"`` (exponential RK of
+    three or four stages: the half-shaft spring-damper integrated exactly, the rest by Kutta's
+    RK3 or classical RK4; RK4 at 0.5 ms near wheel lock) or ``"rk4"`` (classical RK4 on everything, the scheme before
     issue 14, which needs ``substeps = 2``); ``substeps`` mechanical steps and
     ``ehb_substeps`` EHB steps per control step."""
 
-    scheme: str = "etd"
+    scheme: str = "etd3"
     substeps: float = 1.0
     ehb_substeps: float = 1.0
 
@@ -356,7 +356,7 @@ def load_vehicle(path: str | Path | None = None,
 
 
 def load_integration(table: dict[str, Any], where: str) -> IntegrationParams:
-    """The ``[integration]`` table (missing: the default, ``etd`` with one step)."""
+    """The ``[integration]`` table (missing: the default, ``etd3`` with one step)."""
     it = from_table(IntegrationParams, table, where, positive=("substeps", "ehb_substeps"))
     if it.scheme not in INTEGRATION_SCHEMES:
         raise ParameterError(f"{where}.scheme: unknown {it.scheme!r}; known: "

@@ -9,7 +9,7 @@ Compiled callers: :func:`plant_step` ``(t, P, S, cmd, y) -> None`` is the whole 
 arrays ``step_array`` advances). ``P`` (parameters, read-only in the step): header
 ``P[KP_MODE]`` powertrain (0 hybrid, 1 conventional, 2 ideal), ``P[KP_DT]`` dt,
 ``P[KP_NSUB]``/``P[KP_NEHB]`` sub-steps, ``P[KP_RATIO]`` steering ratio, ``P[KP_DMAX]``
-road-wheel limit, ``P[KP_SCHEME]`` 0 rk4 / 1 etd, ``P[KP_NFB]`` fallback sub-steps,
+road-wheel limit, ``P[KP_SCHEME]`` 0 rk4 / 1 etd / 2 etd3, ``P[KP_NFB]`` fallback sub-steps,
 ``P[KP_COEF]`` index of the tire rows (4 x ``tire.NCOEF``), ``P[KP_PHI]`` index of the
 shaft matrices (2 x ``N_PHI``), ``P[KP_OFFS + b]`` index of parameter block ``b``
 (``PARAM_BLOCKS`` order, ``pack()`` of each; one more entry: their end); the blocks start
@@ -23,25 +23,26 @@ linear: the half-shaft spring-damper (Eq 22, ``T_ihs = k_hs th_i + c_hs (w_ihs -
 the differential's side gears (Eq 20, inertia matrix Eq 21) and the wheels (Eq 29's ``T_ihs``
 term). With the wheels free its fastest mode has ``lambda = -2459 +- 1466j 1/s``
 (``plant.driveline.driveline_eigenvalues``): one classical RK4 step of 1 ms amplifies it by
-``|R(lambda h)| = 1.05`` per step, which is why the plant used two 0.5 ms sub-steps. Scheme
-``"etd"`` (default) writes each driven axle's
-``z = [w_lhs, w_rhs, th_l, th_r, omega_l, omega_r]`` as ``z' = L z + N(x)``, ``L`` that
-coupling (``plant.driveline.shaft_matrix``: Eq 20-22 and the shaft term of Eq 29, constant)
-and ``N`` everything else (motor/engine torque on the side gears, tire, brake and rolling
-torques on the wheels, all other states), and takes one exponential RK4 step (Cox & Matthews
-2002, "ETDRK4"; the matrices ``e^{Lh/2}``, ``phi_k(Lh)`` are computed once per vehicle by
-``plant.driveline.shaft_etd_matrices``). ETDRK4 is exact for the linear spring-damper
-(tests/test_plant_driveline.py: the free damped oscillation and the steady twist under constant
-torque against their closed forms), keeps steady states, and on every state outside the
-shafts it *is* classical RK4. The other stiff term is a wheel held by its brake in the
-friction's linear zone ``|omega| < omega_brake`` (a locked or stopped wheel: rate
-``T_b / (I_w omega_brake)`` up to 3.6e3 1/s, plus the contact damper's 1.5e3 1/s at
-standstill); a step in which a wheel braked with more than ``ETD_TB_MIN`` may reach that zone
-is taken by the old scheme instead (``ETD_FALLBACK_SUBSTEPS`` = 2 RK4 sub-steps of 0.5 ms,
-stable there as before). Scheme ``"rk4"`` is classical RK4 with ``substeps`` sub-steps on
-everything (the scheme before issue 14 with ``substeps = 2``). In both, the EHB (Eq 23-27,
-depends only on its requests) is advanced first by its own RK4 steps and its disc torques
-(Eq 28) interpolated in time; the battery uses the trapezoidal rule over the step.
+``|R(lambda h)| = 1.05`` per step, which is why the plant used two 0.5 ms sub-steps. The
+exponential schemes write each driven axle's ``z = [w_lhs, w_rhs, th_l, th_r, omega_l,
+omega_r]`` as ``z' = L z + N(x)``, ``L`` that coupling (``plant.driveline.shaft_matrix``:
+Eq 20-22 and the shaft term of Eq 29, constant) and ``N`` everything else (motor/engine torque
+on the side gears, tire, brake and rolling torques on the wheels, all other states), and take
+one exponential Runge-Kutta step (Cox & Matthews 2002): ``"etd3"`` (default, ETD3RK, three
+evaluations of ``N``) or ``"etd"`` (ETDRK4, four); their matrices ``e^{Lh/2}``, ``e^{Lh}``,
+``phi_k(Lh)`` are computed once per vehicle (``plant.driveline.shaft_etd_matrices``). Both
+are exact for the linear spring-damper under constant forcing (tests/test_plant_driveline.py:
+the free damped oscillation and the steady twist under constant torque against their closed
+forms), keep steady states, and on every state outside the shafts they *are* Kutta's RK3 or
+classical RK4. The other stiff term is a wheel held by its brake in the friction's linear
+zone ``|omega| < omega_brake`` (a locked or stopped wheel: rate ``T_b / (I_w omega_brake)``
+up to 3.6e3 1/s, plus the contact damper's 1.5e3 1/s at standstill); a step in which a wheel
+braked with more than ``ETD_TB_MIN`` may reach that zone is taken by the old scheme instead
+(``ETD_FALLBACK_SUBSTEPS`` = 2 RK4 sub-steps of 0.5 ms, stable there as before;
+``S[KS_SC + SC_IMP]`` is 1 after such a step). Scheme ``"rk4"`` is classical RK4 with
+``substeps`` sub-steps on everything (the scheme before issue 14 with ``substeps = 2``). In all,
+the EHB (Eq 23-27, depends only on its requests) is advanced first by its own RK4 steps and its
+disc torques (Eq 28) interpolated in time; the battery uses the trapezoidal rule over the step.
 
 Command vector (``COMMAND_NAMES``; ``Commands`` builds it):
 
@@ -208,8 +209,8 @@ SC_IMP = 28  # 1.0 if the last step was integrated by RK4 (scheme "rk4" or the e
 SC_Z = 32  # [4] zeros: "no torque" (the split integrator's explicit part); never written
 N_SC = 36
 
-SCHEMES = ("rk4", "etd")
-SCHEME_RK4, SCHEME_ETD = 0, 1
+SCHEMES = ("rk4", "etd", "etd3")
+SCHEME_RK4, SCHEME_ETD, SCHEME_ETD3 = 0, 1, 2
 ETD_TB_MIN = 600.0  # Nm; chosen: brake rate 600/(I_w omega_brake) = 0.5/ms, harmless explicitly
 ETD_FALLBACK_SUBSTEPS = 2  # chosen: the RK4 sub-steps that were stable near lock before issue 14
 
@@ -221,14 +222,14 @@ KP_NSUB = 2  # mechanical sub-steps per control step
 KP_NEHB = 3  # EHB RK4 steps per control step
 KP_RATIO = 4  # steering ratio (handwheel / road wheel)
 KP_DMAX = 5  # road-wheel angle limit [rad]
-KP_SCHEME = 6  # SCHEME_RK4 or SCHEME_ETD
+KP_SCHEME = 6  # SCHEME_RK4, SCHEME_ETD or SCHEME_ETD3
 KP_COEF = 7  # index in P of the tire coefficient rows (4 x tire.NCOEF, row-major)
 KP_PHI = 8  # index in P of the shaft ETD matrices (front N_PHI, rear N_PHI values)
 KP_OFFS = 9  # [len(PARAM_BLOCKS) + 1] index in P of each parameter block, then their end
 KP_NFB = 20  # RK4 sub-steps of the etd scheme's fallback near wheel lock
 KP_HEAD = 24  # the parameter blocks start here (pack() of each, PARAM_BLOCKS order)
 N_PHI6 = 36  # one 6x6 matrix, row-major
-N_PHI = 6 * N_PHI6  # the six of plant.driveline.ETD_MATRICES for one axle
+N_PHI = 7 * N_PHI6  # the seven of plant.driveline.ETD_MATRICES for one axle
 # S: state and workspace of one plant, float64 (Vehicle.kernel_arrays()[1]).
 KS_X = 0  # [NX] state (STATE_NAMES; gear and t_shift stored as floats)
 KS_U = KS_X + NX  # [N_CMD] the processed (held) commands of the last step
@@ -484,6 +485,60 @@ def _etd(x: np.ndarray, u: np.ndarray, mode: int, pc: np.ndarray, pw: np.ndarray
 
 
 @njit(cache=True)
+def _etd3(x: np.ndarray, u: np.ndarray, mode: int, pc: np.ndarray, pw: np.ndarray,
+          pmf: np.ndarray, pmr: np.ndarray, pdf: np.ndarray, pdr: np.ndarray, pe: np.ndarray,
+          pg: np.ndarray, coef: np.ndarray, mf: np.ndarray, mr: np.ndarray, dt: float,
+          nsub: int, ne: int, wk: np.ndarray, aux: np.ndarray, sc: np.ndarray) -> None:
+    """As :func:`_etd` with the three-stage exponential RK of Cox & Matthews (ETD3RK), which
+    is Kutta's third-order RK on every state outside the shafts."""
+    n = NX
+    k1 = wk[WK_K1 * NX:(WK_K1 + 1) * NX]
+    k2 = wk[WK_K2 * NX:(WK_K2 + 1) * NX]
+    k3 = wk[WK_K3 * NX:(WK_K3 + 1) * NX]
+    xt = wk[WK_XT * NX:(WK_XT + 1) * NX]
+    xa = wk[WK_XA * NX:(WK_XA + 1) * NX]
+    tn = wk[WK_TBN * NX:(WK_TBN + 1) * NX]
+    tb = sc[SC_TB0:SC_TB0 + 4]
+    nax = 2 if mode == MODE_HYBRID else (1 if mode == MODE_CONVENTIONAL else 0)
+    E2, P2, E, Q = 0, N_PHI6, 2 * N_PHI6, 6 * N_PHI6
+    h = dt / nsub
+    hh = 0.5 * h
+    for m in range(nsub):
+        f0 = m / nsub
+        _brake_at(tn, ne, f0, tb)
+        _deriv(x, u, tb, mode, pc, pw, pmf, pmr, pdf, pdr, pg, coef, True, k1, aux, sc)
+        for j in range(n):
+            xa[j] = x[j] + hh * k1[j]
+        for ax in range(nax):  # a = E2 x + P2 N(x)
+            dl.shaft_matvec2(xa, S_DF if ax == 0 else S_DR, bd.OM + 2 * ax,
+                             mf if ax == 0 else mr, E2, x, P2, k1, 1.0, k1, 0.0)
+        _brake_at(tn, ne, f0 + 0.5 / nsub, tb)
+        _deriv(xa, u, tb, mode, pc, pw, pmf, pmr, pdf, pdr, pg, coef, True, k2, aux, sc)
+        for j in range(n):
+            xt[j] = x[j] + h * (2.0 * k2[j] - k1[j])
+        for ax in range(nax):  # b = E x + Q (2 N(a) - N(x))
+            dl.shaft_matvec2(xt, S_DF if ax == 0 else S_DR, bd.OM + 2 * ax,
+                             mf if ax == 0 else mr, E, x, Q, k2, 2.0, k1, -1.0)
+        _brake_at(tn, ne, (m + 1.0) / nsub, tb)
+        _deriv(xt, u, tb, mode, pc, pw, pmf, pmr, pdf, pdr, pg, coef, True, k3, aux, sc)
+        for ax in range(nax):  # E x + F1 N0 + 4 F2 Na + F3 Nb, into xt
+            dl.shaft_etd_final(xt, S_DF if ax == 0 else S_DR, bd.OM + 2 * ax,
+                               mf if ax == 0 else mr, x, k1, k2, k2, k3)
+        h6 = h / 6.0
+        for j in range(S_EHB):  # the EHB states were advanced before
+            x[j] += h6 * (k1[j] + 4.0 * k2[j] + k3[j])
+        for j in range(S_EHB + 5, n):
+            x[j] += h6 * (k1[j] + 4.0 * k2[j] + k3[j])
+        for ax in range(nax):
+            sd = S_DF if ax == 0 else S_DR
+            om0 = bd.OM + 2 * ax
+            for r in range(4):
+                x[sd + r] = xt[sd + r]
+            x[om0] = xt[om0]
+            x[om0 + 1] = xt[om0 + 1]
+
+
+@njit(cache=True)
 def _near_lock(x: np.ndarray, tn: np.ndarray, ne: int, pw: np.ndarray, dt: float) -> bool:
     """Whether a braked wheel is in, or may reach within this step, the brakes' linear zone
     ``|omega| < omega_brake`` (a locked or stopped wheel): there the friction's rate
@@ -689,7 +744,7 @@ def plant_step(t: float, P: np.ndarray, S: np.ndarray, cmd: np.ndarray, y: np.nd
             x[S_SHIFT] = 0.0
     ne = _ehb_advance(x, u, mode, pe, dt, nehb, wk, sc)  # Eq 23-28, first (module docstring)
     scheme = int(P[KP_SCHEME])
-    if scheme == SCHEME_ETD and _near_lock(x, wk[WK_TBN * NX:(WK_TBN + 1) * NX], ne, pw, dt):
+    if scheme != SCHEME_RK4 and _near_lock(x, wk[WK_TBN * NX:(WK_TBN + 1) * NX], ne, pw, dt):
         scheme = SCHEME_RK4  # fallback near wheel lock: RK4 with KP_NFB sub-steps
         nsub = int(P[KP_NFB])
     sc[SC_IMP] = 1.0 if scheme == SCHEME_RK4 else 0.0
@@ -697,6 +752,10 @@ def plant_step(t: float, P: np.ndarray, S: np.ndarray, cmd: np.ndarray, y: np.nd
         ip = int(P[KP_PHI])
         _etd(x, u, mode, pc, pw, pmf, pmr, pdf, pdr, pe, pg, coef, P[ip:ip + N_PHI],
              P[ip + N_PHI:ip + 2 * N_PHI], dt, nsub, ne, wk, aux, sc)
+    elif scheme == SCHEME_ETD3:
+        ip = int(P[KP_PHI])
+        _etd3(x, u, mode, pc, pw, pmf, pmr, pdf, pdr, pe, pg, coef, P[ip:ip + N_PHI],
+              P[ip + N_PHI:ip + 2 * N_PHI], dt, nsub, ne, wk, aux, sc)
     else:
         _rk4(x, u, mode, pc, pw, pmf, pmr, pdf, pdr, pe, pg, coef, dt, nsub, ne, wk, aux, sc)
     if mode == MODE_CONVENTIONAL:
@@ -865,15 +924,15 @@ class Vehicle:
     FWD, EHB) or ``"ideal"`` (wheel torques ``T_drive_*`` and brake torques applied directly;
     for checks of the body alone). ``dt`` is the control step (1 ms, seed Section 5.5).
 
-    Integration (module docstring): ``scheme`` "etd" (default, from ``[integration]`` of
-    vehicle.toml) takes ``substeps`` (default 1) exponential RK4 steps per control step,
-    the half-shaft spring-damper integrated exactly, and falls back to two 0.5 ms RK4
-    sub-steps while a braked wheel is near lock; "rk4" takes ``substeps`` classical RK4 steps
-    (2 before issue 14). The stiffest parts are the differential's side-gear mode on the
+    Integration (module docstring): ``scheme`` "etd3" (default, from ``[integration]`` of
+    vehicle.toml) or "etd" takes ``substeps`` (default 1) exponential Runge-Kutta steps per
+    control step, the half-shaft spring-damper integrated exactly, and falls back to two
+    0.5 ms RK4 sub-steps while a braked wheel is near lock; "rk4" takes ``substeps``
+    classical RK4 steps (2 before issue 14). The stiffest parts are the differential's side-gear mode on the
     elastic half-shafts (|lambda| ~ 2.9e3 1/s, Eq 20-22 with k_hs = 100 kNm/rad) and a wheel
     held by its brake at standstill (|lambda| = T_b/(I_w omega_brake) <= 3.6e3 1/s at 200
     bar); tests/test_vehicle.py shows that halving the step changes nothing material and that
-    the 1 ms etd step agrees with 0.25 ms RK4 to the same tolerances.
+    the 1 ms etd3 step agrees with 0.25 ms RK4 to the same tolerances.
     The EHB (Eq 23-27) depends only on its requests, so it is advanced separately by
     ``ehb_substeps`` RK4 steps per control step (default 1: its stiffest mode, a caliper
     release, has a 1.3 ms time constant; 1 ms vs 0.125 ms differ by < 0.01 bar) and its disc

@@ -167,9 +167,10 @@ def test_bad_inputs(tmp_path):
 
 # ------------------------------------------------------------ the plant's exponential integrator
 
-def _etd_run(dp, wheel_inertia, h, n, z0, forcing):
-    """ETDRK4 (plant.vehicle._etd's shaft part, the same kernels) on one axle alone:
-    ``z' = L z + N`` with a constant ``N`` (8-vector: side gears, twists, wheels, 2 unused)."""
+def _etd_run(dp, wheel_inertia, h, n, z0, forcing, stages=4):
+    """ETDRK4 or ETD3RK (plant.vehicle._etd / _etd3's shaft part, the same kernels) on one
+    axle alone: ``z' = L z + N`` with a constant ``N`` (8-vector: side gears, twists, wheels,
+    2 unused)."""
     from plant.driveline import shaft_etd_final, shaft_etd_matrices, shaft_matvec2
 
     M = shaft_etd_matrices(dp, wheel_inertia, h).ravel()
@@ -178,15 +179,19 @@ def _etd_run(dp, wheel_inertia, h, n, z0, forcing):
     xa, xt = np.zeros(8), np.zeros(8)
     out = [x[:6].copy()]
     for _ in range(n):
-        shaft_matvec2(xa, 0, 4, M, 0, x, 36, k, 1.0, k, 0.0)
-        shaft_matvec2(xt, 0, 4, M, 0, xa, 36, k, 2.0, k, -1.0)
+        if stages == 4:
+            shaft_matvec2(xa, 0, 4, M, 0, x, 36, k, 1.0, k, 0.0)
+            shaft_matvec2(xt, 0, 4, M, 0, xa, 36, k, 2.0, k, -1.0)
+        else:
+            shaft_matvec2(xt, 0, 4, M, 72, x, 216, k, 2.0, k, -1.0)
         shaft_etd_final(xt, 0, 4, M, x, k, k, k, k)
         x[:6] = xt[:6]
         out.append(x[:6].copy())
     return np.array(out)
 
 
-def test_etd_shaft_free_oscillation_matches_the_closed_form():
+@pytest.mark.parametrize("stages", [3, 4])
+def test_etd_shaft_free_oscillation_matches_the_closed_form(stages):
     """Wheels held (huge inertia), both shafts twisted by th0, side gears at rest: the
     symmetric side-gear mode is the damped oscillator ``I_s th'' + c th' + k th = 0`` with
     ``I_s = I11 + I12`` (Eq 20-22); one 1 ms step per sample, |lambda h| ~ 1 and more."""
@@ -199,7 +204,7 @@ def test_etd_shaft_free_oscillation_matches_the_closed_form():
     wd = wn * math.sqrt(1.0 - zeta**2)
     th0 = 1e-3
     h, n = 1e-3, 80
-    z = _etd_run(dp, 1e12, h, n, [0.0, 0.0, th0, th0, 0.0, 0.0], [0.0] * 6)
+    z = _etd_run(dp, 1e12, h, n, [0.0, 0.0, th0, th0, 0.0, 0.0], [0.0] * 6, stages)
     t = np.arange(n + 1) * h
     exact = th0 * np.exp(-zeta * wn * t) * (np.cos(wd * t) + zeta * wn / wd * np.sin(wd * t))
     np.testing.assert_allclose(z[:, 2], exact, rtol=0, atol=1e-9 * th0)
@@ -207,7 +212,8 @@ def test_etd_shaft_free_oscillation_matches_the_closed_form():
     assert abs(exact[5] / th0) > 0.01  # the oscillation is not yet gone after 5 steps
 
 
-def test_etd_shaft_steady_twist_under_constant_torque():
+@pytest.mark.parametrize("stages", [3, 4])
+def test_etd_shaft_steady_twist_under_constant_torque(stages):
     """Constant input torque, wheels free: after the transients the axle accelerates as one,
     the wheel's share of the torque ``0.5 i T I_w / (I_s + I_w)`` twisting each shaft."""
     dp = load_driveline("rear")
@@ -219,7 +225,7 @@ def test_etd_shaft_steady_twist_under_constant_torque():
     driveline_input_deriv(T, pk, d)
     i11, i12 = dp.inertia_matrix
     i_s = i11 + i12
-    z = _etd_run(dp, I_WHEEL, 1e-3, 500, [0.0] * 6, list(d) + [0.0, 0.0])
+    z = _etd_run(dp, I_WHEEL, 1e-3, 500, [0.0] * 6, list(d) + [0.0, 0.0], stages)
     th_exact = 0.5 * dp.i_main * T * I_WHEEL / (i_s + I_WHEEL) / dp.k_hs
     assert z[-1, 2] == pytest.approx(th_exact, rel=1e-9)
     assert z[-1, 3] == pytest.approx(th_exact, rel=1e-9)

@@ -104,13 +104,13 @@ def _assert_close_runs(a: np.ndarray, b: np.ndarray) -> None:
 
 
 def test_halving_the_substep_changes_nothing_material() -> None:
-    """Default integration (scheme "etd": one 1 ms step, one EHB step) vs half of each; the
+    """Default integration (scheme "etd3": one 1 ms step, one EHB step) vs half of each; the
     tolerances are those the 0.5 ms RK4 scheme met before issue 14."""
     cmds = _maneuver()
     res = {}
     for nsub, nehb in ((1, 1), (2, 2)):
         v = Vehicle(powertrain="hybrid", substeps=nsub, ehb_substeps=nehb)
-        assert v.scheme == "etd"
+        assert v.scheme == "etd3"
         v.reset(speed=25.0)
         res[nsub] = v.run(cmds)
     a, b = res[1], res[2]
@@ -119,11 +119,12 @@ def test_halving_the_substep_changes_nothing_material() -> None:
     assert np.max(np.abs(a[:, MI["r"]])) > 0.3 and a[-1, MI["vx"]] < 15.0
 
 
-def test_etd_step_agrees_with_fine_rk4() -> None:
-    """The 1 ms exponential step against classical RK4 at 0.25 ms (the old scheme, halved
+@pytest.mark.parametrize("scheme", ["etd3", "etd"])
+def test_etd_step_agrees_with_fine_rk4(scheme: str) -> None:
+    """The 1 ms exponential steps against classical RK4 at 0.25 ms (the old scheme, halved
     twice), same tolerances: the shaft treatment changes the numerics, not the model."""
     cmds = _maneuver()
-    v = Vehicle(powertrain="hybrid")
+    v = Vehicle(powertrain="hybrid", scheme=scheme)
     v.reset(speed=25.0)
     a = v.run(cmds)
     w = Vehicle(powertrain="hybrid", scheme="rk4", substeps=4, ehb_substeps=1)
@@ -132,7 +133,7 @@ def test_etd_step_agrees_with_fine_rk4() -> None:
 
 
 def test_one_plain_rk4_step_is_unstable_where_etd_is_not() -> None:
-    """Why one 1 ms step needs the etd scheme: plain RK4 in one step amplifies the side-gear
+    """Why one 1 ms step needs the etd schemes: plain RK4 in one step amplifies the side-gear
     mode (wheels free: lambda h = -2.46 +- 1.47j, |R(lambda h)| = 1.05 per step) and cannot
     hold a locked wheel (brake rate T_b / (I_w omega_brake) ~ 1.7e3 1/s at 2000 Nm, plus the
     contact damper); on the test manoeuvre (two wheels lock in the braking) it diverges, etd
