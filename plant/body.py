@@ -60,12 +60,14 @@ N_AUX = 29
 @njit(cache=True)
 def body_deriv(x: np.ndarray, delta: float, t_shaft: np.ndarray, t_brake: np.ndarray,
                pc: np.ndarray, pw: np.ndarray, coef: np.ndarray,
-               dx: np.ndarray, aux: np.ndarray) -> None:
+               dx: np.ndarray, aux: np.ndarray, rates: bool = True) -> None:
     """Derivatives of the body states ``x[0:N_BODY]`` into ``dx[0:N_BODY]``.
 
     ``delta`` road-wheel angle of both front wheels [rad, + left]; ``t_shaft[4]`` half-shaft
     torque on each wheel (+ drives forward); ``t_brake[4]`` brake torque magnitudes >= 0;
-    ``pc = pack(ChassisParams)``, ``pw = pack(WheelParams)``, ``coef`` tire rows (4, NCOEF)."""
+    ``pc = pack(ChassisParams)``, ``pw = pack(WheelParams)``, ``coef`` tire rows (4, NCOEF).
+    ``rates=False``: the auxiliaries only (forces, loads, speeds, ``ax, ay``, powers; what the
+    measurements need), ``dx`` untouched: no slip, spin or chassis rates."""
     a = pc[ch.P_A]
     b = pc[ch.P_L] - a
     track = pc[ch.P_T]
@@ -113,12 +115,17 @@ def body_deriv(x: np.ndarray, delta: float, t_shaft: np.ndarray, t_brake: np.nda
         pshaft += t_shaft[i] * om
         # power lost at the contact: wheel gives -r Fx omega, body takes Fx V + Fy v_lat
         ptire += fxi * (r_w * om - vp[i]) - fyi * vl[i]
-        t_roll = f_rr * fz[i] * r_w  # rolling resistance as a contact moment
-        dx[OM + i] = (t_shaft[i] - tb - t_roll * sg - r_w * fxi) / i_w  # Eq 29
-        dx[SL + i] = wh.slip_rate(s, om, vp[i], r_w, pw[W_SX], v_low, v_rel)  # Eq 36
-        dx[AL + i] = wh.alpha_rate(al, vp[i], vl[i], pw[W_SY], v_low, v_rel)  # Eq 32-35
+        if rates:
+            t_roll = f_rr * fz[i] * r_w  # rolling resistance as a contact moment
+            dx[OM + i] = (t_shaft[i] - tb - t_roll * sg - r_w * fxi) / i_w  # Eq 29
+            dx[SL + i] = wh.slip_rate(s, om, vp[i], r_w, pw[W_SX], v_low, v_rel)  # Eq 36
+            dx[AL + i] = wh.alpha_rate(al, vp[i], vl[i], pw[W_SY], v_low, v_rel)  # Eq 32-35
     sfx, sfy, smz = ch.body_forces(fx, fy, delta, a, b, track)  # Eq 42, 44, 49
-    ax, ay = ch.chassis_deriv(pc, x, sfx, sfy, smz, dx)  # Eq 41, 43, 47-52
+    if rates:
+        ax, ay = ch.chassis_deriv(pc, x, sfx, sfy, smz, dx)  # Eq 41, 43, 47-52
+    else:  # chassis_deriv's ax, ay alone
+        ax = (sfx - ch.aero_drag(pc, x[ch.VX])) / pc[ch.P_M]
+        ay = sfy / pc[ch.P_M]
     aux[A_AX] = ax
     aux[A_AY] = ay
     aux[A_PBRAKE] = pbrake

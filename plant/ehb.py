@@ -248,18 +248,29 @@ def ehb_torque(x: np.ndarray, pk: np.ndarray, out: np.ndarray) -> None:
 
 
 @njit(cache=True)
-def ehb_deriv(x: np.ndarray, T_req: np.ndarray, pk: np.ndarray, dx: np.ndarray) -> None:
-    """``dx[0:5]`` for brake torque requests ``T_req[0:4]`` [Nm] (Eq 23-27, Fig 29)."""
+def ehb_deriv_targets(x: np.ndarray, p_des: np.ndarray, pk: np.ndarray, dx: np.ndarray) -> None:
+    """``dx[0:5]`` for the target pressures ``p_des[0:4]`` [Pa abs] of :func:`target_pressure`
+    (Eq 23-27, Fig 29): the plant computes them once per step (its requests are held)."""
     p_acc = x[4]
+    pa = pk[_PA]
     q_in_sum = 0.0
     for i in range(4):
         p_c = caliper_pressure(i, x[i], pk)  # Eq 27
-        u_in, u_out = valve_commands(target_pressure(i, T_req[i], pk), p_c, pk)  # Fig 29
+        u_in, u_out = valve_commands(p_des[i], p_c, pk)  # Fig 29
         q_in = orifice_flow(u_in, pk[_AIN], p_acc - p_c, pk)  # Eq 25
-        q_out = orifice_flow(u_out, pk[_AOUT], p_c - pk[_PA], pk)
+        q_out = orifice_flow(u_out, pk[_AOUT], p_c - pa, pk)
         dx[i] = q_in - q_out  # Eq 26
         q_in_sum += q_in
     dx[4] = accumulator_rate(pump_flow(p_acc, pk) - q_in_sum, p_acc, pk)  # Eq 23-24
+
+
+@njit(cache=True)
+def ehb_deriv(x: np.ndarray, T_req: np.ndarray, pk: np.ndarray, dx: np.ndarray) -> None:
+    """``dx[0:5]`` for brake torque requests ``T_req[0:4]`` [Nm] (Eq 23-27, Fig 29)."""
+    p_des = np.empty(4)
+    for i in range(4):
+        p_des[i] = target_pressure(i, T_req[i], pk)  # Fig 29's first block
+    ehb_deriv_targets(x, p_des, pk, dx)
 
 
 @njit(cache=True)

@@ -206,8 +206,9 @@ SC_TENG = 17  # engine torque into the front differential
 SC_TB0 = 20  # [4] brake torques during a sub-step
 SC_TB1 = 24  # [4] ... at the step's end
 SC_IMP = 28  # 1.0 if the last step was integrated by RK4 (scheme "rk4" or the etd fallback)
-SC_Z = 32  # [4] zeros: "no torque" (the split integrator's explicit part); never written
-N_SC = 36
+SC_Z = 32  # [4] zeros: "no torque" (the exponential schemes' explicit part); never written
+SC_PDES = 36  # [4] the EHB's target pressures this step [Pa abs]
+N_SC = 40
 
 SCHEMES = ("rk4", "etd", "etd3")
 SCHEME_RK4, SCHEME_ETD, SCHEME_ETD3 = 0, 1, 2
@@ -245,7 +246,7 @@ N_KS = KS_WK + N_WK * NX
 def _deriv(x: np.ndarray, u: np.ndarray, tbr: np.ndarray, mode: int, pc: np.ndarray,
            pw: np.ndarray, pmf: np.ndarray, pmr: np.ndarray, pdf: np.ndarray,
            pdr: np.ndarray, pg: np.ndarray, coef: np.ndarray, split: bool,
-           dx: np.ndarray, aux: np.ndarray, sc: np.ndarray) -> None:
+           dx: np.ndarray, aux: np.ndarray, sc: np.ndarray, rates: bool = True) -> None:
     """Derivative of the mechanical states (body, motors, drivelines, engine, energy
     integrals); ``u`` is the processed (held) command vector (road-wheel angle in
     ``u[C_DSW]``, motor commands clipped); ``tbr[4]`` the brake torque magnitudes acting now.
@@ -299,7 +300,7 @@ def _deriv(x: np.ndarray, u: np.ndarray, tbr: np.ndarray, mode: int, pc: np.ndar
                 tsh[3] = 0.0
             we = eng.engine_speed_in_gear(tice, wc, gear, pg)
             dx[S_EFUEL] = eng.engine_fuel_power(we, tice, pg)  # Eq 8 integrand
-    bd.body_deriv(x, delta, tbody, tbr, pc, pw, coef, dx, aux)
+    bd.body_deriv(x, delta, tbody, tbr, pc, pw, coef, dx, aux, rates)
     dx[S_EBRAKE] = aux[bd.A_PBRAKE]
     dx[S_ETIRE] = aux[bd.A_PTIRE]
 
@@ -316,26 +317,26 @@ def _brake_torques(xeh: np.ndarray, pe: np.ndarray, p_out: np.ndarray,
 
 
 @njit(cache=True)
-def _ehb_substep(xeh: np.ndarray, treq: np.ndarray, pe: np.ndarray, h: float,
+def _ehb_substep(xeh: np.ndarray, pdes: np.ndarray, pe: np.ndarray, h: float,
                  ek: np.ndarray) -> None:
-    """One RK4 step of the EHB alone (its states depend only on the torque requests);
-    ``ek``: 25 values of workspace."""
+    """One RK4 step of the EHB alone (its states depend only on the torque requests, here
+    their target pressures ``pdes``); ``ek``: 25 values of workspace."""
     n = 5
     k1 = ek[0:5]
     k2 = ek[5:10]
     k3 = ek[10:15]
     k4 = ek[15:20]
     xt = ek[20:25]
-    ehb.ehb_deriv(xeh, treq, pe, k1)
+    ehb.ehb_deriv_targets(xeh, pdes, pe, k1)
     for j in range(n):
         xt[j] = xeh[j] + 0.5 * h * k1[j]
-    ehb.ehb_deriv(xt, treq, pe, k2)
+    ehb.ehb_deriv_targets(xt, pdes, pe, k2)
     for j in range(n):
         xt[j] = xeh[j] + 0.5 * h * k2[j]
-    ehb.ehb_deriv(xt, treq, pe, k3)
+    ehb.ehb_deriv_targets(xt, pdes, pe, k3)
     for j in range(n):
         xt[j] = xeh[j] + h * k3[j]
-    ehb.ehb_deriv(xt, treq, pe, k4)
+    ehb.ehb_deriv_targets(xt, pdes, pe, k4)
     for j in range(n):
         xeh[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
 
@@ -369,10 +370,13 @@ def _ehb_advance(x: np.ndarray, u: np.ndarray, mode: int, pe: np.ndarray, dt: fl
             tn[4 + i] = treq[i]
         return 1
     xeh = x[S_EHB:S_EHB + 5]
+    pdes = sc[SC_PDES:SC_PDES + 4]
+    for i in range(4):
+        pdes[i] = ehb.target_pressure(i, treq[i], pe)  # Fig 29's first block, once a step
     _brake_torques(xeh, pe, pcal, tn[0:4])
     he = dt / nehb
     for k in range(nehb):
-        _ehb_substep(xeh, treq, pe, he, ek)  # Eq 23-27
+        _ehb_substep(xeh, pdes, pe, he, ek)  # Eq 23-27
         _brake_torques(xeh, pe, pcal, tn[4 * (k + 1):4 * (k + 2)])  # Eq 27-28
     return nehb
 
@@ -597,7 +601,8 @@ def _coef(P: np.ndarray) -> np.ndarray:
 @njit(cache=True)
 def _outputs(t: float, P: np.ndarray, S: np.ndarray, cmd: np.ndarray, out: np.ndarray,
              fresh: bool) -> None:
-    """Fill the measurement vector at the state in ``S`` (one extra derivative evaluation).
+    """Fill the measurement vector at the state in ``S`` (the auxiliaries of one derivative
+    evaluation, without its rates).
     ``fresh``: the brake torques/pressures and the electrical quantities in ``sc`` are
     already those of ``x`` (end of :func:`plant_step`), so they are not recomputed."""
     pc, pw, pb, pmf, pmr, pdf, pdr, pe, pg = _blocks(P)
@@ -625,7 +630,8 @@ def _outputs(t: float, P: np.ndarray, S: np.ndarray, cmd: np.ndarray, out: np.nd
         sc[SC_VB] = 0.0
         sc[SC_WEMF] = 0.0
         sc[SC_WEMR] = 0.0
-    _deriv(x, u, tb, mode, pc, pw, pmf, pmr, pdf, pdr, pg, coef, False, k1, aux, sc)
+    # the auxiliaries (forces, loads, speeds, ax, ay, shaft torques) without the rates
+    _deriv(x, u, tb, mode, pc, pw, pmf, pmr, pdf, pdr, pg, coef, False, k1, aux, sc, False)
     vx = x[ch.VX]
     vy = x[ch.VY]
     out[O_T] = t
