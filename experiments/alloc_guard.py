@@ -237,6 +237,16 @@ class AllocatorGuard:
         self._check_too_slow()
         return self._check(p, res)
 
+    def refused(self, reason: str) -> None:
+        """Count a call whose problem the controller could not even pose (AllocationError:
+        a non-finite or overflowing problem from bad inputs): a failure, as the compiled
+        driver's kernel reports on the same data."""
+        self.calls += 1
+        self.failed += 1
+        self._reason(f"invalid problem: {reason}")
+        self.last_raw_viol = 0.0
+        self.last_call_ns = 0
+
     def _check_too_slow(self) -> None:
         m = self.deadline_misses
         if m >= TOO_SLOW_MISSES and m > TOO_SLOW_SHARE * self._timed_calls:

@@ -52,8 +52,10 @@ from typing import Any, Protocol
 import numpy as np
 from numba import njit
 
+from allocators import AllocationError, AllocationResult, Status
 from allocators import get as get_allocator
 from allocators.checks import problem_metrics
+from allocators.kernel_abi import clip_ud
 from experiments.alloc_guard import (
     DEFAULT_DEADLINE_S,
     AllocatorGuard,
@@ -456,7 +458,7 @@ def _loop_blocks(spec: RunSpec, m: Maneuver, var: Variation, speed: float, veh: 
     misc[LM_DT] = spec.dt
     misc[LM_STEER] = var.steer_scale
     misc[LM_RAD1] = math.radians(1.0)
-    sw_t, sw_rad = m.steering_table()
+    sw_t, sw_rad = (np.zeros(1), np.zeros(1)) if m.driver == "path" else m.steering_table()
     ptab = m.pedal_table()
     if ptab is None:
         ped = np.zeros((3, 1))
@@ -682,6 +684,16 @@ class Bus(Protocol):
     def commands(self, cmd: np.ndarray) -> None: ...
 
 
+def _refused(data: np.ndarray, guard: AllocatorGuard | None, reason: str) -> AllocationResult:
+    """The failed result of a call whose problem is invalid (the compiled driver's kernels
+    return ``clip(ud, lb, ub)`` and a failure code on the same data)."""
+    u = np.empty(int(data[1]))
+    clip_ud(data, u)
+    if guard is not None:
+        guard.refused(reason)
+    return AllocationResult(u=u, status=Status.FAILED, extras={"reason": reason})
+
+
 def _simulate_python(spec: RunSpec, bus: Bus | None = None) -> RunResult:
     """The Python driver: the compiled kernels of the loop and the controller, the allocator
     called from Python (behind the guard) on every step that needs it."""
@@ -721,7 +733,10 @@ def _simulate_python(spec: RunSpec, bus: Bus | None = None) -> RunResult:
             tc0 = perf()
             call = control_pre(kind, P, PO, X, XO, inp, data, ctx, out)
             if call == 1:
-                res = alloc.allocate(ctrl.problem())
+                try:
+                    res = alloc.allocate(ctrl.problem())
+                except AllocationError as exc:  # bad inputs made a problem nothing can solve:
+                    res = _refused(data, guard, str(exc))  # a failed call, as compiled
                 u = res.u
                 if u.dtype != np.float64 or not u.flags.c_contiguous:
                     u = np.ascontiguousarray(u, dtype=np.float64)

@@ -168,12 +168,15 @@ def test_variation_noise_and_no_gap(short_wet):
 
 
 def test_allocator_failure_and_fallback(short_wet):
-    """``fixed_point_seed`` (the method as printed) diverges on this problem sequence at a
-    tiny iteration cap: failed calls, the fallback acts, and both drivers agree."""
-    spec = RunSpec(short_wet, "proposed", "fixed_point_seed@max_iter=1")
-    a, b = _pair(spec)
+    """A wildly noisy wheel-load signal makes some steps' problems overflow double precision:
+    the Python driver's AllocationProblem refuses them, the compiled driver's kernel fails on
+    them; both count a failed call, the fallback acts, and the logs agree."""
+    var = Variation(noise=(("Fz_fl", 3e153, 0.0),), seed=1)
+    a, b = _pair(RunSpec(short_wet, "proposed", variation=var))
     assert_same_run(a, b)
-    assert a.timeseries["alloc_fallback"].any()
+    fb = a.timeseries["alloc_fallback"]
+    assert fb.any() and not fb.all()
+    assert (a.timeseries["alloc_status"][fb] == "failed").all()
 
 
 def test_external_solvers_are_python_only(short_wet):

@@ -55,7 +55,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
-from allocators import AllocationContext, AllocationProblem, Allocator, Status
+from allocators import AllocationContext, AllocationError, AllocationProblem, Allocator, Status
 from allocators.layout import unpack
 from plant import tire
 from vsc import params as vp
@@ -617,20 +617,25 @@ class _Controller:
         loading or a solver's first set-up, and is no deadline miss."""
         x0 = self.X.copy()
         d0 = self.data.copy()
-        try:
-            if self.kind != K_PROPOSED:  # a problem the stock VSC would build
-                self.ctx[:] = (1.0, 1.0, 0.0)
-                _m, _n, _B, v, _Wv, _Wu, _ud, lb, ub = unpack(self.data)
-                v[:] = (0.0, 1.0)
-                lb[:] = -1.0
-                ub[:] = 0.0
-                self.allocator.allocate(self.problem())
-            elif control_pre(self.kind, self.P, self.PO, self.X, self.XO, inp, self.data,
-                             self.ctx, self.out) == 1:
-                self.allocator.allocate(self.problem())
+        try:  # a first problem nothing can solve (bad inputs) is the loop's to count
+            self._warm_up_call(inp)
+        except AllocationError:
+            pass
         finally:
             self.X[:] = x0
             self.data[:] = d0
+
+    def _warm_up_call(self, inp: np.ndarray) -> None:
+        if self.kind != K_PROPOSED:  # a problem the stock VSC would build
+            self.ctx[:] = (1.0, 1.0, 0.0)
+            _m, _n, _B, v, _Wv, _Wu, _ud, lb, ub = unpack(self.data)
+            v[:] = (0.0, 1.0)
+            lb[:] = -1.0
+            ub[:] = 0.0
+            self.allocator.allocate(self.problem())
+        elif control_pre(self.kind, self.P, self.PO, self.X, self.XO, inp, self.data,
+                         self.ctx, self.out) == 1:
+            self.allocator.allocate(self.problem())
 
     def step(self, inp: np.ndarray) -> ControlOutput:
         inp = np.ascontiguousarray(inp, dtype=np.float64)
