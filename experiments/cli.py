@@ -534,9 +534,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             from experiments.qpbenchmark_export import cmd_export_qpbenchmark
 
             return cmd_export_qpbenchmark(args)
-        if command == "campaign":
+        if command in ("campaign", None):  # a campaign file, or the default comparison
             from experiments.campaign import cmd_campaign
 
+            if command is None:
+                args.solvers = _solver_list(args.solver)
             return cmd_campaign(args)
         from experiments import harness  # the closed-loop commands
 
@@ -548,8 +550,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             from experiments import mil
 
             return mil.cmd_mil(args)
-        args.solvers = _solver_list(args.solver)
-        return harness.cmd_campaign(args)
+        raise AssertionError(f"unhandled command {command!r}")  # pragma: no cover
     except UsageError as exc:
         print(error_line(str(exc), command), file=sys.stderr)
         return 2

@@ -1,12 +1,14 @@
-"""The harness: campaigns of closed-loop runs, in parallel, with results on disk.
+"""The default comparison's own parts: its plan and the CLI-facing commands around it.
 
-``cmd_campaign`` is ``alloc-bench [--solver A,B]``: every selected maneuver with the
-proposed VSC for each solver (hybrid), Fuzzy1 and Fuzzy2 (conventional), stock (hybrid and
-conventional) and none (hybrid), the seed's whole comparison. Runs go to a process pool
-(``--jobs``, default the number of cores); each finished run is written atomically under
-``<out>/<maneuver>/<controller>[-<solver>][@conventional]/`` (``timeseries.parquet`` then
-``kpis.json``, which marks it complete); a re-run with the same ``--out`` skips complete runs.
-At the end ``summary.csv`` and ``report.md`` are written and the tables printed.
+``alloc-bench [--solver A,B]`` (``experiments.campaign.cmd_campaign``) runs every selected
+maneuver with the proposed VSC for each solver (hybrid), Fuzzy1 and Fuzzy2 (conventional),
+stock (hybrid and conventional) and none (hybrid), the seed's whole comparison, as a campaign
+with one run per cell and no variation: :func:`default_specs` is that plan,
+:func:`run_campaign` runs it through the campaign engine
+(:func:`experiments.campaign.run_comparison`: the SPEC's per-run folders, run-hash resume), and
+:func:`finish` writes ``summary.csv`` and ``report.md`` and prints the tables. ``alloc-bench
+run`` (:func:`cmd_run`) is the same path with one spec; ``alloc-bench figures``
+(:func:`cmd_figures`) runs what the figures miss.
 
 Exit codes: 0 all runs done; 1 a run failed (the others finish and are reported); 2 bad
 usage (raised as UsageError by the CLI); 130 interrupted (completed runs stay on disk).
@@ -18,16 +20,14 @@ import argparse
 import logging
 import os
 import sys
-import time
-import traceback
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 from experiments import outputs
+from experiments.campaign.spec import CampaignError
+from experiments.campaign.store import run_hash, run_inputs, stored_state  # noqa: F401 - public names
 from experiments.errors import UsageError
-from experiments.loop import CONTROLLERS, RunSpec, SimulationError, simulate
+from experiments.loop import CONTROLLERS, RunSpec
 
 log = logging.getLogger(__name__)
 
@@ -108,156 +108,24 @@ def drop_impossible(specs: list[RunSpec]) -> tuple[list[RunSpec], list[str]]:
 
 
 def spec_dir(out: Path, sp: RunSpec, maneuver_name: str) -> Path:
-    """The run's directory; a name that would leave ``out`` is refused (OutputError)."""
-    pt = sp.powertrain if sp.powertrain != "hybrid" else None
-    d = outputs.run_dir(out, maneuver_name, sp.controller, sp.solver, pt)
-    if not d.resolve().is_relative_to(out.resolve()):
-        raise outputs.OutputError(f"run directory {d} would be outside --out {out}")
-    return d
+    """The run's directory (the store's :func:`~experiments.campaign.store.run_dir_of`)."""
+    from experiments.campaign.store import run_dir_of
 
-
-def _maneuver_name(sp: RunSpec) -> str:
-    return _maneuver_info(sp.maneuver)[0]
-
-
-def _maneuver_info(maneuver: str) -> tuple[str, str]:
-    """(name, resolved source file) of a maneuver."""
-    from experiments.maneuvers import load_maneuver
-
-    m = load_maneuver(maneuver)
-    return m.name, str(Path(m.source).resolve())
-
-
-def _param_files() -> list[Path]:
-    """The parameter files every run reads (plant/data/*.toml, vsc/data/*.toml)."""
-    from importlib import resources
-
-    files: list[Path] = []
-    for pkg in ("plant", "vsc"):
-        d = Path(str(resources.files(pkg) / "data"))
-        files += sorted(d.glob("*.toml"))
-    return files
-
-
-def _plugin_digest(spec: str) -> str:
-    p = Path(spec)
-    if p.is_file():
-        return outputs.file_digest(p)
-    import importlib.util
-
-    try:
-        found = importlib.util.find_spec(spec)
-    except (ImportError, ValueError):
-        found = None
-    if found is not None and found.origin and Path(found.origin).is_file():
-        return outputs.file_digest(found.origin)
-    return spec
-
-
-def run_inputs(sp: RunSpec, plugins: tuple[str, ...] = ()) -> dict[str, Any]:
-    """Everything that defines a run, each item as a value or a file digest (SPEC "Outputs"):
-    maneuver file content, controller, powertrain, allocator and options, friction source,
-    parameter files, plugin files, package version (and the loop's own settings)."""
-    _, src = _maneuver_info(sp.maneuver)
-    params = {f"{f.parent.parent.name}/{f.name}": outputs.file_digest(f) for f in _param_files()}
-    return {
-        "maneuver_file": outputs.file_digest(src), "controller": sp.controller,
-        "powertrain": sp.powertrain, "allocator": sp.solver or "", "mu_source": sp.mu_source,
-        "exact_gap": sp.exact_gap, "dt": sp.dt, "alloc_deadline_s": sp.alloc_deadline_s,
-        "variation": repr(sp.variation), "parameter_files": params,
-        **({"vehicle_file": outputs.file_digest(sp.vehicle_file)} if sp.vehicle_file else {}),
-        **({"vsc_file": outputs.file_digest(sp.vsc_file)} if sp.vsc_file else {}),
-        "plugins": {pl: _plugin_digest(pl) for pl in plugins},
-        "version": outputs.package_version(),
-    } | ({"record_problems": True} if sp.record_problems else {})
-
-
-def run_hash(inputs: dict[str, Any]) -> str:
-    import hashlib
-    import json
-
-    return hashlib.sha256(json.dumps(inputs, sort_keys=True).encode()).hexdigest()[:16]
+    return run_dir_of(out, sp, maneuver_name)
 
 
 def run_one(sp: RunSpec, out: str, plugins: tuple[str, ...] = ()) -> dict[str, Any]:
-    """Worker: simulate, compute KPIs, write the run atomically; return the summary row."""
-    from allocators import load_plugin
-    from experiments.alloc_guard import FAILED_SHARE_FLAG
-    from experiments.columns import field_metadata
-    from experiments.kpis import compute_kpis
+    """One spec through the engine's worker into its per-run folder, in this process; the
+    summary row (raises on a failed run)."""
+    from experiments.campaign.plan import comparison_plan
+    from experiments.campaign.store import RunDirStore
+    from experiments.campaign.worker import run_case
 
-    for pl in plugins:
-        load_plugin(pl)
-    inputs = run_inputs(sp, plugins)
-    h = run_hash(inputs)
-    res = simulate(sp)
-    kpis = compute_kpis(res.timeseries, res.meta)
-    kpis["wall_s"] = res.wall_s
-    g = res.meta.get("alloc_guard") or {}
-    calls = int(g.get("calls", 0))
-    kpis["alloc_failed"] = int(g.get("failed", 0))
-    kpis["alloc_clipped"] = int(g.get("clipped", 0))
-    kpis["alloc_deadline_misses"] = int(g.get("deadline_misses", 0))
-    kpis["alloc_suspect"] = bool(calls and kpis["alloc_failed"] > FAILED_SHARE_FLAG * calls)
-    row = {"maneuver": res.meta["maneuver"], "controller": sp.controller,
-           "controller_used": res.meta["controller_used"], "powertrain": sp.powertrain,
-           "solver": sp.solver or "", "mu_source": sp.mu_source, **kpis, "run_hash": h}
-    d = spec_dir(Path(out), sp, res.meta["maneuver"])
-    prov = outputs.provenance(h)
-    import json
-
-    if res.problems is not None:  # before kpis.json: a run cut short stays incomplete
-        from experiments.problem_log import PROBLEMS_NAME, write_problems
-
-        d.mkdir(parents=True, exist_ok=True)
-        write_problems(d / PROBLEMS_NAME, res.problems, res.timeseries["t"], {"run_hash": h})
-    else:  # a stale recording of an earlier run must not pass for this one's
-        from experiments.problem_log import PROBLEMS_NAME
-
-        (d / PROBLEMS_NAME).unlink(missing_ok=True)
-    outputs.write_run(d, res.timeseries,
-                      kpis | {"run": row_meta(sp, res.meta), "row": row, "run_hash": h,
-                              "run_inputs": inputs, "provenance": prov,
-                              "alloc_guard": g, "alloc_warning": res.meta.get("alloc_warning")},
-                      {"run_hash": h, "provenance": json.dumps(prov, sort_keys=True)},
-                      field_meta=field_metadata)
+    case = comparison_plan([sp], Path(out), plugins)[0]
+    row = run_case(case, RunDirStore(Path(out)))
+    if row["status"] != "ok":
+        raise RuntimeError(row["error"])
     return row
-
-
-def row_meta(sp: RunSpec, meta: dict[str, Any]) -> dict[str, Any]:
-    return {"spec": asdict(sp), "meta": meta}
-
-
-def _row_from_disk(d: Path, sp: RunSpec, name: str) -> dict[str, Any]:
-    """The summary row stored in the run's kpis.json (every column, skipped runs too)."""
-    k = outputs.read_json(d / "kpis.json")
-    if isinstance(k.get("row"), dict):
-        return k["row"]
-    for key in ("run", "run_hash", "run_inputs", "provenance", "alloc_guard", "alloc_warning"):
-        k.pop(key, None)
-    return {"maneuver": name, "controller": sp.controller,
-            "controller_used": k.get("controller_used", sp.controller),
-            "powertrain": sp.powertrain, "solver": sp.solver or "", "mu_source": sp.mu_source, **k}
-
-
-def stored_state(d: Path, inputs: dict[str, Any]) -> tuple[bool, str]:
-    """(complete from the same inputs, why not): compares the stored run hash and names
-    which inputs changed."""
-    if not d.exists():
-        return False, ""
-    if not outputs.is_complete(d):
-        return False, "incomplete on disk"
-    try:
-        k = outputs.read_json(d / "kpis.json")
-    except (OSError, ValueError):
-        return False, "kpis.json unreadable"
-    if k.get("run_hash") == run_hash(inputs):
-        return True, ""
-    old = k.get("run_inputs")
-    if not isinstance(old, dict):
-        return False, "stored without a run hash (older version)"
-    changed = sorted(key for key in set(old) | set(inputs) if old.get(key) != inputs.get(key))
-    return False, "inputs changed: " + (", ".join(changed) or "run hash")
 
 
 COLD_START_NOTE = ("compiling the plant and allocators, once, about 30 s (kept in numba's "
@@ -277,177 +145,37 @@ def numba_cache_cold() -> bool:
     return not any(cache.glob("vehicle.*.nbi"))
 
 
-class _Progress:
-    """A rich progress bar on a terminal; one plain line per finished run otherwise."""
+def check_plan(specs: list[RunSpec], out: Path, plugins: tuple[str, ...] = ()) -> None:
+    """Refuse (UsageError) two maneuver files with the same name and any run directory that
+    would leave ``out``, before anything runs."""
+    from experiments.campaign.plan import comparison_plan
 
-    def __init__(self, total: int, quiet: bool) -> None:
-        self.total, self.done, self.quiet = total, 0, quiet
-        self.tty = sys.stderr.isatty() and not quiet
-        self._bar = None
-        if self.tty:
-            from rich.progress import (
-                BarColumn,
-                MofNCompleteColumn,
-                Progress,
-                TextColumn,
-                TimeRemainingColumn,
-            )
-
-            self._bar = Progress(TextColumn("[bold]alloc-bench"), BarColumn(), MofNCompleteColumn(),
-                                 TextColumn("{task.fields[running]} running"), TimeRemainingColumn(),
-                                 transient=True)
-            self._bar.start()
-            self._task = self._bar.add_task("runs", total=total, running=0)
-
-    def update(self, label: str, ok: bool, running: int, wall: float | None = None) -> None:
-        self.done += 1
-        if self._bar is not None:
-            self._bar.update(self._task, advance=1, running=running)
-        elif not self.quiet:
-            w = f" {wall:.1f}s" if wall is not None else ""
-            print(f"[{self.done}/{self.total}] {'done' if ok else 'FAILED'} {label}{w}",
-                  file=sys.stderr, flush=True)
-
-    def close(self) -> None:
-        if self._bar is not None:
-            self._bar.stop()
-
-
-MAX_JOBS_PER_CORE = 4  # chosen: more workers than 4 per core only thrash (each holds a plant)
-
-
-def max_jobs() -> int:
-    return max(8, MAX_JOBS_PER_CORE * (os.cpu_count() or 1))
-
-
-def check_jobs(jobs: int | None, what: str = "--jobs") -> int | None:
-    """Refuse ``--jobs`` below 1 or above :func:`max_jobs` (one line)."""
-    if jobs is None:
-        return None
-    if jobs < 1:
-        raise _usage(f"{what}: must be >= 1, got {jobs}")
-    if jobs > max_jobs():
-        raise _usage(f"{what}: {jobs} workers is more than {max_jobs()} "
-                     f"({MAX_JOBS_PER_CORE} per core on this machine)")
-    return jobs
-
-
-def plan_runs(specs: list[RunSpec], out: Path, plugins: tuple[str, ...] = ()
-              ) -> tuple[dict[RunSpec, Path], dict[RunSpec, dict[str, Any]]]:
-    """Directory and inputs of every spec, before anything runs: refuses (UsageError) two
-    maneuver files with the same name and any directory that would leave ``out``."""
-    by_name: dict[str, str] = {}
-    dirs: dict[RunSpec, Path] = {}
-    inputs: dict[RunSpec, dict[str, Any]] = {}
-    for sp in specs:
-        name, src = _maneuver_info(sp.maneuver)
-        if by_name.setdefault(name, src) != src:
-            raise _usage(f"--maneuver: {by_name[name]} and {src} both have name {name!r} "
-                         "(their results would overwrite each other); rename one")
-        try:
-            dirs[sp] = spec_dir(out, sp, name)
-        except outputs.OutputError as exc:
-            raise _usage(str(exc)) from None
-        inputs[sp] = run_inputs(sp, plugins)
-    return dirs, inputs
-
-
-def _warn_run(d: Path, label: str) -> None:
-    """The one warning line of a run whose allocator failed, was clipped or was late."""
     try:
-        w = outputs.read_json(d / "kpis.json").get("alloc_warning")
-    except (OSError, ValueError):
-        return
-    if w:
-        log.warning("%s: %s", label, w)
+        comparison_plan(specs, out, plugins)
+    except CampaignError as exc:
+        raise _usage(str(exc)) from None
 
 
 def run_campaign(specs: list[RunSpec], out: Path, jobs: int, plugins: tuple[str, ...] = (),
                  quiet: bool = False) -> tuple[list[dict[str, Any]], list[tuple[RunSpec, str]],
                                                list[RunSpec]]:
-    """Run every spec not complete on disk from the same inputs (the run hash in kpis.json);
-    returns (rows, failures, not_done). The rows are read back from every run's kpis.json,
-    so a summary has the same columns whether its runs were skipped or just run."""
-    dirs, inputs = plan_runs(specs, out, plugins)
-    out.mkdir(parents=True, exist_ok=True)
-    failures: list[tuple[RunSpec, str]] = []
-    todo: list[RunSpec] = []
-    skipped = 0
-    for sp in dict.fromkeys(specs):
-        ok, why = stored_state(dirs[sp], inputs[sp])
-        if ok:
-            skipped += 1
-        else:
-            todo.append(sp)
-            if why:
-                log.info("re-running %s: %s", sp.label(), why)
-    if skipped:
-        log.info("skipped %d run(s) already complete in %s from the same inputs (same run "
-                 "hash); use another --out to redo them", skipped, out)
-    if todo and numba_cache_cold():
-        log.info(COLD_START_NOTE)
-    prog = _Progress(len(todo), quiet)
-    finished: list[RunSpec] = []
-    not_done: list[RunSpec] = []
-    jobs = max(1, min(jobs, len(todo)))
+    """Run every spec not complete on disk from the same inputs (the run hash in kpis.json)
+    through the campaign engine; returns (rows, failures, not_done). The rows are read back
+    from every run's kpis.json, so a summary has the same columns whether its runs were
+    skipped or just run. KeyboardInterrupt: :class:`CampaignInterrupted`."""
+    from experiments.campaign.engine import run_comparison
 
-    def done_ok(sp: RunSpec, wall: float | None) -> None:
-        finished.append(sp)
-        prog.update(sp.label(), True, 0, wall)
-        _warn_run(dirs[sp], sp.label())
-
+    out = Path(out)
     try:
-        if jobs <= 1:
-            for sp in todo:
-                try:
-                    r = run_one(sp, str(out), plugins)
-                    done_ok(sp, r.get("wall_s"))
-                except KeyboardInterrupt:
-                    raise
-                except (Exception, SystemExit) as exc:  # a failed run is reported; others go on
-                    failures.append((sp, _one_line(exc)))
-                    prog.update(sp.label(), False, 0)
-        else:
-            from experiments.campaign import _worker_init
-
-            with ProcessPoolExecutor(max_workers=jobs, initializer=_worker_init,
-                                     initargs=(os.getpid(),)) as pool:
-                pending: dict[Future, RunSpec] = {pool.submit(run_one, sp, str(out), plugins): sp
-                                                  for sp in todo}
-                try:
-                    while pending:
-                        done, _ = wait(pending, return_when=FIRST_COMPLETED)
-                        for f in done:
-                            sp = pending.pop(f)
-                            try:
-                                r = f.result()
-                                done_ok(sp, r.get("wall_s"))
-                            except (Exception, SystemExit) as exc:
-                                failures.append((sp, _one_line(exc)))
-                                prog.update(sp.label(), False, min(len(pending), jobs))
-                except KeyboardInterrupt:
-                    for f in pending:
-                        f.cancel()
-                    not_done = list(pending.values())
-                    pool.shutdown(wait=False, cancel_futures=True)
-                    raise
-    except KeyboardInterrupt:
-        prog.close()
-        failed = {sp for sp, _ in failures}
-        not_done = not_done or [sp for sp in todo if sp not in finished and sp not in failed]
-        raise CampaignInterrupted(_rows_on_disk(specs, dirs, inputs), failures,
-                                  not_done) from None
-    prog.close()
-    return _rows_on_disk(specs, dirs, inputs), failures, not_done
-
-
-def _rows_on_disk(specs: list[RunSpec], dirs: dict[RunSpec, Path],
-                  inputs: dict[RunSpec, dict[str, Any]]) -> list[dict[str, Any]]:
-    rows = []
-    for sp in dict.fromkeys(specs):
-        if stored_state(dirs[sp], inputs[sp])[0]:
-            rows.append(_row_from_disk(dirs[sp], sp, _maneuver_name(sp)))
-    return rows
+        res = run_comparison(specs, out, jobs, plugins, quiet=quiet, logger=log,
+                             cold=lambda: numba_cache_cold(), cold_note=COLD_START_NOTE)
+    except CampaignError as exc:
+        raise _usage(str(exc)) from None
+    failures = [(c["spec"], err) for c, err in res.failures]
+    not_done = [c["spec"] for c in res.not_done]
+    if res.interrupted:
+        raise CampaignInterrupted(res.rows, failures, not_done)
+    return res.rows, failures, not_done
 
 
 class CampaignInterrupted(Exception):
@@ -456,15 +184,7 @@ class CampaignInterrupted(Exception):
         self.rows, self.failures, self.not_done = rows, failures, not_done
 
 
-def _one_line(exc: BaseException) -> str:
-    if isinstance(exc, (SimulationError, ValueError)):
-        return f"{type(exc).__name__}: {exc}".splitlines()[0]
-    tb = traceback.extract_tb(exc.__traceback__)
-    where = f" at {Path(tb[-1].filename).name}:{tb[-1].lineno}" if tb else ""
-    return f"{type(exc).__name__}: {exc}{where}".splitlines()[0]
-
-
-def _resolve_maneuvers(names: list[str] | None) -> list[str]:
+def resolve_maneuvers(names: list[str] | None) -> list[str]:
     """Built-in names (case-insensitive) or files; an unknown name gets a "did you mean"."""
     from experiments.cli import _suggest
     from experiments.maneuvers import ManeuverError, builtin_maneuvers, load_maneuver
@@ -485,22 +205,14 @@ def _resolve_maneuvers(names: list[str] | None) -> list[str]:
     return list(dict.fromkeys(out))
 
 
-def _finish(rows: list[dict[str, Any]], out: Path, as_json: bool, failures, not_done) -> int:
+def finish(rows: list[dict[str, Any]], out: Path, as_json: bool, failures, not_done) -> int:
     """Write summary.csv and report.md from the stored rows, print; returns the number of
     runs flagged because their allocator failed on more than a small share of calls."""
-    from experiments import report
     from experiments.alloc_guard import FAILED_SHARE_FLAG
+    from experiments.campaign.report import write_comparison_report
 
     rows = sorted(rows, key=lambda r: (r["maneuver"], r["controller"], r["solver"], r["powertrain"]))
-    if rows:
-        report.write_summary(out, rows)
-        hashes = sorted(str(r.get("run_hash", "")) for r in rows)
-        import hashlib
-
-        h = hashlib.sha256(",".join(hashes).encode()).hexdigest()[:16]
-        prov = outputs.provenance(h)
-        line = outputs.provenance_line(prov).replace("run hash", "hash of the run hashes")
-        report.write_report(out, rows, provenance=line)
+    write_comparison_report(out, rows)
     flagged = [r for r in rows if r.get("alloc_suspect")]
     if as_json:
         import json
@@ -560,7 +272,7 @@ def _row_label(r: dict[str, Any]) -> str:
     return s + (f"-{r['solver']}" if r.get("solver") else "") + f"@{r['powertrain']}"
 
 
-def _out_dir(arg: str | None) -> Path:
+def out_dir(arg: str | None) -> Path:
     out = arg if arg is not None else outputs.default_out_dir()
     try:
         return outputs.check_out_dir(out)
@@ -590,7 +302,7 @@ def param_files(args: argparse.Namespace) -> dict[str, str | None]:
     return out
 
 
-def _deadline(args: argparse.Namespace) -> float:
+def deadline(args: argparse.Namespace) -> float:
     from experiments.alloc_guard import DEFAULT_DEADLINE_S
 
     ms = getattr(args, "alloc_deadline_ms", None)
@@ -599,40 +311,6 @@ def _deadline(args: argparse.Namespace) -> float:
     if not (ms > 0 and ms < 1e7):
         raise _usage(f"--alloc-deadline-ms: must be > 0 (and finite), got {ms!r}")
     return ms / 1e3
-
-
-def cmd_campaign(args: argparse.Namespace) -> int:
-    import dataclasses
-
-    solvers: list[str] = args.solvers or ["fixed_point", "osqp"]
-    maneuvers = _resolve_maneuvers(args.maneuver)
-    specs = default_specs(maneuvers, solvers, args.controller, args.powertrain,
-                          getattr(args, "mu_source", "true"))
-    specs, notes = drop_impossible(specs)
-    if not specs:
-        raise _usage("nothing to run: the --controller/--powertrain filters exclude every run"
-                     + (f" ({notes[0]})" if notes else ""))
-    for n in notes:
-        print(f"alloc-bench: note: {n}", file=sys.stderr)
-    dl = _deadline(args)
-    pf = param_files(args)
-    specs = [dataclasses.replace(sp, alloc_deadline_s=dl,
-                                 **{k: v for k, v in pf.items() if v}) for sp in specs]
-    out = _out_dir(args.out)
-    jobs = check_jobs(args.jobs) or (os.cpu_count() or 1)
-    plugins = tuple(args.plugin or ())
-    plan_runs(specs, out, plugins)  # name clashes and paths out of --out: refused first
-    t0 = time.perf_counter()
-    try:
-        quiet = args.json or bool(getattr(args, "quiet", None))
-        rows, failures, not_done = run_campaign(specs, out, jobs, plugins, quiet=quiet)
-    except CampaignInterrupted as ci:
-        _finish(ci.rows, out, args.json, ci.failures, ci.not_done)
-        return 130
-    flagged = _finish(rows, out, args.json, failures, not_done)
-    if not args.json:
-        print(f"{len(rows)} runs in {time.perf_counter() - t0:.1f} s wall", file=sys.stderr)
-    return 1 if failures or flagged else 0
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -645,7 +323,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     if "," in args.maneuver:
         raise _usage(f"run: --maneuver takes one maneuver (got {args.maneuver}); "
                      f"run several with: alloc-bench --maneuver {args.maneuver}")
-    maneuvers = _resolve_maneuvers([args.maneuver])
+    maneuvers = resolve_maneuvers([args.maneuver])
     solver = args.solver
     if args.controller == "proposed":
         from experiments.cli import resolve_solver
@@ -657,20 +335,20 @@ def cmd_run(args: argparse.Namespace) -> int:
             raise _usage(str(exc)) from None
     sp = RunSpec(maneuvers[0], args.controller,
                  solver if args.controller == "proposed" else None, args.powertrain,
-                 mu_source=args.mu_source, alloc_deadline_s=_deadline(args),
+                 mu_source=args.mu_source, alloc_deadline_s=deadline(args),
                  record_problems=bool(getattr(args, "record_problems", False)),
                  **{k: v for k, v in param_files(args).items() if v})
     why = impossible(sp)
     if why:
         raise _usage(f"run: --controller {sp.controller} --powertrain {sp.powertrain}"
                      + (f" --solver {sp.solver}" if sp.solver else "") + f": {why}")
-    out = _out_dir(args.out)
-    plan_runs([sp], out, tuple(args.plugin or ()))
+    out = out_dir(args.out)
+    check_plan([sp], out, tuple(args.plugin or ()))
     try:
         rows, failures, _ = run_campaign([sp], out, 1, tuple(args.plugin or ()), quiet=True)
     except CampaignInterrupted:
         return 130
-    flagged = _finish(rows, out, args.json, failures, [])
+    flagged = finish(rows, out, args.json, failures, [])
     return 1 if failures or flagged else 0
 
 
@@ -734,4 +412,12 @@ def _latest_results() -> Path | None:
     return max(dirs, key=lambda d: (d / "summary.csv").stat().st_mtime) if dirs else None
 
 
-__all__ = ["CONTROLLERS", "cmd_campaign", "cmd_figures", "cmd_run", "default_specs", "run_campaign"]
+def cmd_campaign(args: argparse.Namespace) -> int:
+    """The default comparison's command: :func:`experiments.campaign.cmd_campaign`."""
+    from experiments.campaign import cmd_campaign as one
+
+    return one(args)
+
+
+__all__ = ["CONTROLLERS", "cmd_campaign", "cmd_figures", "cmd_run", "default_specs", "finish",
+           "print_tables", "run_campaign", "run_inputs", "run_one"]

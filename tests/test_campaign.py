@@ -1,4 +1,4 @@
-"""Robustness campaigns (experiments/campaign.py): file format, sampling, executors, faults."""
+"""Robustness campaigns (experiments/campaign/): file format, sampling, executors, faults."""
 
 from __future__ import annotations
 
@@ -315,7 +315,7 @@ def test_cli_dask_executor_with_runs_override(tmp_path, capsys):
 
 
 def test_example_campaign_files_parse():
-    files = sorted((Path(cp.__file__).parent / "campaigns").glob("*.toml"))
+    files = sorted((Path(cp.__file__).parents[1] / "campaigns").glob("*.toml"))
     assert files
     for f in files:
         c = cp.load_campaign(f, runs=2)
@@ -467,3 +467,102 @@ def test_plugin_sys_exit_is_its_failure_not_the_campaigns(tmp_path):
     assert not cols["alloc_suspect"][j] and cols["alloc_failed"][j] == 0
     rep = cp.write_report(out, c, n_boot=50, figures=False).read_text()
     assert "1 run(s) whose allocator failed" in rep
+
+
+# ---------------------------------------------------------------------------------------
+# one engine: the driver of a run, timing never pooled across drivers (issue 14)
+
+
+def test_choose_driver_is_the_one_decision(monkeypatch):
+    """fast + supported -> compiled; not fast, or not supported -> python; the decision is
+    the fast path's own test (patched here: the one place the lead changes)."""
+    from experiments import fastloop
+    from experiments.campaign import worker
+    from experiments.loop import RunSpec
+
+    sp = RunSpec("lane_change_dry", "proposed", "active_set")
+    assert worker.choose_driver(sp, fast=False) == "python"
+    assert worker.choose_driver(RunSpec("lane_change_dry", "stock"), fast=True) == "python"
+    monkeypatch.setattr(fastloop, "fast_path_supported", lambda spec: True)
+    assert worker.choose_driver(sp, fast=True) == "compiled"
+    monkeypatch.setattr(fastloop, "fast_path_supported", lambda spec: False)
+    assert worker.choose_driver(sp, fast=True) == "python"
+    case = {"spec": sp, "fast": True}
+    assert worker.spec_of(case).driver == "python"
+
+
+def _timing_cols(drivers_b: list[str]) -> dict[str, np.ndarray]:
+    """Two configs on 6 samples; config b's runs on the drivers given (a: python)."""
+    rows: dict[str, list] = {k: [] for k in ("run_id", "maneuver", "controller", "solver",
+                                             "status", "error", "sample", "driver",
+                                             "beta_max_deg", "alloc_call_ns_median",
+                                             "alloc_call_ns_p99", "alloc_call_ns_max",
+                                             "alloc_compute_ns_median", "alloc_compute_ns_p99",
+                                             "alloc_compute_ns_max")}
+    for solver, drv in (("a", ["python"] * len(drivers_b)), ("b", drivers_b)):
+        for i, d in enumerate(drv):
+            rows["run_id"].append(f"m/proposed-{solver}/{i:06d}")
+            rows["maneuver"].append("m")
+            rows["controller"].append("proposed")
+            rows["solver"].append(solver)
+            rows["status"].append("ok")
+            rows["error"].append("")
+            rows["sample"].append(i)
+            rows["driver"].append(d)
+            rows["beta_max_deg"].append(3.0 + i)
+            call = 5000.0 if d == "python" else np.nan  # no Python call time when compiled
+            comp = 1000.0 if d == "python" else 200.0
+            for k, v in (("call", call), ("compute", comp)):
+                rows[f"alloc_{k}_ns_median"].append(v)
+                rows[f"alloc_{k}_ns_p99"].append(2 * v)
+                rows[f"alloc_{k}_ns_max"].append(3 * v)
+    return {k: np.array(v) for k, v in rows.items()}
+
+
+CRIT = {"beta_dev_margin_deg": 0.5, "spin_beta_deg": 20.0}
+
+
+def test_timing_kpis_found_generically_per_family():
+    stats = cp.compute_stats(_timing_cols(["python"] * 6), CRIT)
+    summ = {r["config"]: r for r in stats if r["kpi"] == "_summary"}
+    assert summ["proposed-a"]["alloc_call_ns_p50"] == 5000.0
+    assert summ["proposed-a"]["alloc_compute_ns_p95_of_p99"] == 2000.0
+    assert summ["proposed-b"]["alloc_compute_ns_max"] == 3000.0
+    assert "alloc_ns_p50" not in summ["proposed-a"]  # no special case of one column name
+    assert summ["proposed-a"]["drivers"] == "python"
+    assert cp.is_timing("alloc_call_ns_p99") and not cp.is_timing("beta_max_deg")
+
+
+def test_timing_from_two_drivers_is_never_pooled(tmp_path):
+    """Config b ran 3 samples on each driver: its timing summary is NaN with a note, its
+    timing KPI rows are one per driver, non-timing KPIs stay pooled, and a paired timing
+    difference uses only the samples where both sides ran on the same driver."""
+    cols = _timing_cols(["python", "compiled"] * 3)
+    stats = cp.compute_stats(cols, CRIT)
+    summ = {r["config"]: r for r in stats if r["kpi"] == "_summary"}
+    b = summ["proposed-b"]
+    assert math.isnan(b["alloc_compute_ns_p50"]) and "not pooled" in b["timing_note"]
+    assert b["drivers"] == "compiled+python"
+    per = {(r["kpi"], r["driver"]): r for r in stats
+           if r["config"] == "proposed-b" and r["kpi"] == "alloc_compute_ns_median"}
+    assert per[("alloc_compute_ns_median", "python")]["median"] == 1000.0
+    assert per[("alloc_compute_ns_median", "compiled")]["median"] == 200.0
+    assert per[("alloc_compute_ns_median", "python")]["n"] == 3
+    beta = [r for r in stats if r["config"] == "proposed-b" and r["kpi"] == "beta_max_deg"]
+    assert len(beta) == 1 and beta[0]["n"] == 6
+    pr = {r["kpi"]: r for r in cp.paired_comparisons(
+        cols, 1, kpis=["alloc_compute_ns_median", "beta_max_deg"], n_boot=50)}
+    assert pr["alloc_compute_ns_median"]["n"] == 3 and pr["alloc_compute_ns_median"]["median"] == 0
+    assert "different drivers" in pr["alloc_compute_ns_median"]["note"]
+    assert pr["beta_max_deg"]["n"] == 6 and "note" not in pr["beta_max_deg"]
+
+
+def test_monte_carlo_rows_record_the_driver(tmp_path):
+    c = cp.load_campaign(_write(tmp_path, runs=1))
+    out = tmp_path / "out"
+    res = cp.run_campaign(c, out, jobs=1, quiet=True)
+    assert res.complete
+    cols = cp.read_results(out)
+    assert set(cols["driver"]) <= {"python", "compiled"} and len(cols["driver"]) == 2
+    rep = cp.write_report(out, c, n_boot=50, figures=False).read_text()
+    assert "| drivers |" in rep

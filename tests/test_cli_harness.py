@@ -55,6 +55,7 @@ def test_run_writes_outputs_and_skips_when_complete(tmp_path, short, capsys):
                 "alloc_ns_median", "alloc_gap_max", "alloc_fallbacks"):
         assert key in k
     assert (out / "summary.csv").exists() and (out / "report.md").exists()
+    assert k["row"]["driver"] == "python"  # the loop driver of the run, recorded (issue 14)
     mtime = (d / "kpis.json").stat().st_mtime_ns
     assert main(argv) == 0  # complete: skipped, not rewritten
     assert (d / "kpis.json").stat().st_mtime_ns == mtime
@@ -165,18 +166,18 @@ def test_static_command(capsys):
 def test_interrupt_keeps_completed_runs_and_names_the_rest(tmp_path, short, capsys, monkeypatch):
     """Ctrl-C after the first run: that run stays complete on disk, the CLI exits 130 and
     names the runs not done."""
-    from experiments import harness
+    from experiments.campaign import worker
 
-    real = harness.run_one
+    real = worker.run_case
     calls = {"n": 0}
 
-    def flaky(sp, out, plugins=()):
+    def flaky(case, store=None):
         calls["n"] += 1
         if calls["n"] == 2:
             raise KeyboardInterrupt
-        return real(sp, out, plugins)
+        return real(case, store)
 
-    monkeypatch.setattr(harness, "run_one", flaky)
+    monkeypatch.setattr(worker, "run_case", flaky)
     out = tmp_path / "intr"
     rc = main(["--solver", "active_set,pinv_clip", "--maneuver", str(short), "--controller",
                "proposed", "--jobs", "1", "--out", str(out)])
@@ -186,7 +187,7 @@ def test_interrupt_keeps_completed_runs_and_names_the_rest(tmp_path, short, caps
     assert outputs.is_complete(out / "short_step" / "proposed-active_set")
     assert not (out / "short_step" / "proposed-pinv_clip" / "kpis.json").exists()
     # and a re-run finishes the rest without redoing the first
-    monkeypatch.setattr(harness, "run_one", real)
+    monkeypatch.setattr(worker, "run_case", real)
     assert main(["--solver", "active_set,pinv_clip", "--maneuver", str(short), "--controller",
                  "proposed", "--jobs", "1", "--out", str(out)]) == 0
     assert outputs.is_complete(out / "short_step" / "proposed-pinv_clip")
@@ -392,17 +393,17 @@ def test_figures_says_what_it_runs_into_the_results_folder(tmp_path, capsys, mon
 
 def test_jobs_capped_at_the_number_of_runs(tmp_path, short, monkeypatch):
     """--jobs 8 for 2 runs forks 2 workers, not 8 (1000 were forked for 12 runs)."""
-    from experiments import harness
+    import concurrent.futures as cf
 
     seen = {}
-    real = harness.ProcessPoolExecutor
+    real = cf.ProcessPoolExecutor
 
     class Spy(real):
         def __init__(self, max_workers=None, **kw):
             seen["workers"] = max_workers
             super().__init__(max_workers=max_workers, **kw)
 
-    monkeypatch.setattr(harness, "ProcessPoolExecutor", Spy)
+    monkeypatch.setattr(cf, "ProcessPoolExecutor", Spy)
     assert main(["--solver", "active_set", "--maneuver", str(short), "--controller", "proposed",
                  "--controller", "none", "--jobs", "8", "--out", str(tmp_path / "o")]) == 0
     assert seen["workers"] == 2
