@@ -69,6 +69,8 @@ def main() -> int:
     ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
     ap.add_argument("--solver", default=None, help="default: the CLI's default solvers")
     ap.add_argument("--cold", action="store_true", help="also time a run with a cold numba cache")
+    ap.add_argument("--no-warmup", action="store_true",
+                    help="skip the warm-up run (numba's cache is known to be warm)")
     a = ap.parse_args()
     sol = ["--solver", a.solver] if a.solver else []
     base = [*sol, "--jobs", str(a.jobs), "-q"]
@@ -81,7 +83,8 @@ def main() -> int:
                 rows.append(("cold numba cache (clean clone)", wall, rc,
                              f"target {TARGET_COLD_S:.0f} s"))
         env = dict(os.environ)
-        run([*base, "--out", os.path.join(out, "warmup")], env)  # the cache as it is: warm it
+        if not a.no_warmup:
+            run([*base, "--out", os.path.join(out, "warmup")], env)  # the cache as it is: warm it
         warm = os.path.join(out, "warm")
         wall, rc = run([*base, "--out", warm], env)
         warm_cpu = CPU[-1]

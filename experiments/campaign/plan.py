@@ -185,9 +185,10 @@ def comparison_plan(specs: Sequence[Any], out: Path, plugins: tuple[str, ...] = 
     return cases
 
 
-# chosen: relative cost of one simulated second (the Python driver's allocator call dominates
-# the proposed VSC; an external solver costs about twice an in-house one, issue 14's figures)
-_COST = {"proposed_external": 3.0, "proposed": 2.0, "other": 1.0}
+# chosen: relative CPU cost of one simulated second on the Python driver, measured on the
+# 8 s lane change (2026-12-21, this machine): none 0.5 s, fuzzy1 0.9 s, proposed with
+# fixed_point 1.4 s, with osqp 11 s; rounded down for osqp (the lead's faster driver shrinks it)
+_COST = {"proposed_external": 4.0, "proposed": 1.5, "other": 1.0}
 _IN_HOUSE = ("active_set", "fixed_point", "pinv", "cgi", "exact", "wheel_select")
 
 
