@@ -210,11 +210,15 @@ def write_parquet(path: str | Path, columns: Mapping[str, Any],
     Column order is kept; ``metadata`` goes into the schema's key-value metadata;
     ``field_meta(name)`` (e.g. :func:`experiments.columns.field_metadata`) into each field's.
     """
+    import pyarrow as pa
     import pyarrow.parquet as pq
 
     table = _arrow_table(columns, metadata, field_meta)
+    # dictionary encoding only for the text and flag columns: on the float columns of a time
+    # series it costs 40% of the write time and makes the file larger (campaign engine, issue 14)
+    dict_cols = [f.name for f in table.schema if not pa.types.is_floating(f.type)]
     with atomic_path(path) as tmp:
-        pq.write_table(table, tmp, compression="zstd")
+        pq.write_table(table, tmp, compression="zstd", use_dictionary=dict_cols)
     return Path(path)
 
 

@@ -137,15 +137,28 @@ class Execution:
 
 
 def preload() -> None:
-    """Import the simulation in this process (before a pool forks): the allocators, the
-    loop, the KPIs. Numba's dispatchers load their compiled code at their first call; the
-    loop's start-up warms them (see :func:`experiments.loop` docs), so this is imports only."""
+    """Import, in this process before a pool forks, what every worker needs: the loop, the
+    allocators' registry, the KPIs, the writers (pyarrow) and the provenance (git commit,
+    library versions), so that each worker starts with them instead of importing them again.
+
+    Not numba's compiled code: a dispatcher loads it from the cache at its first call, per
+    process. Loading every cached overload up front was tried and is worse: it took 2.3 s of
+    CPU for 240 overloads of 210 dispatchers, and the run after it was 4x slower (1.4 -> 5.2 s
+    CPU), presumably because the dispatchers then also hold overloads of other array layouts
+    and pick those; the lazy load costs about 0.4 s per worker and configuration."""
+    import pyarrow.parquet  # noqa: F401
+
     import allocators  # noqa: F401
+    import experiments.alloc_guard  # noqa: F401
+    import experiments.columns  # noqa: F401
     import experiments.kpis  # noqa: F401
     import experiments.loop  # noqa: F401
+    import experiments.problem_log  # noqa: F401
     from allocators import available
+    from experiments import outputs
 
     available()  # the registry: builtins and entry points, once, before the fork
+    outputs.provenance()  # cached per process: the git commit and library versions, once
 
 
 def _worker_init(parent: int) -> None:
