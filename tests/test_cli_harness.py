@@ -407,3 +407,37 @@ def test_jobs_capped_at_the_number_of_runs(tmp_path, short, monkeypatch):
     assert main(["--solver", "active_set", "--maneuver", str(short), "--controller", "proposed",
                  "--controller", "none", "--jobs", "8", "--out", str(tmp_path / "o")]) == 0
     assert seen["workers"] == 2
+
+
+# --- one engine (issue 14) ------------------------------------------------------------------
+
+def test_comparison_report_never_ranks_timings_of_two_drivers():
+    """The fastest-allocator finding compares per-call times; when the runs' timings come
+    from different loop drivers (a Python call time against a compiled kernel's) it refuses
+    to rank them instead of pooling them."""
+    from experiments import report
+
+    def row(solver, ns, driver):
+        return {"maneuver": "m", "controller": "proposed", "solver": solver,
+                "powertrain": "hybrid", "alloc_calls": 10, "alloc_gap_max": 0.0,
+                "alloc_call_ns_median": ns, "driver": driver}
+
+    same = report._finding_fastest([row("a", 2000.0, "python"), row("b", 1000.0, "python")])
+    assert "**b**" in same[0] and "1.0 us" in same[0]
+    mixed = report._finding_fastest([row("a", 2000.0, "python"), row("b", 1000.0, "compiled")])
+    assert mixed == ["Solve times not ranked: the runs' timings come from different loop "
+                     "drivers (compiled, python)."]
+
+
+def test_longest_runs_start_first(tmp_path, short):
+    """The comparison's executor order: the costliest cases first (an external solver before
+    an in-house one before a stock VSC), ties in plan order."""
+    from experiments.campaign.plan import comparison_plan, longest_first
+    from experiments.loop import RunSpec
+
+    specs = [RunSpec(str(short), "none"), RunSpec(str(short), "proposed", "active_set"),
+             RunSpec(str(short), "fuzzy1", None, "conventional"),
+             RunSpec(str(short), "proposed", "osqp")]
+    order = [c["run_id"] for c in longest_first(comparison_plan(specs, tmp_path))]
+    assert order == ["short_step/proposed-osqp", "short_step/proposed-active_set",
+                     "short_step/none", "short_step/fuzzy1@conventional"]
