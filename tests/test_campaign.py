@@ -158,6 +158,14 @@ def test_cli_malformed_exit_2_one_line(tmp_path, capsys):
 # statistics on synthetic rows
 
 
+def _ids(rows: dict[str, list], solver: str, i: int) -> None:
+    """The id columns of an ok run of config proposed-<solver> on sample i of maneuver m."""
+    for k, v in (("run_id", f"m/proposed-{solver}/{i:06d}"), ("maneuver", "m"),
+                 ("controller", "proposed"), ("solver", solver), ("status", "ok"),
+                 ("error", ""), ("sample", i)):
+        rows[k].append(v)
+
+
 def _synthetic(n: int = 40) -> dict[str, np.ndarray]:
     rng = np.random.default_rng(0)
     rows = {k: [] for k in ("run_id", "maneuver", "controller", "solver", "status", "error",
@@ -167,13 +175,7 @@ def _synthetic(n: int = 40) -> dict[str, np.ndarray]:
     for solver, shift in (("a", 0.0), ("b", 1.0)):
         for i in range(n):
             x = rng.normal()
-            rows["run_id"].append(f"m/proposed-{solver}/{i:06d}")
-            rows["maneuver"].append("m")
-            rows["controller"].append("proposed")
-            rows["solver"].append(solver)
-            rows["status"].append("ok")
-            rows["error"].append("")
-            rows["sample"].append(i)
+            _ids(rows, solver, i)
             rows["beta_max_deg"].append(3.0 + i * 0.01 + shift + (30.0 if i == 0 else 0.0))
             rows["beta_dev_max_deg"].append(np.nan if i % 4 else 0.2 + (i == 4) * 1.0)
             rows["alloc_fallbacks"].append(1.0 if (solver == "b" and i < 10) else 0.0)
@@ -501,13 +503,7 @@ def _timing_cols(drivers_b: list[str]) -> dict[str, np.ndarray]:
                                              "alloc_compute_ns_max")}
     for solver, drv in (("a", ["python"] * len(drivers_b)), ("b", drivers_b)):
         for i, d in enumerate(drv):
-            rows["run_id"].append(f"m/proposed-{solver}/{i:06d}")
-            rows["maneuver"].append("m")
-            rows["controller"].append("proposed")
-            rows["solver"].append(solver)
-            rows["status"].append("ok")
-            rows["error"].append("")
-            rows["sample"].append(i)
+            _ids(rows, solver, i)
             rows["driver"].append(d)
             rows["beta_max_deg"].append(3.0 + i)
             call = 5000.0 if d == "python" else np.nan  # no Python call time when compiled
