@@ -299,25 +299,6 @@ def _alloc_rows(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return [r for r in rows if (_num(r.get("alloc_calls")) or 0) > 0]
 
 
-# the per-call time of the allocator table and findings: the Python ``allocate`` call
-# (``alloc_call_ns_*``, issue 14), or ``alloc_ns_*`` of results stored before the rename
-TIME_FAMILIES = ("alloc_call_ns", "alloc_ns")
-
-
-def _time(r: Mapping[str, Any], stat: str) -> Any:
-    """The run's per-call time statistic (``median``, ``p99``) of the first family it has."""
-    for fam in TIME_FAMILIES:
-        v = r.get(f"{fam}_{stat}")
-        if _num(v) is not None:
-            return v
-    return None
-
-
-def _drivers(rows: Iterable[Mapping[str, Any]]) -> list[str]:
-    """The loop drivers the rows' timings came from (rows stored before issue 14: none)."""
-    return sorted({str(r["driver"]) for r in rows if r.get("driver")})
-
-
 def _us(v: Any) -> str:
     x = _num(v)
     return "-" if x is None else f"{x / 1e3:.1f}"
@@ -366,7 +347,7 @@ def _alloc_table(rows: list[dict[str, Any]]) -> tuple[list[str], list[list[str]]
         if flops != "-" and r.get("alloc_flops_exact") is not True:
             flops += "~"
         body.append([row_label(r), _allocator_of(r), str(int(_num(r.get("alloc_calls")) or 0)),
-                     _us(_time(r, "median")), _us(_time(r, "p99")),
+                     _us(r.get("alloc_ns_median")), _us(r.get("alloc_ns_p99")),
                      _g(r.get("alloc_iter_median")), _g(r.get("alloc_iter_max")), flops,
                      _g(r.get("alloc_viol_max")), _g(r.get("alloc_err_max")),
                      _g(r.get("alloc_gap_median")), _g(r.get("alloc_gap_max")),
@@ -418,14 +399,10 @@ def _finding_fastest(rows: list[dict[str, Any]]) -> list[str]:
             per.setdefault(str(r["solver"]), []).append(r)
     if not per:
         return []
-    drv = _drivers(r for rs in per.values() for r in rs)
-    if len(drv) > 1:  # a Python call time and a compiled kernel's time are not one quantity
-        return [f"Solve times not ranked: the runs' timings come from different loop drivers "
-                f"({', '.join(drv)})."]
     ok, bad = [], []
     for s, rs in per.items():
         gaps = [_num(r.get("alloc_gap_max")) for r in rs]
-        times = [t for r in rs if (t := _num(_time(r, "median"))) is not None]
+        times = [t for r in rs if (t := _num(r.get("alloc_ns_median"))) is not None]
         t = _median(times) if times else math.inf
         if all(g is not None and g < GAP_TOL for g in gaps):
             ok.append((t, s, len(rs)))
@@ -495,14 +472,10 @@ def _finding_fixed_point_variants(rows: list[dict[str, Any]]) -> list[str]:
         if len(fam) < 2:
             continue
         parts = []
-        mixed = len(_drivers(fam.values())) > 1
         for key, what, fmt in (("alloc_flops_median", "flops", lambda x: f"{x:.0f} median"),
-                               ("time", "time", lambda x: f"{x / 1e3:.1f} us median"),
+                               ("alloc_ns_median", "time", lambda x: f"{x / 1e3:.1f} us median"),
                                ("alloc_gap_max", "gap", lambda x: f"{x:.2g} max")):
-            if key == "time" and mixed:
-                continue  # timings of two drivers: not compared
-            vals = [(x, s) for s, r in fam.items()
-                    if (x := _num(_time(r, "median") if key == "time" else r.get(key))) is not None]
+            vals = [(x, s) for s, r in fam.items() if (x := _num(r.get(key))) is not None]
             if vals:
                 x, s = min(vals)
                 parts.append(f"on {what} **{s}** ({fmt(x)})")

@@ -477,17 +477,17 @@ def test_plugin_sys_exit_is_its_failure_not_the_campaigns(tmp_path):
 
 def test_choose_driver_is_the_one_decision(monkeypatch):
     """fast + supported -> compiled; not fast, or not supported -> python; the decision is
-    the fast path's own test (patched here: the one place the lead changes)."""
-    from experiments import fastloop
+    the loop's own test, behind worker.compiled_supported (patched here)."""
     from experiments.campaign import worker
     from experiments.loop import RunSpec
 
     sp = RunSpec("lane_change_dry", "proposed", "active_set")
     assert worker.choose_driver(sp, fast=False) == "python"
-    assert worker.choose_driver(RunSpec("lane_change_dry", "stock"), fast=True) == "python"
-    monkeypatch.setattr(fastloop, "fast_path_supported", lambda spec: True)
+    assert worker.choose_driver(RunSpec("lane_change_dry", "proposed", "osqp"), fast=True) == \
+        "python"  # an external solver: the Python driver only
+    monkeypatch.setattr(worker, "compiled_supported", lambda spec: True)
     assert worker.choose_driver(sp, fast=True) == "compiled"
-    monkeypatch.setattr(fastloop, "fast_path_supported", lambda spec: False)
+    monkeypatch.setattr(worker, "compiled_supported", lambda spec: False)
     assert worker.choose_driver(sp, fast=True) == "python"
     case = {"spec": sp, "fast": True}
     assert worker.spec_of(case).driver == "python"

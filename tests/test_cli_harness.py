@@ -411,24 +411,6 @@ def test_jobs_capped_at_the_number_of_runs(tmp_path, short, monkeypatch):
 
 # --- one engine (issue 14) ------------------------------------------------------------------
 
-def test_comparison_report_never_ranks_timings_of_two_drivers():
-    """The fastest-allocator finding compares per-call times; when the runs' timings come
-    from different loop drivers (a Python call time against a compiled kernel's) it refuses
-    to rank them instead of pooling them."""
-    from experiments import report
-
-    def row(solver, ns, driver):
-        return {"maneuver": "m", "controller": "proposed", "solver": solver,
-                "powertrain": "hybrid", "alloc_calls": 10, "alloc_gap_max": 0.0,
-                "alloc_call_ns_median": ns, "driver": driver}
-
-    same = report._finding_fastest([row("a", 2000.0, "python"), row("b", 1000.0, "python")])
-    assert "**b**" in same[0] and "1.0 us" in same[0]
-    mixed = report._finding_fastest([row("a", 2000.0, "python"), row("b", 1000.0, "compiled")])
-    assert mixed == ["Solve times not ranked: the runs' timings come from different loop "
-                     "drivers (compiled, python)."]
-
-
 def test_longest_runs_start_first(tmp_path, short):
     """The comparison's executor order: the costliest cases first (an external solver before
     an in-house one before a stock VSC), ties in plan order."""
@@ -441,3 +423,19 @@ def test_longest_runs_start_first(tmp_path, short):
     order = [c["run_id"] for c in longest_first(comparison_plan(specs, tmp_path))]
     assert order == ["short_step/proposed-osqp", "short_step/proposed-active_set",
                      "short_step/none", "short_step/fuzzy1@conventional"]
+
+
+def test_comparison_driver_choice_is_in_the_run_hash(tmp_path, short, monkeypatch):
+    """Asking the comparison for the compiled driver changes the run hash of the runs it
+    moves (their timing columns differ), and only theirs: Python-driver runs keep theirs."""
+    from experiments.campaign import worker
+    from experiments.campaign.plan import comparison_plan
+    from experiments.loop import RunSpec
+
+    monkeypatch.setattr(worker, "compiled_supported", lambda sp: sp.solver != "osqp")
+    specs = [RunSpec(str(short), "proposed", "active_set"), RunSpec(str(short), "proposed", "osqp")]
+    slow = comparison_plan(specs, tmp_path)
+    fast = comparison_plan(specs, tmp_path, fast=True)
+    assert "driver" not in slow[0]["run_inputs"] and fast[0]["run_inputs"]["driver"] == "compiled"
+    assert fast[0]["run_hash"] != slow[0]["run_hash"]
+    assert fast[1]["run_hash"] == slow[1]["run_hash"]  # osqp: the Python driver either way

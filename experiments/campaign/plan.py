@@ -151,14 +151,23 @@ def maneuver_info(maneuver: str) -> tuple[str, str]:
     return m.name, str(Path(m.source).resolve())
 
 
-def comparison_plan(specs: Sequence[Any], out: Path, plugins: tuple[str, ...] = ()
-                    ) -> list[dict[str, Any]]:
+# the default comparison on the Python driver: one clock (the allocate call) for every
+# allocator it compares; True runs the in-house allocators on the compiled driver (worker
+# choose_driver), the others on the Python one
+COMPARISON_FAST = False
+
+
+def comparison_plan(specs: Sequence[Any], out: Path, plugins: tuple[str, ...] = (),
+                    fast: bool | None = None) -> list[dict[str, Any]]:
     """One case per distinct :class:`~experiments.loop.RunSpec`, in the order given, with its
     run directory (the SPEC's ``<maneuver>/<controller>[-<solver>][@<powertrain>]/``), inputs
     and run hash. Refuses (CampaignError) two maneuver files with the same name and any
-    directory that would leave ``out``: before anything runs."""
+    directory that would leave ``out``: before anything runs. ``fast``: ask for the compiled
+    driver where it runs the spec (default :data:`COMPARISON_FAST`)."""
+    fast = COMPARISON_FAST if fast is None else fast
     from experiments import outputs
     from experiments.campaign.store import run_dir_of, run_hash, run_inputs
+    from experiments.campaign.worker import choose_driver
 
     by_name: dict[str, str] = {}
     cases: list[dict[str, Any]] = []
@@ -175,10 +184,13 @@ def comparison_plan(specs: Sequence[Any], out: Path, plugins: tuple[str, ...] = 
         except outputs.OutputError as exc:
             raise CampaignError(str(exc)) from None
         inputs = run_inputs(sp, plugins)
+        driver = choose_driver(sp, fast)
+        if driver != "python":  # the timing columns differ by driver: so does the run hash
+            inputs["driver"] = driver
         cases.append({"run_id": str(d.relative_to(out)), "maneuver": sp.maneuver,
                       "maneuver_name": name, "controller": sp.controller,
                       "solver": sp.solver or "", "powertrain": sp.powertrain,
-                      "mu_source": sp.mu_source, "exact_gap": sp.exact_gap, "fast": False,
+                      "mu_source": sp.mu_source, "exact_gap": sp.exact_gap, "fast": fast,
                       "spec": sp, "run_dir": str(d), "run_inputs": inputs,
                       "run_hash": run_hash(inputs), "plugins": plugins, "fault": None,
                       "label": sp.label()})

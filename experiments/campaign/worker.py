@@ -18,7 +18,18 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-__all__ = ["choose_driver", "guard_kpis", "run_case", "spec_of"]
+__all__ = ["choose_driver", "compiled_supported", "guard_kpis", "run_case", "spec_of"]
+
+
+def compiled_supported(spec: Any) -> bool:
+    """Whether the compiled driver runs ``spec``: the loop's own test
+    (``experiments.loop.compiled_supported``) where it has one, else the fast path's
+    (``experiments.fastloop.fast_path_supported``); imported lazily."""
+    try:
+        from experiments.loop import compiled_supported as supported
+    except ImportError:
+        from experiments.fastloop import fast_path_supported as supported
+    return bool(supported(dataclasses.replace(spec, driver="auto")))
 
 
 def choose_driver(spec: Any, fast: bool) -> str:
@@ -26,9 +37,7 @@ def choose_driver(spec: Any, fast: bool) -> str:
     driver supports the spec, else ``"python"``. The one place this is decided."""
     if not fast:
         return "python"
-    from experiments.fastloop import fast_path_supported  # lazily: the lead replaces it
-
-    return "compiled" if fast_path_supported(dataclasses.replace(spec, driver="auto")) else "python"
+    return "compiled" if compiled_supported(spec) else "python"
 
 
 def spec_of(case: Mapping[str, Any]) -> Any:
