@@ -67,8 +67,11 @@ def bench_local(d: Path, runs: int, jobs: int, solver: str) -> dict:
     t1 = time.perf_counter()
     cp.write_report(out, c)
     t_rep = time.perf_counter() - t1
+    cols = cp.read_results(out)
+    sim = float(sum(x for x in cols.get("sim_cpu_s", []) if x == x))  # NaN: failed runs
     return {"runs": runs, "ok": res.ok, "failed": res.failed, "wall_s": t_run,
             "runs_per_s": (res.ok + res.failed) / t_run, "report_s": t_rep,
+            "start_s": res.start_s, "sim_cpu_s": sim,
             "parent_peak_rss_mb": _rss_mb(), "out": str(out)}
 
 
@@ -122,6 +125,9 @@ def main() -> int:
                   f"parent peak RSS {r['parent_peak_rss_mb']:.0f} MB "
                   f"(targets: 1000 runs < 600 s, parent < 1024 MB)", flush=True)
             print(f"  1000-run projection: {1000 / r['runs_per_s']:.0f} s", flush=True)
+            print(f"  engine: pool start-up {r['start_s']:.2f} s; simulation {r['sim_cpu_s']:.0f} s "
+                  f"CPU = {r['sim_cpu_s'] / a.jobs:.0f} s on {a.jobs} workers of the "
+                  f"{r['wall_s']:.0f} s wall", flush=True)
         if not a.skip_dask:
             r = bench_dask(d, a.dask_runs, a.solver)
             print(f"dask LocalCluster, {r['runs']} runs: 1 worker {r['t_1worker_s']:.1f} s, "
