@@ -170,7 +170,7 @@ def _synthetic(n: int = 40) -> dict[str, np.ndarray]:
     rng = np.random.default_rng(0)
     rows = {k: [] for k in ("run_id", "maneuver", "controller", "solver", "status", "error",
                             "sample", "beta_max_deg", "beta_dev_max_deg", "alloc_fallbacks",
-                            "alloc_calls", "alloc_ns_median", "alloc_ns_p99", "alloc_ns_max",
+                            "alloc_calls", "alloc_call_ns_median", "alloc_call_ns_p99", "alloc_call_ns_max",
                             "p_mass_scale", "rollover_margin")}
     for solver, shift in (("a", 0.0), ("b", 1.0)):
         for i in range(n):
@@ -180,9 +180,9 @@ def _synthetic(n: int = 40) -> dict[str, np.ndarray]:
             rows["beta_dev_max_deg"].append(np.nan if i % 4 else 0.2 + (i == 4) * 1.0)
             rows["alloc_fallbacks"].append(1.0 if (solver == "b" and i < 10) else 0.0)
             rows["alloc_calls"].append(100.0)
-            rows["alloc_ns_median"].append(1000.0 + x)
-            rows["alloc_ns_p99"].append(2000.0)
-            rows["alloc_ns_max"].append(5000.0)
+            rows["alloc_call_ns_median"].append(1000.0 + x)
+            rows["alloc_call_ns_p99"].append(2000.0)
+            rows["alloc_call_ns_max"].append(5000.0)
             rows["p_mass_scale"].append(1.0 + 0.001 * i)
             rows["rollover_margin"].append(0.5 - shift * 0.1)
     return {k: np.array(v) for k, v in rows.items()}
@@ -524,7 +524,7 @@ def test_timing_kpis_found_generically_per_family():
     assert summ["proposed-a"]["alloc_call_ns_p50"] == 5000.0
     assert summ["proposed-a"]["alloc_compute_ns_p95_of_p99"] == 2000.0
     assert summ["proposed-b"]["alloc_compute_ns_max"] == 3000.0
-    assert "alloc_ns_p50" not in summ["proposed-a"]  # no special case of one column name
+    assert "alloc_call_ns_p50" not in summ["proposed-a"]  # no special case of one column name
     assert summ["proposed-a"]["drivers"] == "python"
     assert cp.is_timing("alloc_call_ns_p99") and not cp.is_timing("beta_max_deg")
 

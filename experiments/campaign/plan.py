@@ -151,10 +151,11 @@ def maneuver_info(maneuver: str) -> tuple[str, str]:
     return m.name, str(Path(m.source).resolve())
 
 
-# the default comparison on the Python driver: one clock (the allocate call) for every
-# allocator it compares; True runs the in-house allocators on the compiled driver (worker
-# choose_driver), the others on the Python one
-COMPARISON_FAST = False
+# the default comparison runs the in-house allocators on the compiled driver and the others
+# (external solvers, plugins) on the Python one (worker.choose_driver): the report compares
+# allocators on their own compute time (alloc_compute_ns), which both drivers log alike; the
+# Python call time (alloc_call_ns) exists only for Python-driver runs and is never pooled
+COMPARISON_FAST = True
 
 
 def comparison_plan(specs: Sequence[Any], out: Path, plugins: tuple[str, ...] = (),

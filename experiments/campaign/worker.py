@@ -22,13 +22,9 @@ __all__ = ["choose_driver", "compiled_supported", "guard_kpis", "run_case", "spe
 
 
 def compiled_supported(spec: Any) -> bool:
-    """Whether the compiled driver runs ``spec``: the loop's own test
-    (``experiments.loop.compiled_supported``) where it has one, else the fast path's
-    (``experiments.fastloop.fast_path_supported``); imported lazily."""
-    try:
-        from experiments.loop import compiled_supported as supported
-    except ImportError:
-        from experiments.fastloop import fast_path_supported as supported
+    """Whether the compiled driver runs ``spec`` (``experiments.loop.compiled_supported``)."""
+    from experiments.loop import compiled_supported as supported
+
     return bool(supported(dataclasses.replace(spec, driver="auto")))
 
 
