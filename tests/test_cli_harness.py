@@ -48,7 +48,8 @@ def test_run_writes_outputs_and_skips_when_complete(tmp_path, short, capsys):
     d = out / "short_step" / "proposed-active_set"
     assert outputs.is_complete(d)
     ts = outputs.read_parquet(d / "timeseries.parquet")
-    for col in ("t", "vx", "r", "beta", "r_des", "s_des_fl", "alloc_call_ns", "alloc_compute_ns", "alloc_status", "alloc_gap"):
+    for col in ("t", "vx", "r", "beta", "r_des", "s_des_fl", "alloc_call_ns", "alloc_compute_ns",
+                "alloc_status", "alloc_gap"):
         assert col in ts
     k = json.loads((d / "kpis.json").read_text())
     for key in ("vx_err_max_kph", "r_err_rms_degs", "beta_max_deg", "e_total_kj",
