@@ -524,7 +524,7 @@ def test_timing_kpis_found_generically_per_family():
     assert summ["proposed-a"]["alloc_call_ns_p50"] == 5000.0
     assert summ["proposed-a"]["alloc_compute_ns_p95_of_p99"] == 2000.0
     assert summ["proposed-b"]["alloc_compute_ns_max"] == 3000.0
-    assert "alloc_call_ns_p50" not in summ["proposed-a"]  # no special case of one column name
+    assert "alloc_ns_p50" not in summ["proposed-a"]  # no special case of one column name
     assert summ["proposed-a"]["drivers"] == "python"
     assert cp.is_timing("alloc_call_ns_p99") and not cp.is_timing("beta_max_deg")
 
