@@ -5,13 +5,9 @@ Public names (contracts)::
     from allocators import AllocationProblem, AllocationResult, Allocator, register, get, available
 """
 
-from . import _cache
-
-_cache.refresh()  # before any compiled module is imported
-
-from .base import Allocator  # noqa: E402
-from .problem import AllocationContext, AllocationError, AllocationProblem, AllocationResult, Status  # noqa: E402
-from .registry import RegistryError, available, describe, entries, get, load_plugin, register  # noqa: E402
+from .base import Allocator
+from .problem import AllocationContext, AllocationError, AllocationProblem, AllocationResult, Status
+from .registry import RegistryError, available, describe, entries, get, load_plugin, register
 
 __all__ = [
     "AllocationContext",

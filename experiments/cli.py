@@ -586,5 +586,8 @@ def completion_parser() -> argparse.ArgumentParser:
     return p
 
 
-if __name__ == "__main__":  # pragma: no cover
+if __name__ == "__main__":  # pragma: no cover  (python -m experiments.cli: numba's cache first)
+    from experiments.numba_cache import configure
+
+    configure()
     sys.exit(main())

@@ -42,7 +42,6 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -55,22 +54,8 @@ from plant import driveline as dl
 from plant import ehb, tire
 from plant import engine as eng
 from plant import motor as mot
-from plant.numba_cache import invalidate_stale
 from plant.params import VehicleParams, load_vehicle, pack
 from plant.tables import offsets
-
-
-def _invalidate_stale_cache() -> None:
-    """Recompile the cached ``plant.vehicle``/``plant.body`` step when a module it compiles in
-    (tire, ehb, ...) changed: numba keys its cache on each function's own file only."""
-    here = Path(__file__).resolve().parent
-    deps = ("params", "tables", "tire", "wheel", "chassis", "body", "battery", "motor",
-            "driveline", "ehb", "engine", "vehicle")
-    invalidate_stale(__file__, [here / f"{n}.py" for n in deps], ("vehicle", "body"),
-                     "plant_step_deps.sha1")
-
-
-_invalidate_stale_cache()
 
 WHEELS = ("fl", "fr", "rl", "rr")
 POWERTRAINS = ("hybrid", "conventional", "ideal")

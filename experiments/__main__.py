@@ -1,0 +1,7 @@
+"""``python -m experiments ...`` is ``alloc-bench ...``."""
+
+import sys
+
+from experiments.launcher import main
+
+sys.exit(main())
