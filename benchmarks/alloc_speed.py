@@ -12,6 +12,10 @@ machine); compare ratios, not absolute numbers, across machines.
 
 from __future__ import annotations
 
+from experiments.numba_cache import configure
+
+configure()  # numba's cache for this source tree, before anything imports numba
+
 import argparse
 import json
 import sys

@@ -24,6 +24,10 @@ path runs OSQP with the same settings (polishing off, so it prints nothing).
 
 from __future__ import annotations
 
+from experiments.numba_cache import configure
+
+configure()  # numba's cache for this source tree, before anything imports numba
+
 import argparse
 import sys
 import time

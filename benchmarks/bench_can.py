@@ -10,6 +10,10 @@ adds to every control step. Compare ratios, not absolute numbers, across machine
 
 from __future__ import annotations
 
+from experiments.numba_cache import configure
+
+configure()  # numba's cache for this source tree, before anything imports numba
+
 import argparse
 import math
 import sys

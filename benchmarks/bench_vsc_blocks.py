@@ -5,6 +5,10 @@ Run: /work/venv/bin/python benchmarks/bench_vsc_blocks.py
 
 from __future__ import annotations
 
+from experiments.numba_cache import configure
+
+configure()  # numba's cache for this source tree, before anything imports numba
+
 import time
 
 import numpy as np

@@ -16,6 +16,10 @@ it). Target: at most 0.3 us per solve for the active set in C.
 
 from __future__ import annotations
 
+from experiments.numba_cache import configure
+
+configure()  # numba's cache for this source tree, before anything imports numba
+
 import argparse
 import os
 import re

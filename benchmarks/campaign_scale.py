@@ -13,6 +13,10 @@ The machine's cores may be shared: the load average at the start is printed with
 
 from __future__ import annotations
 
+from experiments.numba_cache import configure
+
+configure()  # numba's cache for this source tree, before anything imports numba
+
 import argparse
 import os
 import resource

@@ -12,6 +12,10 @@ same run. Needs ``alloc-bench[codegen]`` and a C compiler.
 
 from __future__ import annotations
 
+from experiments.numba_cache import configure
+
+configure()  # numba's cache for this source tree, before anything imports numba
+
 import argparse
 import time
 

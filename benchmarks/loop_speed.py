@@ -12,6 +12,10 @@ floor of any closed loop on this plant. The machine is shared: the load average 
 
 from __future__ import annotations
 
+from experiments.numba_cache import configure
+
+configure()  # numba's cache for this source tree, before anything imports numba
+
 import argparse
 import os
 import time

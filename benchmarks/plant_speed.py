@@ -8,6 +8,10 @@ VSC-like one: 25 m/s, steering, both motors driving, two calipers pressurised.
 
 from __future__ import annotations
 
+from experiments.numba_cache import configure
+
+configure()  # numba's cache for this source tree, before anything imports numba
+
 import argparse
 import time
 

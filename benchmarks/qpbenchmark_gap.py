@@ -17,6 +17,10 @@ with a gap above 1e-6.
 
 from __future__ import annotations
 
+from experiments.numba_cache import configure
+
+configure()  # numba's cache for this source tree, before anything imports numba
+
 import argparse
 import json
 from pathlib import Path

@@ -16,6 +16,10 @@ right, its point not accurate enough) with the worst of the solvers' own gaps am
 
 from __future__ import annotations
 
+from experiments.numba_cache import configure
+
+configure()  # numba's cache for this source tree, before anything imports numba
+
 import argparse
 import collections
 import json
