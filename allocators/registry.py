@@ -14,6 +14,11 @@ class may be registered under two names); ``get(name)()`` gives an instance whos
 is the one it was got by. An installed entry point that fails to load is reported with a
 :class:`PluginWarning` and skipped; the others load, and it is retried (and warned about
 again) on every later look-up.
+
+The in-house allocators register on the first look-up; an external-solver backend module
+(``allocators.osqp_``, ``allocators.cvxpy_``, ...: ``builtins.BACKEND_NAMES``) is imported only
+when one of its names is asked for, or when the whole list is (``available``, ``entries``,
+``load_plugin``), so resolving ``active_set`` imports no solver package.
 """
 
 from __future__ import annotations
@@ -79,7 +84,9 @@ class _Registry:
                                 "surrounding whitespace (it names output folders)")
         if not (isinstance(cls, type) and issubclass(cls, Allocator)):
             raise RegistryError(f"allocator {name!r}: {cls!r} is not an Allocator subclass")
-        src = source or self.current_source()
+        if name not in self.entries:
+            self.load_backend_of(name)  # a built-in's name: it keeps it (the clash is the newcomer's)
+        src = source or ("built-in" if _builtin_backend(cls.__module__) else self.current_source())
         old = self.entries.get(name)
         if old is not None:
             if old.cls is cls:
@@ -91,10 +98,22 @@ class _Registry:
             )
         self.entries[name] = Entry(name, cls, src)
 
-    def ensure_loaded(self) -> None:
+    def load_backend_of(self, name: str) -> None:
+        """Import the external backend module that registers ``name`` (if one does and it is
+        not imported yet); a missing solver package skips it (``builtins.SKIPPED``)."""
+        load = getattr(sys.modules.get(f"{__package__}.builtins"), "load_backend_of", None)
+        if load is not None:  # (None while builtins itself is being imported)
+            load(name)
+
+    def ensure_loaded(self, full: bool = True) -> None:
+        """The in-house allocators and the entry points; with ``full`` every external backend too."""
         if not self._builtins_loaded:
             self._builtins_loaded = True
             importlib.import_module("allocators.builtins")
+        if full:
+            from . import builtins
+
+            builtins.load_backends()
         if not self._entry_points_loaded or self._broken:
             retry = self._entry_points_loaded
             self._entry_points_loaded = True
@@ -107,6 +126,8 @@ class _Registry:
                 self._source_stack.append(src)
                 try:
                     obj = ep.load()
+                    if isinstance(obj, type) and issubclass(obj, Allocator):
+                        self.load_backend_of(ep.name)
                     if isinstance(obj, type) and issubclass(obj, Allocator) and ep.name not in self.entries:
                         self.add(ep.name, obj, src)
                 except Exception as exc:  # a broken plugin never hides the others
@@ -120,6 +141,12 @@ class _Registry:
 
 
 REGISTRY = _Registry()
+
+
+def _builtin_backend(module: str) -> bool:
+    """True for a module of the lazily imported external backends (``allocators.osqp_``)."""
+    pkg, _, mod = module.partition(".")
+    return pkg == __package__ and mod in getattr(sys.modules.get(f"{pkg}.builtins"), "BACKEND_NAMES", ())
 
 
 def register(name: str) -> Callable[[type[Allocator]], type[Allocator]]:
@@ -164,8 +191,9 @@ class Factory:
 
 def get(name: str) -> Callable[..., Allocator]:
     """The factory for ``name`` (``get(name)()`` is a fresh instance). Unknown names list the known."""
-    REGISTRY.ensure_loaded()
+    REGISTRY.ensure_loaded(full=False)
     base, variant = _split(name)
+    REGISTRY.load_backend_of(base)
     entry = REGISTRY.entries.get(base)
     if entry is None:
         raise RegistryError(f"unknown allocator {name!r}; available: {', '.join(available())}")
@@ -240,8 +268,9 @@ def load_plugin(spec: str) -> list[str]:
 
 def describe(name: str) -> dict[str, Any]:
     """Name, description, exactness and source of one allocator."""
-    REGISTRY.ensure_loaded()
+    REGISTRY.ensure_loaded(full=False)
     base, _ = _split(name)
+    REGISTRY.load_backend_of(base)
     e = REGISTRY.entries.get(base)
     if e is None:
         raise RegistryError(f"unknown allocator {name!r}; available: {', '.join(available())}")

@@ -43,7 +43,6 @@ from __future__ import annotations
 from functools import lru_cache
 
 import numpy as np
-import skfuzzy
 from numba import njit
 
 from vsc.params import FuzzyParams, ParameterError
@@ -103,6 +102,8 @@ def _level_index(table: tuple[tuple[str, ...], ...]) -> np.ndarray:
 
 def memberships(u: np.ndarray) -> np.ndarray:
     """Degrees of the nine triangular sets at the normalised inputs u: shape (len(u), 9)."""
+    import skfuzzy  # here, not at import: it loads scipy.linalg/.spatial (0.3 s of start-up)
+
     u = np.clip(np.atleast_1d(np.asarray(u, dtype=np.float64)), -1.0, 1.0)
     return np.stack([skfuzzy.trimf(u, [c - _STEP, c, c + _STEP]) for c in CENTERS], axis=1)
 
@@ -110,6 +111,8 @@ def memberships(u: np.ndarray) -> np.ndarray:
 def mamdani(table: tuple[tuple[str, ...], ...], u_row: np.ndarray, u_col: np.ndarray,
             n_out: int = 401, chunk: int = 512) -> np.ndarray:
     """Direct Mamdani/centroid evaluation at normalised points (vectorised), in [-1, 1]."""
+    import skfuzzy  # lazy: see memberships
+
     lev = _level_index(table)
     u_row = np.atleast_1d(np.asarray(u_row, dtype=np.float64))
     u_col = np.atleast_1d(np.asarray(u_col, dtype=np.float64))
