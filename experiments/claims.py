@@ -16,7 +16,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from experiments.kpis import YIELD_MPA
+from experiments.kpis import shaft_yield_mpa
 from experiments.reproduction import EXACT_SOLVER, load_summary
 
 ASPHALT = ("lane_change_dry", "lane_change_wet", "j_turn_dry", "j_turn_wet")
@@ -143,8 +143,9 @@ def evaluate(rows: Sequence[Row], solver: str = EXACT_SOLVER) -> list[tuple[str,
     ih = [x for p in prop if (x := _v(p, "i_batt_max_a")) is not None]
     il = [x for p in prop if (x := _v(p, "i_batt_min_a")) is not None]
     if tw and st and ih and il:
-        ok6 = [max(tw) < 0.5, max(st) < YIELD_MPA, max(ih) <= 600 * 1.05 and min(il) >= -300 * 1.05]
-        out.append(("6. twist < 0.5 deg, stress < 144.8 MPa, battery within ~600/300 A",
+        ymp = shaft_yield_mpa()
+        ok6 = [max(tw) < 0.5, max(st) < ymp, max(ih) <= 600 * 1.05 and min(il) >= -300 * 1.05]
+        out.append((f"6. twist < 0.5 deg, stress < {ymp:g} MPa, battery within ~600/300 A",
                     f"{_verdict(ok6)} ({max(tw):.2f} deg, {max(st):.0f} MPa, {max(ih):.0f}/{min(il):.0f} A)"))
     # 7: roll a few degrees, below the Eq 116 threshold
     ph = [(x, _v(p, "rollover_margin")) for p in prop if (x := _v(p, "phi_max_deg")) is not None]

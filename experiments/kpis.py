@@ -45,7 +45,7 @@ with ``tau = |T| r / J``. ``r`` is ``meta["shaft_radius"]`` (alias ``r_shaft``, 
 ``d_shaft``/``d_hs``), ``J`` is ``meta["shaft_J"]`` (alias ``J_shaft``; default ``pi r^4 / 2``,
 a solid shaft); ``shaft_k`` may come as ``k_hs`` and ``shaft_G`` as ``G`` (the field names of
 ``plant.driveline.DrivelineParams``). None when none of these is available.
-``shaft_stress_margin`` = 1 - stress / ``meta["yield_mpa"]`` (144.8 MPa by default).
+``shaft_stress_margin`` = 1 - stress / ``meta["yield_mpa"]`` (by default :func:`shaft_yield_mpa`).
 
 Battery: ``i_batt_max_a`` (peak discharge, positive), ``i_batt_min_a`` (peak charge, negative),
 ``soc_swing`` = max(soc) - min(soc) (fraction, not %).
@@ -73,18 +73,30 @@ Also: ``duration_s`` (run length), ``window_s`` (window length, rows x dt), ``n_
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
+from plant.constants import G
+
 __all__ = ["KPI_KEYS", "WHEELS", "KpiError", "compute_kpis", "rollover_threshold"]
 
 WHEELS = ("fl", "fr", "rl", "rr")
-G = 9.81  # m/s^2
 MS_TO_KPH = 3.6
-YIELD_MPA = 144.8  # seed Section 5.4: steel yield strength in shear
+
+
+@functools.lru_cache(maxsize=1)
+def shaft_yield_mpa() -> float:
+    """The half-shaft shear yield [MPa] of the default powertrain, read from its one home,
+    ``plant/data/powertrain.toml`` (``tau_yield``, seed Section 5.4); a run's own driveline
+    value reaches the KPIs as ``meta["yield_mpa"]``."""
+    from plant.params import data_path, read_toml
+
+    doc = read_toml(data_path("powertrain.toml"))
+    return min(float(doc[f"driveline_{a}"]["tau_yield"]) for a in ("front", "rear")) / 1e6
 
 REQUIRED = ("t", "vx", "vx_des", "r", "r_des", "beta", "beta_max")
 
@@ -377,7 +389,7 @@ def compute_kpis(ts: Mapping[str, np.ndarray], meta: Mapping[str, Any]) -> dict[
         tau = _shaft_stress_pa(ts, n, win, meta, twists)
         if tau is not None:
             out["shaft_stress_max_mpa"] = tau / 1e6
-            ymp = _meta_float(meta, "yield_mpa") or YIELD_MPA
+            ymp = _meta_float(meta, "yield_mpa") or shaft_yield_mpa()
             out["shaft_stress_margin"] = 1.0 - (tau / 1e6) / ymp
 
     # battery

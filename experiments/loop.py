@@ -463,7 +463,7 @@ def _simulate(spec: RunSpec) -> RunResult:
         "maneuver": m.name, "controller": spec.controller, "controller_used": ctrl.name,
         "solver": spec.solver or "", "powertrain": spec.powertrain, "mu_source": spec.mu_source,
         "mass": cp.mass, "track": cp.track, "h_cg": cp.h_cg, "mu": [float(x) for x in mu],
-        "yield_mpa": 144.8, "dt": spec.dt, "mil": spec.mil, "realtime": spec.realtime,
+        "dt": spec.dt, "mil": spec.mil, "realtime": spec.realtime,
     }
     if codec is not None:
         meta["can_clamps"] = {k2: v2 for k2, v2 in codec.clamp_counts.items() if v2}
@@ -473,6 +473,7 @@ def _simulate(spec: RunSpec) -> RunResult:
         meta["shaft_J"] = float(drv.J_polar)
         meta["shaft_k"] = float(drv.k_hs)
         meta["shaft_G"] = float(drv.G)
+        meta["yield_mpa"] = float(drv.tau_yield) / 1e6  # this run's shaft (powertrain.toml)
     meta["flops_exact"] = flops_exact
     alloc = getattr(ctrl, "allocator", None)
     if alloc is not None:

@@ -23,7 +23,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from experiments.kpis import KPI_KEYS
+from experiments.kpis import KPI_KEYS, shaft_yield_mpa
 from experiments.outputs import atomic_write_text, write_csv
 
 __all__ = [
@@ -146,7 +146,7 @@ _SEED_ROWS: tuple[dict[str, Any], ...] = (
 SEED_SCALARS: dict[str, tuple[float, str]] = {
     "twist_max_deg": (0.5, "Fig 59: twist amplitude below half a degree (four asphalt maneuvers)"),
     "shaft_stress_max_mpa": (34.6, "Section 5.4, second Eq 114: max stress 34.6 MPa"),
-    "yield_mpa": (144.8, "Section 5.4: steel yield strength in shear"),
+    "yield_mpa": (shaft_yield_mpa(), "Section 5.4: steel yield strength in shear (plant/data/powertrain.toml)"),
     "i_batt_max_a": (500.0, "Fig 60: discharge reaches about 500 A (lane change dry)"),
     "i_batt_min_a": (-200.0, "Fig 60: charge reaches about 200 A (J-turn dry)"),
     "i_batt_discharge_limit_a": (600.0, "Section 5.4: pack discharge limit about 600 A"),

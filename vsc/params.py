@@ -12,6 +12,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, TypeVar
 
+from plant.constants import G
 from plant.params import ParameterError, from_table, read_toml
 
 T = TypeVar("T")
@@ -52,7 +53,7 @@ class NominalVehicle:
     r_w: float
     i_w: float
     h_cg: float
-    g: float = 9.81
+    g: float = G
 
     @property
     def wheelbase(self) -> float:

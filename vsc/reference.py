@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
+from plant.constants import G
 from vsc.params import DesiredSpeedParams, NominalVehicle, ParameterError, ReferenceParams
 
 __all__ = [
@@ -254,7 +255,7 @@ class DesiredSpeed:
     """
 
     def __init__(self, params: DesiredSpeedParams, m0: float, v0: float = 0.0, dt: float = 1e-3,
-                 g: float = 9.81) -> None:
+                 g: float = G) -> None:
         self.params = params
         self.dt = float(dt)
         self.v0 = float(v0)

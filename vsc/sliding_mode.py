@@ -27,6 +27,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from plant.constants import G
 from vsc.params import NominalVehicle, SpeedSMCParams, YawSMCParams
 
 __all__ = [
@@ -68,14 +69,14 @@ def smc_kernel(p: np.ndarray, x: np.ndarray, e: float, dt: float, hold: bool) ->
     return -amp * sat(s / phi)  # Eq 68 / 76 with Eq 82
 
 
-def eq75_gain(p: SpeedSMCParams, m0: float, g: float = 9.81) -> float:
+def eq75_gain(p: SpeedSMCParams, m0: float, g: float = G) -> float:
     """K of Eq 75 [m/s^2 * c units]."""
     return (p.c * (2.0 * p.vy_max * p.r_max + p.rho_cd_af / m0 * p.vx_max**2 + p.hs_ms_term
                    + 2.0 * p.w_max + g)
             + 2.0 * p.d * p.e_max + 2.0 * p.k)  # Eq 75
 
 
-def eq83_amplitude(p: SpeedSMCParams, m0: float, g: float = 9.81) -> float:
+def eq83_amplitude(p: SpeedSMCParams, m0: float, g: float = G) -> float:
     """Force amplitude of Eq 83 as derived from Eq 68 + Eq 75 (erratum fixed) [N]."""
     return (m0 * (2.0 * p.vy_max * p.r_max + 2.0 * p.w_max + p.hs_ms_term + g)
             + p.rho_cd_af * p.vx_max**2

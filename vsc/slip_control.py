@@ -24,6 +24,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from plant.constants import G
 from vsc.params import NominalVehicle, SlipSMCParams
 
 __all__ = ["SlipController", "eq106_gain", "eq108_amplitude", "eq110_gain", "slip_kernel"]
@@ -31,18 +32,18 @@ __all__ = ["SlipController", "eq106_gain", "eq108_amplitude", "eq110_gain", "sli
 _C, _D, _K, _PHI, _R, _VMAX, _SCHED, _VMIN, _IMAX, _IW, _RW, _G = range(12)
 
 
-def eq110_gain(p: SlipSMCParams, v_i: float, g: float = 9.81) -> float:
+def eq110_gain(p: SlipSMCParams, v_i: float, g: float = G) -> float:
     """K of Eq 110 with V_imax replaced by ``v_i``."""
     return 2.0 * p.c * g + v_i * (p.k + p.c * p.r + 2.0 * p.d)  # Eq 110
 
 
-def eq106_gain(p: SlipSMCParams, fx_max: float, r_w: float, i_w: float, g: float = 9.81) -> float:
+def eq106_gain(p: SlipSMCParams, fx_max: float, r_w: float, i_w: float, g: float = G) -> float:
     """K of Eq 106 (no force compensation)."""
     return p.c * r_w**2 / i_w * fx_max + 2.0 * p.c * g + p.v_max * (p.k + p.c * p.r + 2.0 * p.d)
 
 
 def eq108_amplitude(p: SlipSMCParams, fx_max: float, r_w: float, i_w: float,
-                    g: float = 9.81) -> float:
+                    g: float = G) -> float:
     """Torque amplitude of Eq 108 as derived from Eq 100 + Eq 106 (erratum fixed) [N m]."""
     return (r_w * fx_max + 2.0 * i_w / r_w * g
             + i_w / r_w * p.v_max * (p.k / p.c + p.r + 2.0 * p.d / p.c))  # Eq 108 (corrected)
