@@ -46,13 +46,21 @@ def first_step():
     os.write(out_fd, json.dumps(marks).encode())
     os._exit(0)
 
+BUILT = {"vsc.controllers": "controller built", "plant.vehicle": "plant built (first kernel calls)"}
+
 def wrap_steps(mod):
     for obj in list(vars(mod).values()):
-        if isinstance(obj, type) and obj.__module__ == mod.__name__ and "step" in vars(obj):
-            orig = vars(obj)["step"]
-            def step(self, *a, _orig=orig, **k):
+        if not (isinstance(obj, type) and obj.__module__ == mod.__name__):
+            continue
+        if "step" in vars(obj):
+            def step(self, *a, **k):
                 first_step()
             obj.step = step
+        if "__init__" in vars(obj):
+            def init(self, *a, _orig=vars(obj)["__init__"], _label=BUILT[mod.__name__], **k):
+                _orig(self, *a, **k)
+                marks.setdefault(_label, time.time())
+            obj.__init__ = init
 
 class Hook(importlib.abc.MetaPathFinder):
     def find_spec(self, name, path=None, target=None):
@@ -79,7 +87,7 @@ class Hook(importlib.abc.MetaPathFinder):
 sys.meta_path.insert(0, Hook())
 try:
     from experiments.launcher import main
-except ImportError:  # --tree: an older checkout, before the launcher (numba's cache as it set it)
+except ImportError:  # --compare: an older checkout, before the launcher
     from experiments.cli import main
 rc = main(sys.argv[1:])
 os.write(out_fd, json.dumps({"_error": f"exit {rc} before any closed-loop step"}).encode())
@@ -130,6 +138,28 @@ def one(argv: list[str], env: dict[str, str], code: str = CHILD) -> dict[str, fl
     return marks
 
 
+def report(label: str, runs: list[dict[str, float]], warm: float) -> float:
+    totals = [m["first closed-loop step"] - m["_t0"] for m in runs]
+    best = runs[totals.index(min(totals))]
+    med = statistics.median(totals)
+    print(f"{label}: warm-up run {warm:.1f} s")
+    print(f"  start-up, process start -> first closed-loop step: median {med:.3f} s, best "
+          f"{min(totals):.3f} s of {len(totals)}  (target < {TARGET_S} s: "
+          f"{'met' if med < TARGET_S else 'NOT met'})")
+    print("  breakdown of the fastest run (each phase ends at the named event):")
+    prev = best["_t0"]
+    for v, k in sorted((v, k) for k, v in best.items() if not k.startswith("_")):
+        print(f"    {k:<36} {1e3 * (v - prev):7.1f} ms   (at {1e3 * (v - best['_t0']):6.1f} ms)")
+        prev = v
+    heavy = ("scipy", "pandas", "pyarrow", "matplotlib", "rich", "cvxpy", "qpsolvers", "osqp",
+             "clarabel", "proxsuite", "daqp", "quadprog", "piqp", "skfuzzy", "dask", "cantools",
+             "can", "cvxpygen")
+    loaded = [h for h in heavy if h in best["_modules"]]
+    print(f"  heavy packages loaded by the first step: {', '.join(loaded) or 'none'}"
+          + ("  (scipy: numba imports it)" if "scipy" in loaded else ""))
+    return med
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=5)
@@ -137,49 +167,47 @@ def main() -> int:
     ap.add_argument("--maneuver", default="lane_change_dry")
     ap.add_argument("--controller", default="proposed")
     ap.add_argument("--keep-env", action="store_true", help="keep PYTHONDONTWRITEBYTECODE if set")
-    ap.add_argument("--tree", help="measure another checkout (its folder first on PYTHONPATH; "
-                    "give it its own NUMBA_CACHE_DIR), e.g. an export of main for a before/after")
+    ap.add_argument("--compare", metavar="TREE",
+                    help="also measure another checkout, interleaved run by run (its folder first "
+                    "on PYTHONPATH, its own numba cache in a temporary folder), e.g. an export of "
+                    "main: git archive main | tar -x -C /tmp/main")
+    ap.add_argument("--compare-cache", metavar="DIR", help="NUMBA_CACHE_DIR of --compare's tree "
+                    "(default: a temporary folder, so its warm-up compiles everything once)")
     a = ap.parse_args()
     env = dict(os.environ)
     if not a.keep_env:
         env.pop("PYTHONDONTWRITEBYTECODE", None)
-    if a.tree:
-        env["PYTHONPATH"] = os.path.abspath(a.tree) + os.pathsep + env.get("PYTHONPATH", "")
+    argv = ["run", "--maneuver", a.maneuver, "--controller", a.controller]
+    if a.controller == "proposed":
+        argv += ["--solver", a.solver]
+    n = max(1, a.repeat)
     with tempfile.TemporaryDirectory() as out:
-        argv = ["run", "--maneuver", a.maneuver, "--controller", a.controller]
-        if a.controller == "proposed":
-            argv += ["--solver", a.solver]
-        t = time.perf_counter()
-        one([*argv, "--out", os.path.join(out, "warm-up")], env)  # numba's cache, .pyc files
-        warm = time.perf_counter() - t
-        runs = [one([*argv, "--out", os.path.join(out, str(i))], env) for i in range(max(1, a.repeat))]
-    floor_med, floor_best = floor(env, max(1, a.repeat))
-    totals = [m["first closed-loop step"] - m["_t0"] for m in runs]
-    best = runs[totals.index(min(totals))]
-    med = statistics.median(totals)
-    print("alloc-bench " + " ".join(argv) + (f"   (tree {a.tree})" if a.tree else ""))
-    print(f"  load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores; warm-up run "
-          f"{warm:.2f} s; NUMBA_CACHE_DIR {os.environ.get('NUMBA_CACHE_DIR', '(this tree key)')}")
-    print(f"  start-up, process start -> first closed-loop step: median {med:.3f} s, best "
-          f"{min(totals):.3f} s of {len(totals)}  (target < {TARGET_S} s: "
-          f"{'met' if med < TARGET_S else 'NOT met'})")
-    print("  breakdown of the best run (each phase ends when the named module finished importing):")
-    prev = best["_t0"]
-    phases = sorted((v, k) for k, v in best.items() if not k.startswith("_"))
-    for v, k in phases:
-        print(f"    {k:<34} {1e3 * (v - prev):7.1f} ms   (at {1e3 * (v - best['_t0']):6.1f} ms)")
-        prev = v
-    heavy = ("scipy", "pandas", "pyarrow", "matplotlib", "rich", "cvxpy", "qpsolvers", "osqp",
-             "clarabel", "proxsuite", "daqp", "quadprog", "piqp", "skfuzzy", "dask", "cantools",
-             "can", "cvxpygen")
-    loaded = [h for h in heavy if h in best["_modules"]]
-    print(f"  heavy packages loaded by the first step: {', '.join(loaded) or 'none'}"
-          + ("  (scipy: numba imports it to check its version)" if "scipy" in loaded else ""))
-    fb = floor_best
-    print(f"  numba's own floor (fresh interpreter, numpy + numba imported, one trivial cached "
-          f"kernel called): median {floor_med:.3f} s  (best: numpy at "
-          f"{1e3 * (fb['numpy'] - fb['_t0']):.0f} ms, numba at {1e3 * (fb['numba'] - fb['_t0']):.0f} ms, "
-          f"first call done at {1e3 * (fb['first cached call'] - fb['_t0']):.0f} ms)")
+        subjects = {"this tree": env}
+        if a.compare:
+            subjects[a.compare] = dict(env, NUMBA_CACHE_DIR=a.compare_cache or os.path.join(out, "cc"),
+                                       PYTHONPATH=os.path.abspath(a.compare) + os.pathsep
+                                       + env.get("PYTHONPATH", ""))
+        warm: dict[str, float] = {}
+        runs: dict[str, list[dict[str, float]]] = {k: [] for k in subjects}
+        for k, e in subjects.items():
+            t = time.perf_counter()
+            one([*argv, "--out", os.path.join(out, f"warm-{len(warm)}")], e)  # numba cache, .pyc
+            warm[k] = time.perf_counter() - t
+        for i in range(n):  # interleaved: the shared machine's load hits every subject alike
+            for j, (k, e) in enumerate(subjects.items()):
+                runs[k].append(one([*argv, "--out", os.path.join(out, f"{j}-{i}")], e))
+        floor_med, fb = floor(env, n)
+    print("alloc-bench " + " ".join(argv))
+    print(f"  load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores (the figures scale "
+          "with it: compare ratios); NUMBA_CACHE_DIR "
+          f"{os.environ.get('NUMBA_CACHE_DIR', '(this tree key, experiments/numba_cache.py)')}")
+    meds = {k: report(k, r, warm[k]) for k, r in runs.items()}
+    if a.compare:
+        print(f"  ratio {a.compare} / this tree: {meds[a.compare] / meds['this tree']:.2f}x")
+    print(f"numba's own floor (fresh interpreter, numpy + numba imported, one trivial cached kernel "
+          f"called): median {floor_med:.3f} s; fastest: numpy at {1e3 * (fb['numpy'] - fb['_t0']):.0f} ms, "
+          f"numba at {1e3 * (fb['numba'] - fb['_t0']):.0f} ms, the first call done at "
+          f"{1e3 * (fb['first cached call'] - fb['_t0']):.0f} ms")
     return 0
 
 
