@@ -395,7 +395,7 @@ def build_parser(command: str | None) -> argparse.ArgumentParser:
 
         add_arguments(p)
     elif command == "campaign":
-        p.add_argument("file", metavar="FILE.toml", help="campaign file (docs/campaigns.md)")
+        p.add_argument("file", metavar="FILE.toml", help="campaign file (docs/user/campaigns.md)")
         p.add_argument("--executor", type=_choice(("local", "dask"), "--executor"), default="local",
                        help="local process pool or a Dask cluster")
         p.add_argument("--scheduler", default=None, help="Dask scheduler address (with dask)")

@@ -2,7 +2,7 @@
 
 ``VirtualBusLink(role, channel)`` opens ``can.Bus(interface="virtual", channel=channel)``: every
 link on the same channel *in the same process* sees the others' frames (python-can's virtual
-interface is in-process only; see docs/can.md for why the two sides run as threads and what a
+interface is in-process only; see docs/user/can.md for why the two sides run as threads and what a
 real SocketCAN interface needs: ``VirtualBusLink(role, "can0", interface="socketcan")``).
 
 The plant side sends the sensor frames and receives the command frames; the controller side
