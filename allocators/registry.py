@@ -101,7 +101,11 @@ class _Registry:
     def load_backend_of(self, name: str) -> None:
         """Import the external backend module that registers ``name`` (if one does and it is
         not imported yet); a missing solver package skips it (``builtins.SKIPPED``)."""
-        load = getattr(sys.modules.get(f"{__package__}.builtins"), "load_backend_of", None)
+        mod = sys.modules.get(f"{__package__}.builtins")
+        if mod is None and not self._builtins_loaded:  # a name registered before any look-up
+            self._builtins_loaded = True
+            mod = importlib.import_module(f"{__package__}.builtins")
+        load = getattr(mod, "load_backend_of", None)
         if load is not None:  # (None while builtins itself is being imported)
             load(name)
 
