@@ -2,13 +2,16 @@
 
     .venv/bin/python benchmarks/startup.py [--repeat 5] [--solver active_set]
         [--maneuver lane_change_dry] [--controller proposed] [--keep-env]
+        [--compare OTHER_TREE [--compare-cache DIR]]
 
 Target (issue 14): under 0.5 s from process start to the first closed-loop step when numba's
 cache is warm. Each repeat starts a fresh interpreter that runs exactly what the console script
 runs (``experiments.launcher.main``) for ``alloc-bench run --maneuver M --controller C
 --solver S``; a post-import hook notes when numpy, numba, the CLI and the loop modules finish
-importing, and a wrapper on the controllers' and the plant's ``step`` notes the first step,
-then the child exits (the run itself is ``benchmarks/loop_speed.py``'s business). One warm-up
+importing, and the first step is the first call of the controllers' or the plant's ``step``
+(or ``step_array``), or the end of ``experiments.loop.setup`` where the loop has one (the
+set-up both drivers share: the compiled driver runs every step in one compiled call); then
+the child exits (the run itself is ``benchmarks/loop_speed.py``'s business). One warm-up
 run first fills numba's cache (this tree's key directory, ``experiments/numba_cache.py``) and
 Python's bytecode cache. ``PYTHONDONTWRITEBYTECODE`` is dropped from the children's
 environment unless ``--keep-env`` (a user's machine writes ``.pyc`` files; without them every
@@ -37,7 +40,7 @@ WATCH = {"numpy": "numpy", "numba": "numba", "experiments.cli": "CLI module",
          "allocators.builtins": "registry (in-house allocators)", "plant.vehicle": "plant",
          "vsc.controllers": "controllers", "experiments.loop": "loop module",
          "experiments.harness": "harness"}
-STEP_MODULES = ("vsc.controllers", "plant.vehicle")
+STEP_MODULES = ("vsc.controllers", "plant.vehicle", "experiments.loop")
 out_fd = int(os.environ["_STARTUP_FD"])
 
 def first_step():
@@ -49,13 +52,23 @@ def first_step():
 BUILT = {"vsc.controllers": "controller built", "plant.vehicle": "plant built (first kernel calls)"}
 
 def wrap_steps(mod):
+    if mod.__name__ == "experiments.loop":
+        # one loop, two drivers (issue 14): the end of the shared set-up is the first step of
+        # either driver (the compiled one runs its steps inside one compiled call)
+        if callable(vars(mod).get("setup")):
+            def setup(*a, _orig=mod.setup, **k):
+                _orig(*a, **k)
+                first_step()
+            mod.setup = setup
+        return
     for obj in list(vars(mod).values()):
         if not (isinstance(obj, type) and obj.__module__ == mod.__name__):
             continue
-        if "step" in vars(obj):
-            def step(self, *a, **k):
-                first_step()
-            obj.step = step
+        for meth in ("step", "step_array"):
+            if meth in vars(obj):
+                def step(self, *a, **k):
+                    first_step()
+                setattr(obj, meth, step)
         if "__init__" in vars(obj):
             def init(self, *a, _orig=vars(obj)["__init__"], _label=BUILT[mod.__name__], **k):
                 _orig(self, *a, **k)
