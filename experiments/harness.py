@@ -267,14 +267,9 @@ COLD_START_NOTE = ("compiling the plant and allocators, once, about 30 s (kept i
 def numba_cache_cold() -> bool:
     """True when numba's on-disk cache holds no compiled plant step (the first run compiles
     the plant, the VSC and the allocators: about 30 s on 2 cores)."""
-    from importlib import resources
+    from experiments.numba_cache import cold
 
-    from numba.core import config
-
-    here = Path(str(resources.files("plant"))).resolve()
-    cache = (Path(config.CACHE_DIR) / here.relative_to(here.anchor) if config.CACHE_DIR
-             else here / "__pycache__")
-    return not any(cache.glob("vehicle.*.nbi"))
+    return cold()
 
 
 class _Progress:

@@ -118,3 +118,23 @@ def configure(environ: MutableMapping[str, str] | None = None, root: str | Path 
         return None
     env[ENV] = str(d)
     return str(d)
+
+
+def cold(package: str = "plant", stem: str = "vehicle") -> bool:
+    """True when numba's cache holds no compiled function of ``package/stem.py`` (by default
+    the plant step: the first run then compiles everything, about 30 s). Asks numba where it
+    caches (``NUMBA_CACHE_DIR`` or ``__pycache__`` next to the source); imports numba."""
+    from importlib import util
+
+    from numba.core import caching, config
+
+    spec = util.find_spec(f"{package}.{stem}")
+    if spec is None or not spec.origin:
+        return True
+    src = Path(spec.origin).resolve()
+    if config.CACHE_DIR:  # numba's UserProvidedCacheLocator: <dir>/<parent>_<sha1 of the folder>
+        loc = getattr(caching, "UserProvidedCacheLocator", None) or caching._UserProvidedCacheLocator
+        where = Path(config.CACHE_DIR) / loc.get_suitable_cache_subpath(str(src))
+    else:
+        where = src.parent / "__pycache__"
+    return not any(where.glob(f"{stem}.*.nbi"))

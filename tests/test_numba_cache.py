@@ -145,3 +145,22 @@ def test_cli_module_imports_no_numba(tmp_path):
     while importing the CLI module imports no numba."""
     code = "import sys, experiments.cli\nprint('numba' in sys.modules)\n"
     assert _run(code, _env(tmp_path)) == "False"
+
+
+def test_cold_asks_numba_where_it_caches(tmp_path, monkeypatch):
+    """With NUMBA_CACHE_DIR numba caches under <dir>/<folder>_<sha1>/, not under the source's
+    path: the warm plant step is seen as warm (the old check announced a 30 s compile on every
+    run once the launcher set the directory)."""
+    from numba.core import config
+
+    from plant.vehicle import Vehicle
+
+    v = Vehicle()
+    v.reset(speed=20.0)
+    v.step()  # the plant step is compiled or loaded, hence in the cache
+    assert config.CACHE_DIR  # conftest chose it
+    from experiments import harness
+
+    assert not nc.cold() and not harness.numba_cache_cold()
+    monkeypatch.setattr(config, "CACHE_DIR", str(tmp_path / "empty"))
+    assert nc.cold() and harness.numba_cache_cold()
