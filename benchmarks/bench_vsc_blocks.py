@@ -12,6 +12,11 @@ Run: .venv/bin/python benchmarks/bench_vsc_blocks.py
 from __future__ import annotations
 
 import sys
+
+from experiments.numba_cache import configure
+
+configure()  # numba's cache for this source tree, before anything imports numba
+
 import time
 from pathlib import Path
 

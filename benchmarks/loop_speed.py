@@ -15,6 +15,10 @@ printed; compare rows of one run.
 
 from __future__ import annotations
 
+from experiments.numba_cache import configure
+
+configure()  # numba's cache for this source tree, before anything imports numba
+
 import argparse
 import os
 import time

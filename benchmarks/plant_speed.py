@@ -16,6 +16,10 @@ convenience API: builds the command vector and a Measurements object).
 
 from __future__ import annotations
 
+from experiments.numba_cache import configure
+
+configure()  # numba's cache for this source tree, before anything imports numba
+
 import argparse
 import time
 

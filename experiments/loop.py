@@ -659,7 +659,7 @@ def run_meta(su: LoopSetup, driver: str) -> dict[str, Any]:
         "controller_used": su.ctrl.name, "solver": spec.solver or "",
         "powertrain": spec.powertrain, "mu_source": spec.mu_source,
         "mass": cp.mass, "track": cp.track, "h_cg": cp.h_cg, "mu": [float(x) for x in su.mu],
-        "yield_mpa": 144.8, "dt": spec.dt, "mil": spec.mil, "realtime": spec.realtime,
+        "dt": spec.dt, "mil": spec.mil, "realtime": spec.realtime,
         "driver": driver,
     }
     drv = su.veh.components.get("drive_f")
@@ -668,6 +668,7 @@ def run_meta(su: LoopSetup, driver: str) -> dict[str, Any]:
         meta["shaft_J"] = float(drv.J_polar)
         meta["shaft_k"] = float(drv.k_hs)
         meta["shaft_G"] = float(drv.G)
+        meta["yield_mpa"] = float(drv.tau_yield) / 1e6  # this run's shaft (powertrain.toml)
     return meta
 
 
