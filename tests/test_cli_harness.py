@@ -56,7 +56,8 @@ def test_run_writes_outputs_and_skips_when_complete(tmp_path, short, capsys):
                 "alloc_compute_ns_median", "alloc_gap_max", "alloc_fallbacks"):
         assert key in k
     assert (out / "summary.csv").exists() and (out / "report.md").exists()
-    assert k["row"]["driver"] == "python"  # the loop driver of the run, recorded (issue 14)
+    # the loop driver of the run, recorded (issue 14): an in-house allocator runs compiled
+    assert k["row"]["driver"] == "compiled"
     mtime = (d / "kpis.json").stat().st_mtime_ns
     assert main(argv) == 0  # complete: skipped, not rewritten
     assert (d / "kpis.json").stat().st_mtime_ns == mtime
@@ -435,7 +436,7 @@ def test_comparison_driver_choice_is_in_the_run_hash(tmp_path, short, monkeypatc
 
     monkeypatch.setattr(worker, "compiled_supported", lambda sp: sp.solver != "osqp")
     specs = [RunSpec(str(short), "proposed", "active_set"), RunSpec(str(short), "proposed", "osqp")]
-    slow = comparison_plan(specs, tmp_path)
+    slow = comparison_plan(specs, tmp_path, fast=False)
     fast = comparison_plan(specs, tmp_path, fast=True)
     assert "driver" not in slow[0]["run_inputs"] and fast[0]["run_inputs"]["driver"] == "compiled"
     assert fast[0]["run_hash"] != slow[0]["run_hash"]

@@ -31,11 +31,13 @@ def fake_ts(n: int = 300, seed: int = 0, alloc: bool = False) -> dict[str, np.nd
     nan = np.full(n, np.nan)
     if alloc:
         ts["alloc_call_ns"] = rng.lognormal(9.5, 0.3, n)
+        ts["alloc_compute_ns"] = rng.lognormal(8.5, 0.3, n)
         ts["alloc_iter"] = rng.integers(1, 30, n).astype(float)
         ts["alloc_gap"] = rng.lognormal(-20, 2, n)
         ts["alloc_gap"][::7] = 0.0  # exact on some calls: drawn at the floor
     else:
         ts["alloc_call_ns"], ts["alloc_iter"], ts["alloc_gap"] = nan, nan, nan
+        ts["alloc_compute_ns"] = nan
     ts["alloc_status"] = np.array(["optimal" if alloc else ""] * n, dtype=object)
     return ts
 
@@ -46,7 +48,7 @@ def build_tree(root):
             ("none", None, None, False), ("stock", None, "conventional", False),
             ("proposed", "active_set", "hybrid", True), ("proposed", "osqp", "hybrid", True)]
     for i, (c, s, p, a) in enumerate(runs):
-        kp = {"alloc_call_ns_median": 13000.0 if a else None, "alloc_gap_max": 1e-9 if a else None}
+        kp = {"alloc_compute_ns_median": 13000.0 if a else None, "alloc_gap_max": 1e-9 if a else None}
         write_run(run_dir(root, m, c, s, p), fake_ts(seed=i, alloc=a), kp)
     # an incomplete run (no kpis.json) is ignored
     d = run_dir(root, "j_turn_dry", "fuzzy1", None, "conventional")

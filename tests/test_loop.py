@@ -115,7 +115,7 @@ def test_non_finite_state_raises_simulation_error(monkeypatch):
 
     monkeypatch.setattr(Vehicle, "step_array", poisoned)
     with pytest.raises(SimulationError, match=r"non-finite state at t = 0.001 s \(vx\)"):
-        simulate(RunSpec("lane_change_dry", "none"))
+        simulate(RunSpec("lane_change_dry", "none", driver="python"))  # compiled: test_drivers
 
 
 def test_tire_scatter_reaches_the_plant_only():
