@@ -99,12 +99,16 @@ def _stamp(is_, opts, t0):  # noqa: ANN001, ANN202
 
 @njit(inline="always")
 def clip_ud(data, u_out):  # noqa: ANN001, ANN202
-    """``u_out = clip(ud, lb, ub)``: the answer of every failure."""
+    """``u_out = clip(ud, lb, ub)``: the answer of every failure (finite whatever the buffer
+    holds: a non-finite ``ud`` entry is read as 0, which a validated problem never has)."""
     m = int(data[0])
     n = int(data[1])
     ob, ov, owv, owu, oud, olb, oub, end = field_offsets(m, n)
     for i in range(n):
-        u_out[i] = min(max(data[oud + i], data[olb + i]), data[oub + i])
+        x = data[oud + i]
+        if not np.isfinite(x):
+            x = 0.0
+        u_out[i] = min(max(x, data[olb + i]), data[oub + i])
 
 
 @njit(cache=True)

@@ -51,7 +51,9 @@ def time_allocator(name: str, probs, repeat: int) -> dict:
     its = np.array([r.iterations for r in results])
     fl = np.array([r.flops for r in results])
     st = [str(r.status) for r in results]
+    comp = np.array([r.compute_ns for r in results], dtype=float)
     return {
+        "compute_median_us": float(np.median(comp) / 1e3) if np.all(comp >= 0) else float("nan"),
         "allocator": name,
         "median_us": float(np.median(best) / 1e3),
         "p99_us": float(np.percentile(best, 99) / 1e3),
@@ -103,11 +105,13 @@ def main() -> int:
         print(json.dumps({"rows": rows, "daqp_native": d}, indent=2))
         return 0
     print(f"{a.count} problems of the smooth seed-like sequence, best of {a.repeat} per call\n")
-    print(f"{'allocator':<18}{'med us':>8}{'p99 us':>8}{'it med':>7}{'it max':>7}{'flops med':>11}"
+    print("med us: per call from Python (Allocator.allocate); own us: the allocator's own compute "
+          "time (AllocationResult.compute_ns, last pass; nan where none)\n")
+    print(f"{'allocator':<18}{'med us':>8}{'own us':>8}{'p99 us':>8}{'it med':>7}{'it max':>7}{'flops med':>11}"
           f"{'gap med':>10}{'gap max':>10}{'max_iter':>9}")
     for r in rows:
         fl = f"{r['flops_median']:.0f}" + ("" if r["flops_exact"] else "~")
-        print(f"{r['allocator']:<18}{r['median_us']:>8.2f}{r['p99_us']:>8.2f}{r['iter_median']:>7.0f}"
+        print(f"{r['allocator']:<18}{r['median_us']:>8.2f}{r['compute_median_us']:>8.2f}{r['p99_us']:>8.2f}{r['iter_median']:>7.0f}"
               f"{r['iter_max']:>7d}{fl:>11}{r['gap_median']:>10.1e}{r['gap_max']:>10.1e}"
               f"{r['max_iter_rate']:>9.1%}")
     if d:
@@ -115,8 +119,10 @@ def main() -> int:
               f"gap max {d['gap_max']:.1e}")
         act = next((r for r in rows if r["allocator"] == "active_set"), None)
         if act:
-            print(f"\nactive_set / daqp native median time: {act['median_us'] / d['median_us']:.2f} "
-                  f"(issue 13 targets: <= 0.5, and active_set <= 1.5 us)")
+            ratio = act["median_us"] / d["median_us"]
+            print(f"\nactive_set median {act['median_us']:.2f} us (issue 13 target <= 1.5 us: "
+                  f"{'met' if act['median_us'] <= 1.5 else 'NOT met'}); active_set / daqp native "
+                  f"{ratio:.2f} (target <= 0.5: {'met' if ratio <= 0.5 else 'NOT met'})")
             for r in rows:
                 if r["allocator"].startswith("fixed_point_") and r["allocator"] != "fixed_point_seed":
                     goal = (r["iter_median"] <= 30 and r["gap_max"] <= 1e-6

@@ -26,11 +26,12 @@ def _poisoned(p: AllocationProblem, how: str) -> AllocationProblem:
     """A copy of ``p`` whose buffer is bad in a way the constructor would refuse: the rules'
     failure paths (and the reset) are what is tested, so the check is bypassed on purpose."""
     q = AllocationProblem(p.B, p.v, p.Wv, p.Wu, p.lb, p.ub, p.ud, p.context)
-    q.data.flags.writeable = True
-    if how == "ud":  # f = B'Wv v + Wu ud overflows: a non-finite answer
-        q.ud[:] = 1e308
+    q.data.flags.writeable = True  # the views stay read-only: write the buffer by offset
+    lay = Layout(2, 4)
+    if how == "ud":  # a NaN preferred control: f and every answer non-finite
+        q.data[lay.offsets["ud"][0] + 1] = np.nan
     else:  # a negative effort weight: H has a non-positive pivot
-        q.Wu[0, 0] = -1e9
+        q.data[lay.offsets["Wu"][0]] = -1e9
     q.data.flags.writeable = False
     return q
 
@@ -80,8 +81,9 @@ def test_python_and_compiled_callers_agree(name):
         np.testing.assert_array_equal(U[k], r.u, err_msg=f"problem {k}")
         assert (out[k, 1], out[k, 2]) == (r.iterations, r.flops), k
         assert np.all(np.isfinite(U[k])) and np.all(U[k] >= seq[k].lb) and np.all(U[k] <= seq[k].ub)
-        if r.status is Status.FAILED:
-            np.testing.assert_array_equal(U[k], np.clip(seq[k].ud, seq[k].lb, seq[k].ub))
+        if r.status is Status.FAILED:  # clip(ud), a non-finite ud entry read as 0
+            ud = np.where(np.isfinite(seq[k].ud), seq[k].ud, 0.0)
+            np.testing.assert_array_equal(U[k], np.clip(ud, seq[k].lb, seq[k].ub))
             assert r.extras["reason"] == K.REASON_OF_CODE[out[k, 0]]
 
 
