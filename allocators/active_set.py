@@ -27,6 +27,7 @@ from .kernel_abi import (
     I_M,
     I_N,
     I_NS,
+    N_OPTS,
     O_MAX_ITER,
     O_WARM,
     ST_BAD_STATE,
@@ -218,10 +219,11 @@ _NO_CTX = np.zeros(3)
 
 
 @njit(cache=True)
-def active_set_call(data, fs, is_, opts, u_out):
-    """:func:`active_set_rule` for the Python path: no ``ctx``, and the kernel's own time
-    returned (one argument and one array read fewer per call)."""
-    st, it, fl = active_set_rule(data, _NO_CTX, fs, is_, opts, u_out)
+def active_set_call(data, buf, is_, u_out):
+    """:func:`active_set_rule` for the Python path: ``buf`` = [opts | fs] (the instance's one
+    buffer, ``KernelAllocator``), no ``ctx``, and the kernel's own time returned (two
+    arguments and one array read fewer per call)."""
+    st, it, fl = active_set_rule(data, _NO_CTX, buf[N_OPTS:], is_, buf[:N_OPTS], u_out)
     return st, it, fl, is_[I_NS]
 
 
@@ -268,7 +270,7 @@ class ActiveSet(KernelAllocator):
             raise AllocationError("problem: expected an AllocationProblem")
         t0 = perf_counter_ns()
         u = _empty(self._n)
-        st, it, fl, ns = active_set_call(problem.data, self._fs, self._is, self._opts, u)
+        st, it, fl, ns = active_set_call(problem.data, self._buf, self._is, u)
         if st < 2:
             t1 = perf_counter_ns()
             r = _new(AllocationResult)  # the dataclass's fields, without its __init__ call

@@ -41,6 +41,9 @@ class Allocator:
     # ``failed`` (the compiled kernels check it themselves; ``verify.finish`` does for the
     # external backends): skips a ~2 us numpy check here. The conformance suite tests it.
     finite_by_construction: ClassVar[bool] = False
+    #: the in-house compiled allocators' code for ``kernels.solve_kernel`` (None: not one;
+    #: those also have ``kernel_state()``, the live state arrays a compiled caller shares)
+    kernel_code: ClassVar[int | None] = None
 
     def __init__(self, **options: Any) -> None:
         if options:

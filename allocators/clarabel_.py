@@ -41,7 +41,7 @@ from .osqp_ import triu_pattern
 from .problem import AllocationProblem, AllocationResult
 from .registry import register
 from .scaling import Scaler
-from .verify import DEFAULT_TOL, FlopModel, finish, finish_scaled, ns_of
+from .verify import DEFAULT_TOL, FlopModel, finish, finish_scaled
 
 SETTINGS = dict(
     verbose=False,
@@ -109,5 +109,6 @@ class Clarabel(Allocator):
         x = np.asarray(res.x) if res.x is not None else None
         out = finish_scaled(p, sc, x, res.status == _SOLVED, str(res.status), it, fl,
                             tol=DEFAULT_TOL, max_iter_hit=res.status == _MAX_ITER)
-        out.compute_ns = ns_of(res.solve_time)  # Clarabel's own solve time [s]
+        # compute_ns stays -1: Clarabel's solve_time is its root timer, setup included (measured
+        # 79-102 us against 33-85 us of wall time for the whole update + solve), not this solve
         return out

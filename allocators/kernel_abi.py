@@ -151,14 +151,17 @@ class KernelAllocator(Allocator):
     rule on the live arrays; ``reset`` applies the reset rule to them.
     """
 
-    kernel_code: ClassVar[int] = -1
+    kernel_code: ClassVar[int | None] = -1
     finite_by_construction = True  # the rules return clip(ud) on every failure
     uses_context: ClassVar[bool] = False
 
     def __init__(self, **options: Any) -> None:
         super().__init__(**options)
-        self._opts = new_opts()
-        self._fs = np.zeros(0)
+        # opts and fs are views of one buffer (a fast path may pass it whole: one argument)
+        self._buf = np.zeros(N_OPTS)
+        self._buf[:] = new_opts()
+        self._opts = self._buf[:N_OPTS]
+        self._fs = self._buf[N_OPTS:]
         self._is = np.zeros(I_BODY, dtype=np.int64)
         self._is[I_COLD] = 1
         self._is[I_NS] = -1
@@ -172,7 +175,9 @@ class KernelAllocator(Allocator):
     def _fit(self, m: int, n: int) -> None:
         nf, ni = self._state_size(m, n)
         if self._fs.shape[0] < nf:
-            self._fs = np.zeros(nf)
+            buf = np.zeros(N_OPTS + nf)
+            buf[:N_OPTS] = self._opts
+            self._buf, self._opts, self._fs = buf, buf[:N_OPTS], buf[N_OPTS:]
         if self._is.shape[0] < ni:
             old = self._is
             self._is = np.zeros(ni, dtype=np.int64)
@@ -184,7 +189,8 @@ class KernelAllocator(Allocator):
                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The LIVE (fs, is_, opts) this allocator's ``_solve`` uses, sized for an (m, n)
         problem when given (arrays only grow: after ``kernel_state(m, n)`` the same objects
-        serve every problem up to that size, in Python and in a compiled caller alike)."""
+        serve every problem up to that size, in Python and in a compiled caller alike). ``opts``
+        and ``fs`` are views of one buffer (``opts`` first)."""
         if m is not None and n is not None:
             self._fit(int(m), int(n))
         return self._fs, self._is, self._opts

@@ -69,7 +69,7 @@ class Layout:
     check sets them), ``.views(data)`` the fields of a buffer as arrays of their shapes.
     """
 
-    __slots__ = ("m", "n", "size", "offsets", "slices", "shapes")
+    __slots__ = ("m", "n", "size", "offsets", "slices", "shapes", "_spans")
 
     def __init__(self, m: int, n: int) -> None:
         m, n = int(m), int(n)
@@ -80,6 +80,7 @@ class Layout:
         self.offsets: dict[str, tuple[int, int]] = {f: (o[i], o[i + 1])
                                                     for i, f in enumerate(FIELDS)}
         self.slices = {f: slice(a, b) for f, (a, b) in self.offsets.items()}
+        self._spans = tuple(self.offsets[f] for f in FIELDS)
         self.shapes = {"B": (m, n), "v": (m,), "Wv": (m, m), "Wu": (n, n), "ud": (n,),
                        "lb": (n,), "ub": (n,)}
 
@@ -96,8 +97,10 @@ class Layout:
 
     def views(self, data: np.ndarray) -> Views:
         """The fields of ``data`` (views; read-only when ``data`` is)."""
-        s, sh = self.slices, self.shapes
-        return Views(*(data[s[f]].reshape(sh[f]) for f in FIELDS))
+        (b0, b1), (v0, v1), (x0, x1), (w0, w1), (d0, d1), (l0, l1), (u0, u1) = self._spans
+        m, n = self.m, self.n
+        return Views(data[b0:b1].reshape(m, n), data[v0:v1], data[x0:x1].reshape(m, m),
+                     data[w0:w1].reshape(n, n), data[d0:d1], data[l0:l1], data[u0:u1])
 
     def __repr__(self) -> str:
         return f"Layout(m={self.m}, n={self.n}, size={self.size})"

@@ -65,7 +65,7 @@ def test_a_failure_resets_the_state(name, monkeypatch):
         import allocators.active_set as mod
 
         with monkeypatch.context() as mp:
-            mp.setattr(mod, "active_set_call", lambda data, fs, is_, opts, u: (2, 1, 0, -1))
+            mp.setattr(mod, "active_set_call", lambda data, buf, is_, u: (2, 1, 0, -1))
             r = alloc.allocate(seq[6])
         assert r.status is Status.FAILED and "pivot" in r.extras["reason"]
     else:
