@@ -256,12 +256,6 @@ class ActiveSet(KernelAllocator):
     def _state_size(m: int, n: int) -> tuple[int, int]:
         return n + workspace_size(m, n), I_BODY + 2 * n
 
-    def _fit(self, m: int, n: int) -> None:
-        super()._fit(m, n)
-        self._n = n
-
-    _n = 0  # the size of the answer the fast path allocates (the last problem's n)
-
     def allocate(self, problem: AllocationProblem) -> AllocationResult:
         """:meth:`Allocator.allocate` in fewer steps (this is the per-call cost the closed
         loop pays most often): the same checks, rule (:func:`active_set_rule`, the one

@@ -184,6 +184,9 @@ class KernelAllocator(Allocator):
             self._is[:I_BODY] = old[:I_BODY]
             self._is[I_COLD] = 1
         self._cap = (max(self._cap[0], m), max(self._cap[1], n))
+        self._n = n
+
+    _n = 0  # the size of the answer _solve allocates (the last problem's n)
 
     def kernel_state(self, m: int | None = None, n: int | None = None
                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -202,17 +205,30 @@ class KernelAllocator(Allocator):
         return NO_CONTEXT
 
     def _solve(self, p: AllocationProblem) -> AllocationResult:
-        m, n = p.B.shape
-        if m > self._cap[0] or n > self._cap[1]:
-            self._fit(m, n)
-        u = np.empty(n)
-        st, it, fl = self._rule(p.data, self._context(p), self._fs, self._is, self._opts, u)
+        u = _empty(self._n)
+        ctx = self._context(p) if self.uses_context else NO_CONTEXT
+        st, it, fl = self._rule(p.data, ctx, self._fs, self._is, self._opts, u)
+        if st == ST_BAD_STATE:  # first call, or another size: size the state, once
+            m, n = p.B.shape
+            if n != self._n or m > self._cap[0] or n > self._cap[1]:
+                self._fit(m, n)
+                return self._solve(p)
         return self._result(u, st, it, fl)
 
     def _result(self, u: np.ndarray, st: int, it: int, fl: int) -> AllocationResult:
-        if st < 2:
-            return AllocationResult(u, STATUS_OF_CODE[st], it, fl, True, 0, {}, int(self._is[I_NS]))
-        return AllocationResult(u, STATUS_OF_CODE[st], it, fl, True, 0,
-                                {"reason": REASON_OF_CODE[st]}, int(self._is[I_NS]))
+        r = _new(AllocationResult)  # the dataclass's fields, without its __init__ call
+        r.u = u
+        r.status = STATUS_OF_CODE[st]
+        r.iterations = it
+        r.flops = fl
+        r.flops_exact = True
+        r.solve_ns = 0  # Allocator.allocate times the call
+        r.extras = {} if st < 2 else {"reason": REASON_OF_CODE[st]}
+        r.compute_ns = int(self._is[I_NS])
+        return r
 
     _rule = None  # a subclass's compiled rule (staticmethod)
+
+
+_new = object.__new__
+_empty = np.empty

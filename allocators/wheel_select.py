@@ -110,6 +110,7 @@ class WheelSelect(KernelAllocator):
     needs_context = True
     bound_tol = 0.0
     kernel_code = 10
+    uses_context = True
     _rule = staticmethod(wheel_select_rule)
 
     def __init__(self, variant: str | None = None, assist: bool = False,
