@@ -99,12 +99,16 @@ def _stamp(is_, opts, t0):  # noqa: ANN001, ANN202
 
 @njit(inline="always")
 def clip_ud(data, u_out):  # noqa: ANN001, ANN202
-    """``u_out = clip(ud, lb, ub)``: the answer of every failure."""
+    """``u_out = clip(ud, lb, ub)``: the answer of every failure (finite whatever the buffer
+    holds: a non-finite ``ud`` entry is read as 0, which a validated problem never has)."""
     m = int(data[0])
     n = int(data[1])
     ob, ov, owv, owu, oud, olb, oub, end = field_offsets(m, n)
     for i in range(n):
-        u_out[i] = min(max(data[oud + i], data[olb + i]), data[oub + i])
+        x = data[oud + i]
+        if not np.isfinite(x):
+            x = 0.0
+        u_out[i] = min(max(x, data[olb + i]), data[oub + i])
 
 
 @njit(cache=True)
@@ -147,14 +151,17 @@ class KernelAllocator(Allocator):
     rule on the live arrays; ``reset`` applies the reset rule to them.
     """
 
-    kernel_code: ClassVar[int] = -1
+    kernel_code: ClassVar[int | None] = -1
     finite_by_construction = True  # the rules return clip(ud) on every failure
     uses_context: ClassVar[bool] = False
 
     def __init__(self, **options: Any) -> None:
         super().__init__(**options)
-        self._opts = new_opts()
-        self._fs = np.zeros(0)
+        # opts and fs are views of one buffer (a fast path may pass it whole: one argument)
+        self._buf = np.zeros(N_OPTS)
+        self._buf[:] = new_opts()
+        self._opts = self._buf[:N_OPTS]
+        self._fs = self._buf[N_OPTS:]
         self._is = np.zeros(I_BODY, dtype=np.int64)
         self._is[I_COLD] = 1
         self._is[I_NS] = -1
@@ -168,19 +175,25 @@ class KernelAllocator(Allocator):
     def _fit(self, m: int, n: int) -> None:
         nf, ni = self._state_size(m, n)
         if self._fs.shape[0] < nf:
-            self._fs = np.zeros(nf)
+            buf = np.zeros(N_OPTS + nf)
+            buf[:N_OPTS] = self._opts
+            self._buf, self._opts, self._fs = buf, buf[:N_OPTS], buf[N_OPTS:]
         if self._is.shape[0] < ni:
             old = self._is
             self._is = np.zeros(ni, dtype=np.int64)
             self._is[:I_BODY] = old[:I_BODY]
             self._is[I_COLD] = 1
         self._cap = (max(self._cap[0], m), max(self._cap[1], n))
+        self._n = n
+
+    _n = 0  # the size of the answer _solve allocates (the last problem's n)
 
     def kernel_state(self, m: int | None = None, n: int | None = None
                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The LIVE (fs, is_, opts) this allocator's ``_solve`` uses, sized for an (m, n)
         problem when given (arrays only grow: after ``kernel_state(m, n)`` the same objects
-        serve every problem up to that size, in Python and in a compiled caller alike)."""
+        serve every problem up to that size, in Python and in a compiled caller alike). ``opts``
+        and ``fs`` are views of one buffer (``opts`` first)."""
         if m is not None and n is not None:
             self._fit(int(m), int(n))
         return self._fs, self._is, self._opts
@@ -192,17 +205,30 @@ class KernelAllocator(Allocator):
         return NO_CONTEXT
 
     def _solve(self, p: AllocationProblem) -> AllocationResult:
-        m, n = p.B.shape
-        if m > self._cap[0] or n > self._cap[1]:
-            self._fit(m, n)
-        u = np.empty(n)
-        st, it, fl = self._rule(p.data, self._context(p), self._fs, self._is, self._opts, u)
+        u = _empty(self._n)
+        ctx = self._context(p) if self.uses_context else NO_CONTEXT
+        st, it, fl = self._rule(p.data, ctx, self._fs, self._is, self._opts, u)
+        if st == ST_BAD_STATE:  # first call, or another size: size the state, once
+            m, n = p.B.shape
+            if n != self._n or m > self._cap[0] or n > self._cap[1]:
+                self._fit(m, n)
+                return self._solve(p)
         return self._result(u, st, it, fl)
 
     def _result(self, u: np.ndarray, st: int, it: int, fl: int) -> AllocationResult:
-        if st < 2:
-            return AllocationResult(u, STATUS_OF_CODE[st], it, fl, True, 0, {}, int(self._is[I_NS]))
-        return AllocationResult(u, STATUS_OF_CODE[st], it, fl, True, 0,
-                                {"reason": REASON_OF_CODE[st]}, int(self._is[I_NS]))
+        r = _new(AllocationResult)  # the dataclass's fields, without its __init__ call
+        r.u = u
+        r.status = STATUS_OF_CODE[st]
+        r.iterations = it
+        r.flops = fl
+        r.flops_exact = True
+        r.solve_ns = 0  # Allocator.allocate times the call
+        r.extras = {} if st < 2 else {"reason": REASON_OF_CODE[st]}
+        r.compute_ns = int(self._is[I_NS])
+        return r
 
     _rule = None  # a subclass's compiled rule (staticmethod)
+
+
+_new = object.__new__
+_empty = np.empty
