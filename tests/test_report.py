@@ -23,7 +23,8 @@ def kpis(**kw):
 
 
 def alloc(ns, gap, viol=0.0, exact=True, fallbacks=0, status=None):
-    return dict(alloc_calls=1000, alloc_call_ns_median=ns, alloc_call_ns_p99=3 * ns, alloc_call_ns_max=5 * ns,
+    return dict(alloc_calls=1000, alloc_compute_ns_median=ns, alloc_compute_ns_p99=3 * ns,
+                alloc_compute_ns_max=5 * ns, alloc_call_ns_median=ns + 1000.0,
                 alloc_iter_median=10, alloc_iter_max=40, alloc_flops_median=1200.0,
                 alloc_flops_max=5000.0, alloc_flops_exact=exact, alloc_viol_max=viol,
                 alloc_err_max=0.1, alloc_gap_median=gap / 10, alloc_gap_max=gap,
@@ -65,7 +66,7 @@ def test_summary_csv(tmp_path):
     assert len(data) == len(rows)
     cols = list(data[0])
     assert cols[:4] == ["maneuver", "controller", "powertrain", "solver"]
-    for k in ("vx_err_max_kph", "e_total_kj", "alloc_call_ns_p99", "alloc_gap_max",
+    for k in ("vx_err_max_kph", "e_total_kj", "alloc_compute_ns_p99", "alloc_gap_max",
               "alloc_status_optimal", "alloc_status_max_iter"):
         assert k in cols
     assert "alloc_status_counts" not in cols
@@ -85,7 +86,7 @@ def test_report_md_tables_and_findings(tmp_path):
     assert "## lane_change_dry" in text and "## j_turn_wet" in text
     for h in ("(Vx_error)max [kph]", "(r_error)rms [deg/s]", "(beta_deviation)max [deg]",
               "Consumed energy [kJ] (Tractive+Brake=Total)", "stress max [MPa]",
-              "time p99 [us]", "gap max"):
+              "compute p99 [us]", "call median [us]", "gap max"):
         assert h in text
     assert "400.0+100.0=500.0" in text
     # seed rows beside ours (Fig 13a, 41a, 55 on the dry lane change; Fuzzy1 con numbers)
@@ -114,7 +115,7 @@ def test_rows_without_allocation_and_terminal_tables(tmp_path):
     assert "### Allocators" not in text
     out = report.format_terminal_tables(make_rows())
     assert "== lane_change_dry ==" in out and "proposed-daqp@hybrid" in out
-    assert "time median [us]" in out
+    assert "compute median [us]" in out
     assert "20.0" in out  # 20 000 ns -> 20.0 us
 
 
