@@ -24,7 +24,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from experiments.can import CanCodec, VirtualBusLink  # noqa: E402
+from experiments.mil import CanCodec, VirtualBusLink  # noqa: E402
 
 WHEELS = ("fl", "fr", "rl", "rr")
 

@@ -81,7 +81,7 @@ def bench_local(d: Path, runs: int, jobs: int, solver: str) -> dict:
 
 def _warm(client) -> None:
     def warm() -> int:
-        from experiments.loop import RunSpec, simulate
+        from experiments.sim.loop import RunSpec, simulate
 
         simulate(RunSpec("split_mu_brake", "proposed", "active_set", exact_gap=False))
         return os.getpid()

@@ -25,8 +25,8 @@ import time
 
 import numpy as np
 
-from experiments.loop import RunSpec, simulate
-from experiments.maneuvers import load_maneuver
+from experiments.sim.loop import RunSpec, simulate
+from experiments.sim.maneuvers import load_maneuver
 from plant.vehicle import N_CMD, Vehicle
 
 TARGETS = {("compiled", "active_set"): 100.0, ("python", "osqp"): 25.0}
@@ -78,7 +78,7 @@ def main() -> None:
         for driver in ("compiled", "python"):
             spec = RunSpec(a.maneuver, "proposed", solver, exact_gap=gap, driver=driver)
             if driver == "compiled":
-                from experiments.loop import compiled_supported
+                from experiments.sim.loop import compiled_supported
 
                 if not compiled_supported(spec):
                     continue

@@ -36,7 +36,7 @@ def main() -> None:
     from allocators.checks import objective_gap
     from allocators.exact import solve_exact
     from allocators.scaling import Scaler
-    from experiments.qpbenchmark_export import TEST_SET_NAME, collect
+    from experiments.offline.qpbenchmark_export import TEST_SET_NAME, collect
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--from", dest="src", required=True)

@@ -9,7 +9,7 @@ cache is warm. Each repeat starts a fresh interpreter that runs exactly what the
 runs (``experiments.launcher.main``) for ``alloc-bench run --maneuver M --controller C
 --solver S``; a post-import hook notes when numpy, numba, the CLI and the loop modules finish
 importing, and the first step is the first call of the controllers' or the plant's ``step``
-(or ``step_array``), or the end of ``experiments.loop.setup`` where the loop has one (the
+(or ``step_array``), or the end of ``experiments.sim.loop.setup`` where the loop has one (the
 set-up both drivers share: the compiled driver runs every step in one compiled call); then
 the child exits (the run itself is ``benchmarks/loop_speed.py``'s business). One warm-up
 run first fills numba's cache (this tree's key directory, ``experiments/numba_cache.py``) and
@@ -38,9 +38,9 @@ import os, sys, time, json, importlib.abc, importlib.machinery
 marks = {"python + site": time.time()}
 WATCH = {"numpy": "numpy", "numba": "numba", "experiments.cli": "CLI module",
          "allocators.builtins": "registry (in-house allocators)", "plant.vehicle": "plant",
-         "vsc.controllers": "controllers", "experiments.loop": "loop module",
+         "vsc.controllers": "controllers", "experiments.sim.loop": "loop module",
          "experiments.harness": "harness"}
-STEP_MODULES = ("vsc.controllers", "plant.vehicle", "experiments.loop")
+STEP_MODULES = ("vsc.controllers", "plant.vehicle", "experiments.sim.loop")
 out_fd = int(os.environ["_STARTUP_FD"])
 
 def first_step():
@@ -52,7 +52,7 @@ def first_step():
 BUILT = {"vsc.controllers": "controller built", "plant.vehicle": "plant built (first kernel calls)"}
 
 def wrap_steps(mod):
-    if mod.__name__ == "experiments.loop":
+    if mod.__name__ == "experiments.sim.loop":
         # one loop, two drivers (issue 14): the end of the shared set-up is the first step of
         # either driver (the compiled one runs its steps inside one compiled call)
         if callable(vars(mod).get("setup")):

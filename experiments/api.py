@@ -7,10 +7,10 @@
 >>> res.kpis["vx_err_max_kph"]
 >>> df = ab.load_results("results/reference")   # one row per run, tidy
 
-``simulate`` takes every :class:`experiments.loop.RunSpec` field as a keyword (``powertrain``,
+``simulate`` takes every :class:`experiments.sim.loop.RunSpec` field as a keyword (``powertrain``,
 ``mu_source``, ``dt``, ``exact_gap``, ``alloc_deadline_s``, ``variation``) and ``fast=True``
 for the compiled loop where it covers the run (bit-identical results). A result draws with
-the public functions of :mod:`experiments.figures` (``result.run`` is what they take).
+the public functions of :mod:`experiments.reporting.figures` (``result.run`` is what they take).
 """
 
 from __future__ import annotations
@@ -22,12 +22,12 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from experiments import outputs
+from experiments.reporting import outputs
 
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
 
-    from experiments.figures import Run
+    from experiments.reporting.figures import Run
 
 __all__ = ["Result", "load_results", "load_run", "simulate"]
 
@@ -36,10 +36,10 @@ ID_COLUMNS = ("maneuver", "controller", "powertrain", "solver")
 
 def _frame(ts: dict[str, np.ndarray]) -> pd.DataFrame:
     """The time series as a DataFrame; ``.attrs["units"]`` and ``.attrs["descriptions"]``
-    per column (``experiments.columns``)."""
+    per column (``experiments.sim.columns``)."""
     import pandas as pd
 
-    from experiments.columns import describe
+    from experiments.sim.columns import describe
 
     df = pd.DataFrame({k: np.asarray(v) for k, v in ts.items()})
     units, desc = {}, {}
@@ -70,8 +70,8 @@ class Result:
 
     @property
     def run(self) -> Run:
-        """This result as the figure functions take it (``experiments.figures``)."""
-        from experiments.figures import Run
+        """This result as the figure functions take it (``experiments.reporting.figures``)."""
+        from experiments.reporting.figures import Run
 
         ts = {c: self.timeseries[c].to_numpy() for c in self.timeseries.columns}
         return Run(self.maneuver, self.controller, self.solver, self.powertrain, Path("."),
@@ -86,11 +86,11 @@ def simulate(maneuver: str | Path, controller: str = "proposed", solver: str | N
              *, fast: bool = True, **options: Any) -> Result:
     """Run one maneuver (a built-in name or a ``.toml`` path) closed loop and compute its KPIs.
     ``solver`` is the proposed VSC's allocator (ignored by the other controllers); ``options``
-    are :class:`~experiments.loop.RunSpec` fields. Bad arguments raise ``ValueError``."""
+    are :class:`~experiments.sim.loop.RunSpec` fields. Bad arguments raise ``ValueError``."""
     from experiments.harness import impossible
-    from experiments.kpis import compute_kpis
-    from experiments.loop import RunSpec
-    from experiments.loop import simulate as _simulate
+    from experiments.sim.kpis import compute_kpis
+    from experiments.sim.loop import RunSpec
+    from experiments.sim.loop import simulate as _simulate
 
     names = {f.name for f in dataclasses.fields(RunSpec)} - {"maneuver", "controller", "solver"}
     bad = sorted(set(options) - names)
@@ -115,7 +115,7 @@ def simulate(maneuver: str | Path, controller: str = "proposed", solver: str | N
 
 def load_run(path: str | Path) -> Result:
     """A stored run (``<results>/<maneuver>/<run>/``) as a :class:`Result`."""
-    from experiments.figures import scan_runs
+    from experiments.reporting.figures import scan_runs
 
     d = Path(path)
     if not outputs.is_complete(d):
@@ -141,7 +141,7 @@ def load_results(path: str | Path) -> pd.DataFrame:
         from experiments.campaign import read_results
 
         return pd.DataFrame(read_results(d))
-    from experiments.figures import scan_runs
+    from experiments.reporting.figures import scan_runs
 
     rows = []
     for r in scan_runs(d):

@@ -53,7 +53,7 @@ EPILOG = """examples:
   alloc-bench run --maneuver my_step.toml --controller proposed --solver osqp
   alloc-bench static --solver all --count 300
   alloc-bench figures --from results/mine --out figs
-  alloc-bench campaign experiments/campaigns/robustness_j_turn.toml --jobs 2
+  alloc-bench campaign experiments/campaign/examples/robustness_j_turn.toml --jobs 2
   alloc-bench list --json
 """
 
@@ -209,7 +209,7 @@ def _cmd_list(args: argparse.Namespace) -> int:
         "controllers": [{"name": k, "description": v} for k, v in CONTROLLERS.items()],
     }
     from allocators.builtins import SKIPPED
-    from experiments.maneuvers import builtin_maneuvers, load_maneuver
+    from experiments.sim.maneuvers import builtin_maneuvers, load_maneuver
 
     out["unavailable"] = [{"module": k, "reason": v} for k, v in SKIPPED.items()]
     out["maneuvers"] = [{"name": n, "description": getattr(load_maneuver(n), "description", "") or ""}
@@ -277,7 +277,7 @@ def _cmd_static(args: argparse.Namespace) -> int:
         raise UsageError("static: --count must be >= 1")
     if args.count > STATIC_MAX_COUNT:
         raise UsageError(f"static: --count {args.count} is more than {STATIC_MAX_COUNT} problems")
-    from experiments.static import print_static_table, run_static
+    from experiments.offline.static import print_static_table, run_static
 
     rows = run_static(solvers, count=args.count, seed=args.seed, problems=args.problems)
     if args.json:
@@ -387,11 +387,11 @@ def build_parser(command: str | None) -> argparse.ArgumentParser:
         p.add_argument("--realtime", action="store_true", help="pace every 1 ms step to the wall clock")
         p.add_argument("--out", default=None, help="results folder (default: results/<timestamp>/)")
     elif command == "export-c":
-        from experiments.export_c import add_arguments
+        from experiments.offline.export_c import add_arguments
 
         add_arguments(p)
     elif command == "export-qpbenchmark":
-        from experiments.qpbenchmark_export import add_arguments
+        from experiments.offline.qpbenchmark_export import add_arguments
 
         add_arguments(p)
     elif command == "campaign":
@@ -527,11 +527,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         if command == "static":
             return _cmd_static(args)
         if command == "export-c":
-            from experiments.export_c import cmd_export_c
+            from experiments.offline.export_c import cmd_export_c
 
             return cmd_export_c(args)
         if command == "export-qpbenchmark":
-            from experiments.qpbenchmark_export import cmd_export_qpbenchmark
+            from experiments.offline.qpbenchmark_export import cmd_export_qpbenchmark
 
             return cmd_export_qpbenchmark(args)
         if command in ("campaign", None):  # a campaign file, or the default comparison
@@ -547,7 +547,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if command == "figures":
             return harness.cmd_figures(args)
         if command == "mil":
-            from experiments import mil
+            from experiments.mil.sil_vs_mil import sil_vs_mil as mil
 
             return mil.cmd_mil(args)
         raise AssertionError(f"unhandled command {command!r}")  # pragma: no cover

@@ -23,11 +23,11 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from experiments import outputs
 from experiments.campaign.spec import CampaignError
 from experiments.campaign.store import run_hash, run_inputs, stored_state  # noqa: F401 - public names
 from experiments.errors import UsageError
-from experiments.loop import CONTROLLERS, RunSpec
+from experiments.reporting import outputs
+from experiments.sim.loop import CONTROLLERS, RunSpec
 
 log = logging.getLogger(__name__)
 
@@ -182,7 +182,7 @@ class CampaignInterrupted(Exception):
 def resolve_maneuvers(names: list[str] | None) -> list[str]:
     """Built-in names (case-insensitive) or files; an unknown name gets a "did you mean"."""
     from experiments.cli import _suggest
-    from experiments.maneuvers import ManeuverError, builtin_maneuvers, load_maneuver
+    from experiments.sim.maneuvers import ManeuverError, builtin_maneuvers, load_maneuver
 
     builtin = builtin_maneuvers()
     if not names:
@@ -203,8 +203,8 @@ def resolve_maneuvers(names: list[str] | None) -> list[str]:
 def finish(rows: list[dict[str, Any]], out: Path, as_json: bool, failures, not_done) -> int:
     """Write summary.csv and report.md from the stored rows, print; returns the number of
     runs flagged because their allocator failed on more than a small share of calls."""
-    from experiments.alloc_guard import FAILED_SHARE_FLAG
     from experiments.campaign.report import write_comparison_report
+    from experiments.sim.alloc_guard import FAILED_SHARE_FLAG
 
     rows = sorted(rows, key=lambda r: (r["maneuver"], r["controller"], r["solver"], r["powertrain"]))
     write_comparison_report(out, rows)
@@ -239,7 +239,7 @@ def print_tables(rows: list[dict[str, Any]]) -> None:
     from rich.markup import escape
     from rich.table import Table
 
-    from experiments import report
+    from experiments.reporting import report
 
     con = Console(width=None if sys.stdout.isatty() else 240, highlight=False, soft_wrap=False)
     rs = report._rows(rows)
@@ -298,7 +298,7 @@ def param_files(args: argparse.Namespace) -> dict[str, str | None]:
 
 
 def deadline(args: argparse.Namespace) -> float:
-    from experiments.alloc_guard import DEFAULT_DEADLINE_S
+    from experiments.sim.alloc_guard import DEFAULT_DEADLINE_S
 
     ms = getattr(args, "alloc_deadline_ms", None)
     if ms is None:
@@ -348,7 +348,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_figures(args: argparse.Namespace) -> int:
-    from experiments.figures import make_figures, missing_runs
+    from experiments.reporting.figures import make_figures, missing_runs
 
     src = Path(args.from_dir) if args.from_dir else _latest_results()
     if src is None:
@@ -370,7 +370,7 @@ def cmd_figures(args: argparse.Namespace) -> int:
         missing = []
     if missing is None or missing:
         # run what the figures need (the default campaign narrowed to the missing runs)
-        from experiments.maneuvers import builtin_maneuvers
+        from experiments.sim.maneuvers import builtin_maneuvers
 
         specs = []
         if missing is None:

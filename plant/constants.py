@@ -4,7 +4,7 @@ The parameter files keep their own copies where a kernel reads the value from a 
 (``plant/data/vehicle.toml [chassis].g``, ``vsc/data/vsc.toml [vehicle].g``);
 ``tests/test_constants.py`` checks that those equal the constants below. Vehicle properties
 (the half-shaft yield, the air density, ...) are no constants: their one home is the parameter
-file (the yield: ``plant/data/powertrain.toml``, read by :func:`experiments.kpis.shaft_yield_mpa`).
+file (the yield: ``plant/data/powertrain.toml``, read by :func:`experiments.sim.kpis.shaft_yield_mpa`).
 """
 
 G = 9.81  # m/s^2; standard gravity to three digits, as the seed uses it (Eq 7, 75, 106, 110, 116)

@@ -1,4 +1,4 @@
-"""The loop's guard around allocators (experiments/alloc_guard.py): every result is checked,
+"""The loop's guard around allocators (experiments/sim/alloc_guard.py): every result is checked,
 whatever the allocator claims; failures fall back, are counted and their reasons kept."""
 
 import os
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from allocators import AllocationProblem, AllocationResult, Allocator, Status
-from experiments.alloc_guard import AllocatorGuard, AllocatorTooSlow, watch_user_interrupt
+from experiments.sim.alloc_guard import AllocatorGuard, AllocatorTooSlow, watch_user_interrupt
 
 
 def _problem():

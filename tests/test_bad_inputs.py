@@ -104,8 +104,8 @@ def _would_run(*a, **k):
 def nothing_runs():
     with contextlib.ExitStack() as es:
         for target in ("experiments.harness.run_campaign", "experiments.campaign.run_campaign",
-                       "experiments.static.run_static", "plant.validation.run_checks",
-                       "experiments.figures.make_figures", "experiments.mil.run_pair"):
+                       "experiments.offline.static.run_static", "plant.validation.run_checks",
+                       "experiments.reporting.figures.make_figures", "experiments.mil.sil_vs_mil.run_pair"):
             es.enter_context(mock.patch(target, _would_run))
         yield
 
@@ -415,7 +415,7 @@ def _mutate(base: dict, path: str, value) -> dict:
 @given(changes=st.lists(st.tuples(st.sampled_from(MANEUVER_FIELDS), HOSTILE), min_size=1,
                         max_size=3))
 def test_generated_maneuver_files(ctx, changes):
-    from experiments.maneuvers import ManeuverError, load_maneuver
+    from experiments.sim.maneuvers import ManeuverError, load_maneuver
 
     doc = TINY
     for field, value in changes:
@@ -489,7 +489,7 @@ def test_generated_argument_lists(ctx, cmd, rest):
 def test_generated_maneuvers_the_parser_accepts_run_or_fail_in_one_line(ctx, changes):
     """Hostile values the parser lets through (huge speeds, odd ratios) are run for real (50
     steps, no controller): a clean result, or exit 1 with one line per failed run."""
-    from experiments.maneuvers import ManeuverError, load_maneuver
+    from experiments.sim.maneuvers import ManeuverError, load_maneuver
 
     doc = TINY
     for field, value in changes:

@@ -317,7 +317,7 @@ def test_cli_dask_executor_with_runs_override(tmp_path, capsys):
 
 
 def test_example_campaign_files_parse():
-    files = sorted((Path(cp.__file__).parents[1] / "campaigns").glob("*.toml"))
+    files = sorted((Path(cp.__file__).parent / "examples").glob("*.toml"))
     assert files
     for f in files:
         c = cp.load_campaign(f, runs=2)
@@ -479,7 +479,7 @@ def test_choose_driver_is_the_one_decision(monkeypatch):
     """fast + supported -> compiled; not fast, or not supported -> python; the decision is
     the loop's own test, behind worker.compiled_supported (patched here)."""
     from experiments.campaign import worker
-    from experiments.loop import RunSpec
+    from experiments.sim.loop import RunSpec
 
     sp = RunSpec("lane_change_dry", "proposed", "active_set")
     assert worker.choose_driver(sp, fast=False) == "python"

@@ -8,7 +8,7 @@ import threading
 import numpy as np
 import pytest
 
-from experiments.can import (
+from experiments.mil import (
     COMMAND_SIGNALS,
     SENSOR_SIGNALS,
     CanCodec,

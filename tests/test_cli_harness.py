@@ -5,8 +5,8 @@ from pathlib import Path
 
 import pytest
 
-from experiments import outputs
 from experiments.cli import main
+from experiments.reporting import outputs
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -198,7 +198,7 @@ def test_interrupt_keeps_completed_runs_and_names_the_rest(tmp_path, short, caps
 def test_realtime_paces_to_the_wall_clock(tmp_path):
     import time
 
-    from experiments.mil import run_pair
+    from experiments.mil.sil_vs_mil import run_pair
 
     f = tmp_path / "tiny.toml"
     f.write_text(SHORT.replace("duration_s = 2.0", "duration_s = 0.4").replace("short_step", "tiny"))
@@ -217,7 +217,7 @@ def test_realtime_counts_late_steps_and_overruns(tmp_path):
     import numpy as np
 
     from allocators import AllocationResult, Allocator, Status, available, register
-    from experiments.mil import run_pair
+    from experiments.mil.sil_vs_mil import run_pair
 
     if "sleepy_test" not in available():
         @register("sleepy_test")
@@ -237,7 +237,7 @@ def test_realtime_counts_late_steps_and_overruns(tmp_path):
 
 
 def test_figures_command_from_stored_results(tmp_path, short, capsys, monkeypatch):
-    from experiments import figures
+    from experiments.reporting import figures
 
     res = tmp_path / "res"
     assert main(["--solver", "active_set", "--maneuver", str(short), "--controller", "proposed",
@@ -380,7 +380,7 @@ def test_workers_stop_when_the_parent_is_killed(tmp_path, short):
 
 
 def test_figures_says_what_it_runs_into_the_results_folder(tmp_path, capsys, monkeypatch):
-    from experiments import figures
+    from experiments.reporting import figures
 
     res = tmp_path / "res"
     res.mkdir()
@@ -417,7 +417,7 @@ def test_longest_runs_start_first(tmp_path, short):
     """The comparison's executor order: the costliest cases first (an external solver before
     an in-house one before a stock VSC), ties in plan order."""
     from experiments.campaign.plan import comparison_plan, longest_first
-    from experiments.loop import RunSpec
+    from experiments.sim.loop import RunSpec
 
     specs = [RunSpec(str(short), "none"), RunSpec(str(short), "proposed", "active_set"),
              RunSpec(str(short), "fuzzy1", None, "conventional"),
@@ -432,7 +432,7 @@ def test_comparison_driver_choice_is_in_the_run_hash(tmp_path, short, monkeypatc
     moves (their timing columns differ), and only theirs: Python-driver runs keep theirs."""
     from experiments.campaign import worker
     from experiments.campaign.plan import comparison_plan
-    from experiments.loop import RunSpec
+    from experiments.sim.loop import RunSpec
 
     monkeypatch.setattr(worker, "compiled_supported", lambda sp: sp.solver != "osqp")
     specs = [RunSpec(str(short), "proposed", "active_set"), RunSpec(str(short), "proposed", "osqp")]

@@ -5,7 +5,7 @@ import tomllib
 
 import pytest
 
-from experiments import kpis
+from experiments.sim import kpis
 from plant import constants
 from plant.driveline import load_driveline
 from plant.params import load_vehicle
@@ -26,6 +26,6 @@ def test_vsc_toml_leaves_g_to_the_constant():
 def test_shaft_yield_comes_from_the_powertrain_file():
     want = min(load_driveline(a).tau_yield for a in ("front", "rear")) / 1e6
     assert kpis.shaft_yield_mpa() == pytest.approx(want)
-    from experiments.report import SEED_SCALARS
+    from experiments.reporting.report import SEED_SCALARS
 
     assert SEED_SCALARS["yield_mpa"][0] == kpis.shaft_yield_mpa()

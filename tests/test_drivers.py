@@ -2,7 +2,7 @@
 
 The Python driver (any allocator, called from Python) and the compiled driver (in-house
 allocators, the whole run compiled) run the same kernels in the same order
-(experiments/loop.py, experiments/compiled_loop.py). Tolerance: none, on every logged column
+(experiments/sim/loop.py, experiments/sim/compiled_loop.py). Tolerance: none, on every logged column
 but the timing ones, for every controller, both friction sources, the axle-split rows, every
 maneuver kind, variations, and a run where the allocator fails and the fallback acts.
 """
@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from allocators.kernels import KERNEL_CODES
-from experiments.kpis import compute_kpis
-from experiments.loop import RunSpec, SimulationError, Variation, compiled_supported, simulate
+from experiments.sim.kpis import compute_kpis
+from experiments.sim.loop import RunSpec, SimulationError, Variation, compiled_supported, simulate
 
 TIMING = ("alloc_call_ns", "alloc_compute_ns", "ctrl_ns")
 

@@ -9,7 +9,7 @@ import pytest
 
 from allocators.c import build as cbuild
 from experiments.cli import main
-from experiments.export_c import FILES, FILES_BY_SOLVER
+from experiments.offline.export_c import FILES, FILES_BY_SOLVER
 
 ROOT = Path(__file__).resolve().parents[1]
 CC = cbuild.compiler()

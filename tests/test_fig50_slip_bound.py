@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from experiments.figures import _slip_bound_figure, _slip_bound_rules, make_figures
+from experiments.reporting.figures import _slip_bound_figure, _slip_bound_rules, make_figures
 from vsc.allocation_step import BOUND_RULES
 
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from experiments import figures
-from experiments.outputs import run_dir, write_run
+from experiments.reporting import figures
+from experiments.reporting.outputs import run_dir, write_run
 
 WHEELS = ("fl", "fr", "rl", "rr")
 

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from experiments.kpis import KPI_KEYS, KpiError, compute_kpis, rollover_threshold
+from experiments.sim.kpis import KPI_KEYS, KpiError, compute_kpis, rollover_threshold
 
 WHEELS = ("fl", "fr", "rl", "rr")
 N = 1001

@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from experiments.loop import CONTROLLERS, RunSpec, SimulationError, Variation, simulate
-from experiments.maneuvers import builtin_maneuvers
+from experiments.sim.loop import CONTROLLERS, RunSpec, SimulationError, Variation, simulate
+from experiments.sim.maneuvers import builtin_maneuvers
 
 SPEC_COLUMNS = (
     "t x y psi vx vy r beta ax ay phi delta_sw delta r_des vx_des beta_max vsc_active "
@@ -68,7 +68,7 @@ def test_proposed_tracks_speed_and_yaw():
 
 def test_mil_agrees_with_sil_within_bus_resolution():
     sil = simulate(RunSpec("lane_change_wet", "proposed", "active_set")).timeseries
-    from experiments.mil import simulate_mil
+    from experiments.mil.sil_vs_mil import simulate_mil
 
     res = simulate_mil(RunSpec("lane_change_wet", "proposed", "active_set", mil=True))
     mil = res.timeseries
@@ -140,7 +140,7 @@ def test_estimated_friction_runs_and_kpis_keep_the_true_limit():
         simulate(RunSpec("lane_change_snow", "proposed", "active_set", mu_source="guess"))
 
 
-# --- the loop never trusts an allocator (experiments/alloc_guard.py) -----------------------
+# --- the loop never trusts an allocator (experiments/sim/alloc_guard.py) -----------------------
 
 TINY = """
 name = "tiny_step"
@@ -266,7 +266,7 @@ delay_s = 0.05
 def test_kpis_use_one_nominal_reference_for_every_controller(tmp_path):
     """The logged r_des (what the KPIs use) is the nominal Eq 4/5 target for every controller;
     the proposed VSC's adapted target is r_des_ctrl, lower while |beta| > Eq 7."""
-    from experiments.kpis import compute_kpis
+    from experiments.sim.kpis import compute_kpis
 
     m = tmp_path / "jw.toml"
     m.write_text('surface = "wet"\nspeed_kph = 90.0\nduration_s = 3.0\n[steering]\n'
@@ -289,7 +289,7 @@ def test_speed_profile_driver_eases_the_pedal_while_the_stock_vsc_brakes(tmp_pat
     """The J-turn driver (Eq 10 PID on a desired-speed profile): the speed error of the stock
     car stays small although its VSC brakes a wheel through the turn, as in the seed's J-turn
     tables (1-2 kph); the open-loop pedal of the former files left it far behind."""
-    from experiments.kpis import compute_kpis
+    from experiments.sim.kpis import compute_kpis
 
     head = ('surface = "dry"\nspeed_kph = 90.0\nduration_s = 4.0\n[steering]\nkind = "table"\n'
             't = [0.0, 1.0, 1.5, 4.0]\ndeg = [0.0, 0.0, 90.0, 90.0]\n')

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from experiments.maneuvers import (
+from experiments.sim.maneuvers import (
     KINDS,
     SURFACE_MU,
     ManeuverError,
@@ -364,7 +364,7 @@ def test_builtins_are_valid_toml_with_name_equal_stem():
 
 
 def test_stock_vsc_field(tmp_path):
-    from experiments.maneuvers import ManeuverError, load_maneuver
+    from experiments.sim.maneuvers import ManeuverError, load_maneuver
 
     assert load_maneuver("j_turn_wet").stock_vsc == "fuzzy2"
     assert load_maneuver("lane_change_wet").stock_vsc == "fuzzy1"
@@ -382,7 +382,7 @@ def test_stock_vsc_field(tmp_path):
 @pytest.mark.parametrize("name, words", [(".", "not a usable name"), ("..", "not a usable name"),
                                          ("x ", "expected a name"), ("a/b", "expected a name")])
 def test_names_that_would_leave_the_results_directory(tmp_path, name, words):
-    from experiments.maneuvers import ManeuverError, load_maneuver
+    from experiments.sim.maneuvers import ManeuverError, load_maneuver
 
     f = tmp_path / "m.toml"
     f.write_text(f'name = "{name}"\nsurface = "dry"\nspeed_kph = 50.0\nduration_s = 1.0\n'
@@ -392,7 +392,7 @@ def test_names_that_would_leave_the_results_directory(tmp_path, name, words):
 
 
 def test_non_utf8_file_is_one_line(tmp_path):
-    from experiments.maneuvers import ManeuverError, load_maneuver
+    from experiments.sim.maneuvers import ManeuverError, load_maneuver
 
     f = tmp_path / "m.toml"
     f.write_bytes(b'name = "caf\xe9"\n')
@@ -403,7 +403,7 @@ def test_non_utf8_file_is_one_line(tmp_path):
 @pytest.mark.parametrize("duration, words", [(1e5, "longer than the maximum 300"),
                                              (1e-4, "shorter than one control step")])
 def test_duration_bounds(tmp_path, duration, words):
-    from experiments.maneuvers import ManeuverError, load_maneuver
+    from experiments.sim.maneuvers import ManeuverError, load_maneuver
 
     f = tmp_path / "m.toml"
     f.write_text(f'surface = "dry"\nspeed_kph = 50.0\nduration_s = {duration!r}\n'
@@ -413,7 +413,7 @@ def test_duration_bounds(tmp_path, duration, words):
 
 
 def test_kind_not_a_string(tmp_path):
-    from experiments.maneuvers import ManeuverError, load_maneuver
+    from experiments.sim.maneuvers import ManeuverError, load_maneuver
 
     f = tmp_path / "m.toml"
     f.write_text('surface = "dry"\nspeed_kph = 50.0\nduration_s = 1.0\n[steering]\nkind = []\n')

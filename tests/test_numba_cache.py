@@ -15,7 +15,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def _tree(tmp_path: Path) -> Path:
     root = tmp_path / "src"
-    for rel in ("allocators/a.py", "plant/b.py", "vsc/c.py", "experiments/can/d.py"):
+    for rel in ("allocators/a.py", "plant/b.py", "vsc/c.py", "experiments/mil/d.py"):
         f = root / rel
         f.parent.mkdir(parents=True, exist_ok=True)
         f.write_text(f"X = {rel!r}\n")
@@ -37,7 +37,7 @@ def test_key_changes_with_any_package_source(tmp_path):
     root = _tree(tmp_path)
     k0 = nc.source_key(root)
     assert len(k0) == 16 and k0 == nc.source_key(root)
-    for rel in ("plant/b.py", "experiments/can/d.py"):
+    for rel in ("plant/b.py", "experiments/mil/d.py"):
         f = root / rel
         old = f.read_text()
         f.write_text(old + "Y = 1\n")
@@ -133,7 +133,7 @@ def test_console_script_is_the_launcher():
 
 
 def test_importing_packages_sets_nothing(tmp_path):
-    code = ("import os, allocators, plant, plant.vehicle, vsc, vsc.controllers, experiments.loop\n"
+    code = ("import os, allocators, plant, plant.vehicle, vsc, vsc.controllers, experiments.sim.loop\n"
             "import numba.core.config as nb\n"
             "print(repr(os.environ.get('NUMBA_CACHE_DIR')), repr(nb.CACHE_DIR))\n")
     assert _run(code, _env(tmp_path)) == "None ''"

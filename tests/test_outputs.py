@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from experiments import outputs
-from experiments.outputs import (
+from experiments.reporting import outputs
+from experiments.reporting.outputs import (
     KPIS_NAME,
     TIMESERIES_NAME,
     OutputError,
@@ -279,7 +279,7 @@ def test_check_out_dir_refuses_without_creating(tmp_path):
 
 
 def test_parquet_field_metadata(tmp_path):
-    from experiments.columns import field_metadata
+    from experiments.sim.columns import field_metadata
 
     p = outputs.write_parquet(tmp_path / "t.parquet", {"t": np.arange(3.0), "s_fl": np.zeros(3)},
                               {"run_hash": "abc"}, field_meta=field_metadata)
@@ -293,8 +293,8 @@ def test_parquet_field_metadata(tmp_path):
 
 
 def test_every_loop_column_is_described():
-    from experiments.columns import describe
-    from experiments.loop import EXTRA_COLUMNS
+    from experiments.sim.columns import describe
+    from experiments.sim.loop import EXTRA_COLUMNS
     from plant.vehicle import MEASUREMENT_NAMES
 
     for name in (*MEASUREMENT_NAMES, *EXTRA_COLUMNS, "alloc_status", "ctrl_ns", "bus_ns", "late"):

@@ -1,5 +1,5 @@
 """Issue 18: the closed-loop problems recorded call by call, and exported as a qpbenchmark
-test set (experiments/problem_log.py, experiments/qpbenchmark_export.py)."""
+test set (experiments/sim/problem_log.py, experiments/offline/qpbenchmark_export.py)."""
 
 import importlib.util
 import json
@@ -14,8 +14,8 @@ import pytest
 from allocators import get
 from experiments.cli import main
 from experiments.harness import run_inputs, run_one
-from experiments.loop import RunSpec
-from experiments.problem_log import PROBLEMS_NAME, read_problems
+from experiments.sim.loop import RunSpec
+from experiments.sim.problem_log import PROBLEMS_NAME, read_problems
 
 TINY = """
 name = "tiny_step"
@@ -52,7 +52,7 @@ def test_recording_is_opt_in_and_changes_the_run_hash(tmp_path):
 
 
 def test_problems_are_the_ones_the_loop_solved(recorded):
-    from experiments.outputs import read_parquet
+    from experiments.reporting.outputs import read_parquet
 
     run = next(recorded.rglob(PROBLEMS_NAME)).parent
     ts = read_parquet(run / "timeseries.parquet")

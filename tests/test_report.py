@@ -6,8 +6,8 @@ import csv
 
 import pytest
 
-from experiments import report
-from experiments.kpis import KPI_KEYS
+from experiments.reporting import report
+from experiments.sim.kpis import KPI_KEYS
 
 
 def kpis(**kw):
@@ -98,7 +98,7 @@ def test_report_md_tables_and_findings(tmp_path):
     assert "osqp does not (max gap 0.025)" in fnd
     assert "fixed_point_seed" in fnd and "0.03 vs 1e-08" in fnd
     assert "beta stayed under Eq 7" in fnd and "none@hybrid (+6.00 deg)" in fnd
-    claims_part = text.split("## Seed claims")[1]  # the generated claim table (experiments.claims)
+    claims_part = text.split("## Seed claims")[1]  # the generated claim table (experiments.reporting.claims)
     assert "yaw holds" in claims_part  # Fuzzy1's lower r rms on the maneuvers that have both
     assert "8.0x" in claims_part  # hybrid stock speed error ratio on the lane change
 

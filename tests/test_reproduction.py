@@ -1,9 +1,9 @@
-"""experiments/reproduction.py: the proposed rows from the exact allocator, fixed-point apart."""
+"""experiments/reporting/reproduction.py: the proposed rows from the exact allocator, fixed-point apart."""
 
 import csv
 
-from experiments import reproduction as rp
-from experiments.report import seed_reference
+from experiments.reporting import reproduction as rp
+from experiments.reporting.report import seed_reference
 
 
 def _write(tmp_path, solvers):

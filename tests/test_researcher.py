@@ -137,7 +137,7 @@ def test_library_logs_instead_of_printing(tiny, tmp_path, capsys, caplog):
     import logging
 
     from experiments.harness import run_campaign
-    from experiments.loop import RunSpec
+    from experiments.sim.loop import RunSpec
 
     out = tmp_path / "o"
     sp = RunSpec(str(tiny), "none")
@@ -189,7 +189,7 @@ def test_campaign_skips_wheel_select_under_proposed_with_a_note():
 def test_gap_undefined_when_doing_nothing_costs_nothing():
     from allocators import AllocationProblem
     from allocators.checks import problem_metrics
-    from experiments.gaps import defined_gap
+    from experiments.sim.gaps import defined_gap
 
     B = np.array([[1.0, 1.0, 1.0, 1.0], [-1.0, 1.0, -1.0, 1.0]])
     p = AllocationProblem(B, np.zeros(2), np.eye(2), np.eye(4) * 1e-3, -np.ones(4), np.ones(4))
@@ -204,7 +204,7 @@ def test_gap_undefined_when_doing_nothing_costs_nothing():
 
 
 def test_gap_applies_only_to_eq91_allocators():
-    from experiments.gaps import gap_applies
+    from experiments.sim.gaps import gap_applies
 
     assert gap_applies("active_set") and gap_applies("fixed_point") and gap_applies("cvxpy_wls")
     assert not any(gap_applies(s) for s in ("cvxpy_l1", "cvxpy_linf", "cvxpy_lex@clarabel"))
@@ -225,7 +225,7 @@ def test_simulate_returns_dataframe_with_units_and_kpis(tiny):
         ab.simulate(str(tiny), frobnicate=1)
     with pytest.raises(ValueError, match="hybrid"):
         ab.simulate(str(tiny), powertrain="conventional")
-    fig = __import__("experiments.figures", fromlist=["x"]).comparison_figure([res], "tiny")
+    fig = __import__("experiments.reporting.figures", fromlist=["x"]).comparison_figure([res], "tiny")
     from matplotlib.figure import Figure
 
     assert isinstance(fig, Figure)
@@ -259,7 +259,7 @@ def test_no_library_module_calls_matplotlib_use():
 # ----------------------------------------------------------------------------- figures
 
 def test_figures_readable_names_and_one_colour_per_allocator():
-    from experiments.figures import Run, allocator_color, display_name
+    from experiments.reporting.figures import Run, allocator_color, display_name
 
     r = Run("m", "proposed", "active_set", "hybrid", Path("."))
     assert display_name(r) == "Proposed, active set"
@@ -271,7 +271,7 @@ def test_figures_readable_names_and_one_colour_per_allocator():
 
 
 def _fake_run(m, i):
-    from experiments.figures import Run
+    from experiments.reporting.figures import Run
 
     t = np.linspace(0, 1, 50)
     ts = {"t": t, "I_batt": 100 * np.sin(t + i), "soc": 0.6 - 0.01 * t, "phi": 0.01 * t,
@@ -282,7 +282,7 @@ def _fake_run(m, i):
 def test_figures_sizes_fonts_small_multiples_and_short_legends():
     from matplotlib import rc_context
 
-    from experiments.figures import COL1_IN, COL2_IN, STYLE, battery_figure, roll_figure, twist_figure
+    from experiments.reporting.figures import COL1_IN, COL2_IN, STYLE, battery_figure, roll_figure, twist_figure
 
     runs = [_fake_run(f"man_{i}", i) for i in range(9)]
     with rc_context(STYLE):
@@ -303,7 +303,7 @@ def test_figures_sizes_fonts_small_multiples_and_short_legends():
 # ----------------------------------------------------------------------------- report
 
 def test_report_defines_columns_names_allocators_and_compares_the_car(tmp_path):
-    from experiments.report import findings, write_report
+    from experiments.reporting.report import findings, write_report
 
     base = {"maneuver": "sine_dwell_dry", "powertrain": "hybrid", "alloc_calls": 10,
             "alloc_call_ns_median": 5e3, "r_err_rms_degs": 1.0, "beta_max_deg": 2.0}
@@ -423,7 +423,7 @@ def test_loop_reports_no_gap_for_another_criterion(tiny):
 
 
 def test_static_reports_no_gap_for_another_criterion():
-    from experiments.static import format_static_table, run_static
+    from experiments.offline.static import format_static_table, run_static
 
     rows = {r["allocator"]: r for r in run_static(["cvxpy_linf", "active_set"], count=5)}
     assert rows["cvxpy_linf"]["gap_max"] is None and rows["active_set"]["gap_max"] is not None
@@ -436,7 +436,7 @@ def test_cold_numba_cache_is_announced(tiny, tmp_path, monkeypatch, caplog):
     from numba.core import config
 
     from experiments import harness
-    from experiments.loop import RunSpec
+    from experiments.sim.loop import RunSpec
 
     monkeypatch.setattr(config, "CACHE_DIR", str(tmp_path / "empty_cache"))
     assert harness.numba_cache_cold()

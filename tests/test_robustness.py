@@ -218,7 +218,7 @@ def test_definiteness_verdict_does_not_depend_on_scale():
 
 
 def test_report_names_the_fixed_point_winner():
-    from experiments.report import findings
+    from experiments.reporting.report import findings
 
     rows = [{"maneuver": "lane_change_dry", "controller": "proposed", "solver": s,
              "alloc_flops_median": fl, "alloc_call_ns_median": ns, "alloc_gap_max": g,

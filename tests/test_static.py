@@ -7,7 +7,7 @@ import pytest
 
 from allocators import RegistryError, available
 from experiments.cli import main
-from experiments.static import (
+from experiments.offline.static import (
     PENALTY_US,
     expand_solvers,
     format_static_table,

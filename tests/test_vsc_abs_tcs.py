@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from experiments.loop import RunSpec, simulate
+from experiments.sim.loop import RunSpec, simulate
 from vsc.abs_tcs import AbsTcs, abs_kernel, tcs_kernel
 from vsc.params import AbsTcsParams, ParameterError, load
 

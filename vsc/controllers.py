@@ -32,7 +32,7 @@ same kernels on the same memory. :func:`control_reset` is the reset of every blo
 Reference: every controller computes the nominal Eq 4/5 target; only the proposed VSC raises
 its understeer coefficient while |beta| > Eq 7 (Section 5.3.2), and only in its own internal
 target. The KPIs of every controller are measured against the nominal target the loop
-computes (experiments/loop.py), so they compare.
+computes (experiments/sim/loop.py), so they compare.
 
 Fallback rule (allocation): a call whose status is ``failed`` or ``infeasible`` is replaced
 by the previous step's allocation clipped into the new bounds (zero slip on the first call;

@@ -9,7 +9,7 @@ Modules, in the order a run goes through them:
   seeds, paired design (sample ``i`` is one "world" shared by every maneuver and config);
 - :mod:`~experiments.campaign.plan`: cells x samples -> run cases with ids (the default
   comparison: one case per cell, no variation);
-- :mod:`~experiments.campaign.worker`: one case -> RunSpec -> ``experiments.loop.simulate``
+- :mod:`~experiments.campaign.worker`: one case -> RunSpec -> ``experiments.sim.loop.simulate``
   -> KPI row (the one place that calls the simulation; :func:`choose_driver`);
 - :mod:`~experiments.campaign.store`: one storage interface, two layouts: the SPEC's per-run
   folders (default comparison) and streaming Parquet (Monte Carlo); resume, run hash,

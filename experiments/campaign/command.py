@@ -15,10 +15,10 @@ import time
 from pathlib import Path
 from typing import Any
 
-from experiments import outputs
 from experiments.campaign.executors import check_jobs, check_scheduler
 from experiments.campaign.spec import CampaignError
 from experiments.errors import UsageError
+from experiments.reporting import outputs
 
 
 def cmd_campaign(args: Any) -> int:

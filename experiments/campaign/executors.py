@@ -149,13 +149,13 @@ def preload() -> None:
     import pyarrow.parquet  # noqa: F401
 
     import allocators  # noqa: F401
-    import experiments.alloc_guard  # noqa: F401
-    import experiments.columns  # noqa: F401
-    import experiments.kpis  # noqa: F401
-    import experiments.loop  # noqa: F401
-    import experiments.problem_log  # noqa: F401
+    import experiments.sim.alloc_guard  # noqa: F401
+    import experiments.sim.columns  # noqa: F401
+    import experiments.sim.kpis  # noqa: F401
+    import experiments.sim.loop  # noqa: F401
+    import experiments.sim.problem_log  # noqa: F401
     from allocators import available
-    from experiments import outputs
+    from experiments.reporting import outputs
 
     available()  # the registry: builtins and entry points, once, before the fork
     outputs.provenance()  # cached per process: the git commit and library versions, once

@@ -6,10 +6,10 @@ A case is a small picklable dict (what a worker needs, nothing more): ``run_id``
 ``plugins``, ``fault`` (test hook, normally None), and either
 
 - Monte Carlo (:func:`plan`): ``sample``, ``variation`` (keyword arguments of
-  :class:`experiments.loop.Variation`, SI), ``params`` (the sampled values as report
+  :class:`experiments.sim.loop.Variation`, SI), ``params`` (the sampled values as report
   columns), ``timeseries_path`` (or None); or
 - the default comparison (:func:`comparison_plan`): one case per cell, no variation:
-  ``spec`` (the :class:`~experiments.loop.RunSpec` itself), ``run_dir``, ``run_inputs`` and
+  ``spec`` (the :class:`~experiments.sim.loop.RunSpec` itself), ``run_dir``, ``run_inputs`` and
   ``run_hash`` (what the per-run folder store resumes by).
 """
 
@@ -101,10 +101,10 @@ def plan(c: Campaign, out: str | Path | None = None,
 
     A case is a small picklable dict: ``run_id``, ``sample``, ``maneuver`` (name or path),
     ``maneuver_name``, ``controller``, ``solver``, ``powertrain``, ``variation`` (keyword
-    arguments of :class:`experiments.loop.Variation`, SI), ``params`` (the sampled values as
+    arguments of :class:`experiments.sim.loop.Variation`, SI), ``params`` (the sampled values as
     report columns), ``exact_gap``, ``mu_source``, ``timeseries_path`` (or None), ``plugins``,
     ``fault`` (test hook, normally None)."""
-    from experiments.maneuvers import load_maneuver
+    from experiments.sim.maneuvers import load_maneuver
 
     samples = sample_parameters(c)
     nominal = {}
@@ -145,7 +145,7 @@ def all_ids(c: Campaign) -> set[str]:
 
 def maneuver_info(maneuver: str) -> tuple[str, str]:
     """(name, resolved source file) of a maneuver."""
-    from experiments.maneuvers import load_maneuver
+    from experiments.sim.maneuvers import load_maneuver
 
     m = load_maneuver(maneuver)
     return m.name, str(Path(m.source).resolve())
@@ -160,15 +160,15 @@ COMPARISON_FAST = True
 
 def comparison_plan(specs: Sequence[Any], out: Path, plugins: tuple[str, ...] = (),
                     fast: bool | None = None) -> list[dict[str, Any]]:
-    """One case per distinct :class:`~experiments.loop.RunSpec`, in the order given, with its
+    """One case per distinct :class:`~experiments.sim.loop.RunSpec`, in the order given, with its
     run directory (the SPEC's ``<maneuver>/<controller>[-<solver>][@<powertrain>]/``), inputs
     and run hash. Refuses (CampaignError) two maneuver files with the same name and any
     directory that would leave ``out``: before anything runs. ``fast``: ask for the compiled
     driver where it runs the spec (default :data:`COMPARISON_FAST`)."""
     fast = COMPARISON_FAST if fast is None else fast
-    from experiments import outputs
     from experiments.campaign.store import run_dir_of, run_hash, run_inputs
     from experiments.campaign.worker import choose_driver
+    from experiments.reporting import outputs
 
     by_name: dict[str, str] = {}
     cases: list[dict[str, Any]] = []
@@ -209,7 +209,7 @@ def expected_cost(case: Mapping[str, Any]) -> float:
     """A guess of a case's run time (simulated duration x a cost per controller and
     allocator): the executors start the longest first, so that the last run to finish is a
     short one (2 workers, 63 runs of 2-10 s simulated: the tail is most of the imbalance)."""
-    from experiments.maneuvers import load_maneuver
+    from experiments.sim.maneuvers import load_maneuver
 
     try:
         dur = float(load_maneuver(case["maneuver"]).duration_s)

@@ -3,7 +3,7 @@
 - Monte Carlo (:func:`write_report`): ``report.md``, ``stats.csv``, ``paired.csv`` and
   ``figs/*.png`` from the KPI rows of a :class:`~experiments.campaign.store.ParquetStore`.
 - The default comparison (:func:`write_comparison_report`): ``summary.csv`` and the
-  seed-style ``report.md`` of :mod:`experiments.report` from the rows of the per-run folders.
+  seed-style ``report.md`` of :mod:`experiments.reporting.report` from the rows of the per-run folders.
 """
 
 from __future__ import annotations
@@ -17,7 +17,6 @@ from typing import Any
 
 import numpy as np
 
-from experiments import outputs
 from experiments.campaign.spec import _CRITERIA, Campaign
 from experiments.campaign.stats import (
     _kpi_columns,
@@ -32,13 +31,14 @@ from experiments.campaign.stats import (
     timing_families,
 )
 from experiments.campaign.store import KpiStore, read_results
+from experiments.reporting import outputs
 
 
 def write_comparison_report(out: Path, rows: Sequence[Mapping[str, Any]]) -> None:
     """``summary.csv`` (one row per run) and ``report.md`` (the seed-style tables per
     maneuver and the allocator comparison), with the provenance of the hash of the run
     hashes."""
-    from experiments import report
+    from experiments.reporting import report
 
     if not rows:
         return
@@ -60,31 +60,31 @@ def _fmt(x: Any) -> str:
 
 def _styled_figures(cols: Mapping[str, np.ndarray], criteria: Mapping[str, float], figs: Path,
                     c: Campaign | None) -> list[Path]:
-    """:func:`_figures` in the paper style of ``experiments.figures`` (fonts >= 7 pt, two
+    """:func:`_figures` in the paper style of ``experiments.reporting.figures`` (fonts >= 7 pt, two
     columns wide, one colour per allocator, readable names)."""
     from matplotlib import rc_context
 
-    from experiments.figure_style import STYLE
+    from experiments.reporting.figure_style import STYLE
 
     with rc_context(STYLE):
         return _figures(cols, criteria, figs, c)
 
 
 def _cfg_name(controller: str, solver: str) -> str:
-    from experiments.figures import Run, display_name
+    from experiments.reporting.figures import Run, display_name
 
     return display_name(Run("", controller, solver or None, None, Path(".")))
 
 
 def _cfg_color(controller: str, solver: str):
-    from experiments.figures import Run
+    from experiments.reporting.figures import Run
 
     return Run("", controller, solver or None, None, Path(".")).color()
 
 
 def _figures(cols: Mapping[str, np.ndarray], criteria: Mapping[str, float], figs: Path,
              c: Campaign | None) -> list[Path]:
-    from experiments.figure_style import COL2_IN, subplots  # a bare Figure: no pyplot
+    from experiments.reporting.figure_style import COL2_IN, subplots  # a bare Figure: no pyplot
 
     files: list[Path] = []
     man, ctrl, sol = (np.asarray(cols[k]).astype(str) for k in ("maneuver", "controller", "solver"))

@@ -30,8 +30,8 @@ from typing import Any
 
 import numpy as np
 
-from experiments import outputs
 from experiments.campaign.spec import Campaign, CampaignError
+from experiments.reporting import outputs
 
 KPI_DIR = "kpis"
 
@@ -163,8 +163,8 @@ class RunDirStore(Store):
         return stored_state(Path(case["run_dir"]), case["run_inputs"])
 
     def write_run(self, case, res, row) -> None:
-        from experiments.columns import field_metadata
-        from experiments.problem_log import PROBLEMS_NAME, write_problems
+        from experiments.sim.columns import field_metadata
+        from experiments.sim.problem_log import PROBLEMS_NAME, write_problems
 
         h = case["run_hash"]
         d = Path(case["run_dir"])
@@ -228,7 +228,7 @@ def _asdict(sp: Any) -> dict[str, Any]:
 def _kpi_schema_types() -> dict[str, Any]:
     import pyarrow as pa
 
-    from experiments.kpis import KPI_KEYS
+    from experiments.sim.kpis import KPI_KEYS
 
     types: dict[str, Any] = {k: pa.float64() for k in KPI_KEYS}
     types["alloc_flops_exact"] = pa.bool_()
@@ -310,7 +310,7 @@ class ParquetStore(Store):
 
     def write_run(self, case, res, row) -> None:
         if case.get("timeseries_path"):
-            from experiments.columns import field_metadata
+            from experiments.sim.columns import field_metadata
 
             outputs.write_parquet(case["timeseries_path"], res.timeseries,
                                   {"run_id": case["run_id"], "provenance": json.dumps(

@@ -1,4 +1,4 @@
-"""The worker: one case -> :class:`~experiments.loop.RunSpec` -> ``experiments.loop.simulate``
+"""The worker: one case -> :class:`~experiments.sim.loop.RunSpec` -> ``experiments.sim.loop.simulate``
 -> one KPI row. The only place of the campaign engine that calls the simulation.
 
 :func:`run_case` never raises for a failed run: the row says ``status = "failed"`` and
@@ -22,8 +22,8 @@ __all__ = ["choose_driver", "compiled_supported", "guard_kpis", "run_case", "spe
 
 
 def compiled_supported(spec: Any) -> bool:
-    """Whether the compiled driver runs ``spec`` (``experiments.loop.compiled_supported``)."""
-    from experiments.loop import compiled_supported as supported
+    """Whether the compiled driver runs ``spec`` (``experiments.sim.loop.compiled_supported``)."""
+    from experiments.sim.loop import compiled_supported as supported
 
     return bool(supported(dataclasses.replace(spec, driver="auto")))
 
@@ -39,7 +39,7 @@ def choose_driver(spec: Any, fast: bool) -> str:
 def spec_of(case: Mapping[str, Any]) -> Any:
     """The RunSpec of a case (the comparison's own, or built from a Monte Carlo variation),
     with its driver chosen by :func:`choose_driver`."""
-    from experiments.loop import RunSpec, Variation
+    from experiments.sim.loop import RunSpec, Variation
 
     sp = case.get("spec")
     if sp is None:
@@ -60,8 +60,8 @@ def driver_used(meta: Mapping[str, Any]) -> str:
 
 
 def guard_kpis(g: Mapping[str, Any]) -> dict[str, Any]:
-    """The loop's checks of every allocator call (experiments/alloc_guard.py) as KPI fields."""
-    from experiments.alloc_guard import FAILED_SHARE_FLAG
+    """The loop's checks of every allocator call (experiments/sim/alloc_guard.py) as KPI fields."""
+    from experiments.sim.alloc_guard import FAILED_SHARE_FLAG
 
     calls = int(g.get("calls", 0))
     failed = int(g.get("failed", 0))
@@ -111,8 +111,8 @@ def run_case(case: Mapping[str, Any], store: Any = None) -> dict[str, Any]:
     try:
         _inject_fault(case.get("fault"))
         from allocators import load_plugin
-        from experiments.kpis import compute_kpis
-        from experiments.loop import simulate
+        from experiments.sim.kpis import compute_kpis
+        from experiments.sim.loop import simulate
 
         for pl in case.get("plugins", ()):
             load_plugin(pl)
@@ -141,7 +141,7 @@ def run_case(case: Mapping[str, Any], store: Any = None) -> dict[str, Any]:
 
 def one_line(exc: BaseException) -> str:
     """``Type: message at file:line`` (the place only for an unexpected exception)."""
-    from experiments.loop import SimulationError
+    from experiments.sim.loop import SimulationError
 
     msg = str(exc).splitlines()[0] if str(exc) else ""
     if isinstance(exc, (SimulationError, ValueError)):

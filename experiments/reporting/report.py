@@ -1,10 +1,10 @@
 """Campaign summary: ``summary.csv``, ``report.md`` and terminal tables (SPEC "Outputs").
 
 A *row* is one run: a flat dict with ``maneuver, controller, powertrain, solver`` and the KPIs of
-:func:`experiments.kpis.compute_kpis` (a nested ``"kpis"`` dict is merged in as well).
+:func:`experiments.sim.kpis.compute_kpis` (a nested ``"kpis"`` dict is merged in as well).
 
 * :func:`write_summary` -> ``summary.csv``: one line per run, the four identifying columns, then
-  every scalar KPI (``experiments.kpis.KPI_KEYS`` order, then any other scalar keys), and the
+  every scalar KPI (``experiments.sim.kpis.KPI_KEYS`` order, then any other scalar keys), and the
   allocator status counts flattened to ``alloc_status_<status>`` columns.
 * :func:`write_report` -> ``report.md``: per maneuver, the seed-style table (the columns of
   the seed's Fig 13-14/41/55-58 tables) with the seed's own published rows beside ours where
@@ -23,8 +23,8 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from experiments.kpis import KPI_KEYS, shaft_yield_mpa
-from experiments.outputs import atomic_write_text, write_csv
+from experiments.reporting.outputs import atomic_write_text, write_csv
+from experiments.sim.kpis import KPI_KEYS, shaft_yield_mpa
 
 __all__ = [
     "ID_COLUMNS",
@@ -328,7 +328,7 @@ ALLOC_COLUMN_DEFS = (
     ("gap median/max", "relative objective gap (J(u) - J(u*)) / J(u*) of Eq 91 against the "
      "exact optimum u*, over the calls where it is defined; '-' where it is not: an allocator "
      "of another criterion (cvxpy_l1, cvxpy_linf, cvxpy_lex) or calls whose do-nothing cost "
-     "is zero (experiments/gaps.py)"),
+     "is zero (experiments/sim/gaps.py)"),
     ("fallbacks", "calls where the controller used its fallback (allocator failed)"),
     ("not optimal", "calls by status other than optimal (max_iter: the iteration cap ended it)"),
 )
@@ -555,7 +555,7 @@ def findings(rows: Sequence[Mapping[str, Any]]) -> list[str]:
 def write_report(out_dir: str | Path, rows: Sequence[Mapping[str, Any]],
                  provenance: str | None = None) -> Path:
     """Write ``<out_dir>/report.md`` atomically; returns its path. ``provenance`` (one line,
-    ``experiments.outputs.provenance_line``) goes under the title."""
+    ``experiments.reporting.outputs.provenance_line``) goes under the title."""
     rs = _rows(rows)
     lines = ["# alloc-bench report", ""] + ([provenance, ""] if provenance else []) + [
              f"{len(rs)} run(s). Errors are desired - actual over the KPI window (max of the "
@@ -586,7 +586,7 @@ def write_report(out_dir: str | Path, rows: Sequence[Mapping[str, Any]],
     lines += [f"- {s}" for s in f] if f else ["- (no comparison possible with these runs)"]
     lines.append("")
     if any(r.get("maneuver") in ASPHALT for r in rs):
-        from experiments import claims  # the one source of the claim table (README too)
+        from experiments.reporting import claims  # the one source of the claim table (README too)
 
         lines += ["## Seed claims", "",
                   f"The SPEC's claims on the seed's maneuvers (proposed rows: `{claims.EXACT_SOLVER}`; "

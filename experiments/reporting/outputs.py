@@ -208,7 +208,7 @@ def write_parquet(path: str | Path, columns: Mapping[str, Any],
     """Write equal-length 1-D columns (numbers, bools, strings) to Parquet atomically.
 
     Column order is kept; ``metadata`` goes into the schema's key-value metadata;
-    ``field_meta(name)`` (e.g. :func:`experiments.columns.field_metadata`) into each field's.
+    ``field_meta(name)`` (e.g. :func:`experiments.sim.columns.field_metadata`) into each field's.
     """
     import pyarrow as pa
     import pyarrow.parquet as pq
@@ -405,7 +405,7 @@ def check_out_dir(out: str | Path, what: str = "--out") -> Path:
 def _git_commit() -> str:
     import subprocess
 
-    here = Path(__file__).resolve().parent.parent
+    here = Path(__file__).resolve().parents[2]  # the source tree
     try:
         r = subprocess.run(["git", "-C", str(here), "rev-parse", "HEAD"], capture_output=True,
                            text=True, timeout=5, check=False)

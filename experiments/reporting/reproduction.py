@@ -1,4 +1,4 @@
-"""The seed's tables beside ours: ``python -m experiments.reproduction RESULTS_DIR [OUT.md]``.
+"""The seed's tables beside ours: ``python -m experiments.reporting.reproduction RESULTS_DIR [OUT.md]``.
 
 For every row of the seed's Fig 13-14, 41 and 55-58 tables, our run of the same controller,
 powertrain and maneuver, each KPI as ``ours (seed)``, and a flag where ours differs from the
@@ -19,7 +19,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from experiments.report import seed_reference
+from experiments.reporting.report import seed_reference
 
 COLS = [("vx_err_max_kph", "Vx err max [kph]", 0.3), ("vx_err_rms_kph", "Vx err rms [kph]", 0.3),
         ("r_err_max_degs", "r err max [deg/s]", 0.3), ("r_err_rms_degs", "r err rms [deg/s]", 0.3),
@@ -91,7 +91,7 @@ def table(rows: list[dict[str, Any]], solver: str = EXACT_SOLVER,
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if not argv:
-        print("usage: python -m experiments.reproduction RESULTS_DIR [OUT.md]", file=sys.stderr)
+        print("usage: python -m experiments.reporting.reproduction RESULTS_DIR [OUT.md]", file=sys.stderr)
         return 2
     rows = load_summary(Path(argv[0]))
     solvers = {r.get("solver") or "" for r in rows if r["controller"] == "proposed"}

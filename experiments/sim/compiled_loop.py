@@ -1,11 +1,11 @@
 """The compiled driver of the closed loop: the Python driver's kernel calls in one compiled loop.
 
 :func:`simulate_compiled` builds a run exactly as the Python driver does
-(``experiments.loop.setup``) and then runs the steps in numba: ``loop_inputs``,
+(``experiments.sim.loop.setup``) and then runs the steps in numba: ``loop_inputs``,
 ``control_pre``, the in-house allocator's compiled step (``allocators.kernels.solve_kernel``,
 the same warm-start and reset rule its Python ``allocate`` applies), ``control_post``,
 ``fill_commands``, the plant step and ``loop_log``: the sequence of
-:func:`experiments.loop._simulate_python`, nothing restated. The logs are the same bit for
+:func:`experiments.sim.loop._simulate_python`, nothing restated. The logs are the same bit for
 bit (tests/test_drivers.py), except the timing columns: ``alloc_call_ns`` (the Python call) is
 NaN here, ``alloc_compute_ns`` is the kernel's own time as the kernel measures it in both drivers
 (allocators/kernel_abi.py), and ``ctrl_ns`` the controller's compiled time per step, read
@@ -35,9 +35,9 @@ from allocators.kernels import (
     solve_kernel,
     ticks,
 )
-from experiments.alloc_guard import stats_from_log
-from experiments.gaps import gap_applies
-from experiments.loop import (
+from experiments.sim.alloc_guard import stats_from_log
+from experiments.sim.gaps import gap_applies
+from experiments.sim.loop import (
     E_CNS,
     E_FLOPS,
     E_ITER,
@@ -119,7 +119,7 @@ def _allocator_arrays(ctrl: Any) -> tuple[int, np.ndarray, np.ndarray, np.ndarra
 
 
 def simulate_compiled(spec: RunSpec) -> RunResult:
-    """``experiments.loop.simulate`` with the compiled driver (see the module docstring)."""
+    """``experiments.sim.loop.simulate`` with the compiled driver (see the module docstring)."""
     t0 = time.perf_counter()
     su = setup(spec, guarded=False)  # in-house kernels: finite and in bounds by construction
     setup_s = time.perf_counter() - t0

@@ -19,7 +19,7 @@ from typing import Any
 
 import can
 
-from experiments.can.bus import CanCodec, CanError
+from experiments.mil.bus import CanCodec, CanError
 
 ROLES = {"plant": ("sensors", "commands"), "controller": ("commands", "sensors")}
 

@@ -2,7 +2,7 @@
 test set.
 
 Reads the ``problems.parquet`` files of a results directory (written by ``alloc-bench run
---record-problems``, :mod:`experiments.problem_log`), and writes into ``DIR``:
+--record-problems``, :mod:`experiments.sim.problem_log`), and writes into ``DIR``:
 
 - ``alloc_closed_loop.parquet``: a qpbenchmark ``ProblemList`` file (qpbenchmark 2.x,
   ``qpbenchmark/problem_list.py``): one row per problem, columns ``P, q, G, h, A, b, lb, ub,
@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from experiments.problem_log import PROBLEMS_NAME, read_problems
+from experiments.sim.problem_log import PROBLEMS_NAME, read_problems
 
 __all__ = ["TEST_SET_NAME", "ExportError", "collect", "export_qpbenchmark"]
 
@@ -90,7 +90,7 @@ def export_qpbenchmark(src: str | Path, dest: str | Path, sample: int | None = N
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from experiments.outputs import atomic_path, atomic_write_text, check_out_dir
+    from experiments.reporting.outputs import atomic_path, atomic_write_text, check_out_dir
 
     src, dest = Path(src), Path(dest)
     if sample is not None and sample < 1:

@@ -1,5 +1,5 @@
 """``alloc-bench mil``: the same maneuver in SIL (no bus) and MIL (every signal over the CAN
-bus of Appendix E, ``experiments/can``), their largest differences, the controller-step
+bus of Appendix E, ``experiments/mil``), their largest differences, the controller-step
 deadline figures, and an overlay figure like the seed's Fig 63-66.
 
 The differences are what the bus does to the loop: the quantisation and ranges of Table 3
@@ -23,19 +23,19 @@ from typing import Any
 
 import numpy as np
 
-from experiments import outputs
-from experiments.loop import RunResult, RunSpec, simulate
+from experiments.reporting import outputs
+from experiments.sim.loop import RunResult, RunSpec, simulate
 from plant.params import load_vehicle
 from plant.vehicle import C_TEHB, C_TEMF, C_TEMR
 from vsc import controllers as vc
 
 
 class CanLoopBus:
-    """The CAN bus of Appendix E between the closed loop's kernels (``experiments.loop.Bus``)."""
+    """The CAN bus of Appendix E between the closed loop's kernels (``experiments.sim.loop.Bus``)."""
 
     def __init__(self, steering_ratio: float) -> None:
-        from experiments.can import CanCodec
-        from experiments.can.bus import SENSOR_SIGNALS
+        from experiments.mil import CanCodec
+        from experiments.mil.bus import SENSOR_SIGNALS
 
         self.codec = CanCodec()
         self.sens_in = {nm: vc.IX[nm] for nm in SENSOR_SIGNALS if nm not in ("accelerator",
@@ -66,7 +66,7 @@ class CanLoopBus:
 
 
 def simulate_mil(spec: RunSpec) -> RunResult:
-    """``experiments.loop.simulate`` with every plant <-> controller signal over the CAN bus."""
+    """``experiments.sim.loop.simulate`` with every plant <-> controller signal over the CAN bus."""
     if not spec.mil:
         spec = RunSpec(**{**spec.__dict__, "mil": True})
     ratio = load_vehicle(spec.vehicle_file).steering.ratio
@@ -116,14 +116,14 @@ def run_pair(maneuver: str, controller: str, solver: str | None,
 def overlay_figure(row: dict[str, Any], path: Path) -> Path:
     from matplotlib import rc_context
 
-    from experiments.figure_style import COL2_IN, STYLE
+    from experiments.reporting.figure_style import COL2_IN, STYLE
 
     with rc_context(STYLE):
         return _overlay_figure(row, path, COL2_IN)
 
 
 def _overlay_figure(row: dict[str, Any], path: Path, width: float) -> Path:
-    from experiments.figure_style import subplots  # a bare Figure: no pyplot, no matplotlib.use
+    from experiments.reporting.figure_style import subplots  # a bare Figure: no pyplot, no matplotlib.use
 
     sil, mil = row["_series"]
     fig, axs = subplots(2, 2, figsize=(width, 4.2), sharex=True)
@@ -149,7 +149,7 @@ def _overlay_figure(row: dict[str, Any], path: Path, width: float) -> Path:
 def cmd_mil(args: argparse.Namespace) -> int:
     from allocators import RegistryError, get
     from experiments.errors import UsageError
-    from experiments.maneuvers import ManeuverError, builtin_maneuvers, load_maneuver
+    from experiments.sim.maneuvers import ManeuverError, builtin_maneuvers, load_maneuver
 
     if args.controller == "proposed":
         try:

@@ -13,7 +13,7 @@ directory gets ``problems.parquet`` beside ``timeseries.parquet``, written befor
   per unit slip, v in N and N m, u a slip). The Eq 91 cost is
   ``1/2 (Bu-v)' Wv (Bu-v) + 1/2 (u-ud)' Wu (u-ud)``, ``lb <= u <= ub``.
 
-The compiled driver (``experiments/compiled_loop.py``) does not record problems: a run
+The compiled driver (``experiments/sim/compiled_loop.py``) does not record problems: a run
 with ``record_problems`` takes the Python driver.
 """
 
@@ -31,7 +31,7 @@ __all__ = ["COLUMNS", "FIELDS", "PROBLEMS_NAME", "read_problems", "write_problem
 
 PROBLEMS_NAME = "problems.parquet"
 FIELDS = ("B", "v", "Wv", "Wu", "ud", "lb", "ub")
-# column -> (unit, description): Parquet field metadata, as experiments/columns.py does for the
+# column -> (unit, description): Parquet field metadata, as experiments/sim/columns.py does for the
 # time series
 COLUMNS = {
     "step": ("1", "control-step index of the call (row of timeseries.parquet)"),
@@ -55,7 +55,7 @@ def write_problems(path: str | Path, calls: Sequence[tuple[int, np.ndarray]],
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from experiments.outputs import atomic_path
+    from experiments.reporting.outputs import atomic_path
 
     steps = np.array([k for k, _ in calls], dtype=np.int64)
     cols: dict[str, list] = {f: [] for f in FIELDS}

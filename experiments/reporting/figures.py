@@ -44,7 +44,7 @@ from typing import Any
 
 import numpy as np
 
-from experiments.figure_style import (  # noqa: F401 - the style names are public here too
+from experiments.reporting.figure_style import (  # noqa: F401 - the style names are public here too
     ALLOCATOR_NAMES,
     COL1_IN,
     COL2_IN,
@@ -65,7 +65,7 @@ from experiments.figure_style import (  # noqa: F401 - the style names are publi
     maneuver_name,
     subplots,
 )
-from experiments.outputs import (
+from experiments.reporting.outputs import (
     KPIS_NAME,
     TIMESERIES_NAME,
     atomic_path,

@@ -1,12 +1,12 @@
 """Unit and one-line description of every time-series column (Parquet field metadata).
 
 :func:`describe` answers for every column the closed loop writes (``plant.vehicle``'s
-measurements, ``experiments.loop.EXTRA_COLUMNS``, ``alloc_status``, ``ctrl_ns``, ``bus_ns``,
+measurements, ``experiments.sim.loop.EXTRA_COLUMNS``, ``alloc_status``, ``ctrl_ns``, ``bus_ns``,
 ``late``); ``*`` stands for a wheel (fl, fr, rl, rr) or an axle (f, r). An unknown column is
 an error, so a new column cannot reach a file undocumented (``tests/test_outputs.py``).
 SI units and radians (SPEC "Outputs"); ``1`` = dimensionless. The columns of a run's
 ``problems.parquet`` (``alloc-bench run --record-problems``) are in
-``experiments.problem_log.COLUMNS``.
+``experiments.sim.problem_log.COLUMNS``.
 """
 
 from __future__ import annotations
@@ -108,7 +108,7 @@ def describe(name: str) -> tuple[str, str]:
                 hit = COLUMNS.get(name[: -len(tail)] + "_@" + suffix)
                 if hit is not None:
                     return hit[0], f"{hit[1]} ({'front' if a == 'f' else 'rear'} axle)"
-    raise KeyError(f"column {name!r} has no unit and description in experiments/columns.py")
+    raise KeyError(f"column {name!r} has no unit and description in experiments/sim/columns.py")
 
 
 def field_metadata(name: str) -> dict[bytes, bytes]:

@@ -18,8 +18,8 @@ One loop, two drivers (issue 14). A step is the same short sequence of compiled 
 
 The **Python driver** (:func:`_simulate_python`) calls them from Python, with any allocator
 (external solvers and plugins included) called through ``Allocator.allocate`` behind the
-guard (experiments/alloc_guard.py), and the CAN bus of MIL runs and realtime pacing between
-them. The **compiled driver** (experiments/compiled_loop.py) calls the same kernels inside one
+guard (experiments/sim/alloc_guard.py), and the CAN bus of MIL runs and realtime pacing between
+them. The **compiled driver** (experiments/sim/compiled_loop.py) calls the same kernels inside one
 compiled loop, with the in-house allocators' own compiled step (allocators/kernels.py). The
 logs are the same bit for bit, except the timing columns: ``alloc_call_ns`` is the time of the
 Python ``allocate`` call (Python driver only), ``alloc_compute_ns`` the allocator's own
@@ -56,14 +56,14 @@ from allocators import AllocationError, AllocationResult, Status
 from allocators import get as get_allocator
 from allocators.checks import problem_metrics
 from allocators.kernel_abi import clip_ud
-from experiments.alloc_guard import (
+from experiments.sim.alloc_guard import (
     DEFAULT_DEADLINE_S,
     AllocatorGuard,
     AllocatorTooSlow,
     watch_user_interrupt,
 )
-from experiments.gaps import defined_gap, gap_applies
-from experiments.maneuvers import Maneuver, load_maneuver
+from experiments.sim.gaps import defined_gap, gap_applies
+from experiments.sim.maneuvers import Maneuver, load_maneuver
 from plant import engine as eng
 from plant import motor as mot
 from plant.driver import PathDriver, SpeedDriver, load_driver, path_driver_kernel, speed_driver_kernel
@@ -140,8 +140,8 @@ class RunSpec:
     variation: Variation | None = None
     mil: bool = False  # model in the loop: every plant<->controller signal crosses the CAN bus
     realtime: bool = False  # pace each 1 ms step to the wall clock
-    alloc_deadline_s: float = DEFAULT_DEADLINE_S  # per allocation call (experiments/alloc_guard.py)
-    record_problems: bool = False  # keep every call's packed problem (experiments/problem_log.py)
+    alloc_deadline_s: float = DEFAULT_DEADLINE_S  # per allocation call (experiments/sim/alloc_guard.py)
+    record_problems: bool = False  # keep every call's packed problem (experiments/sim/problem_log.py)
     vehicle_file: str | None = None  # another car: a vehicle.toml (default plant/data/vehicle.toml)
     vsc_file: str | None = None  # other gains: a vsc.toml (default vsc/data/vsc.toml)
     # which driver runs the loop: "python" (any allocator, per-call timing of allocate),
@@ -379,7 +379,7 @@ def alloc_metrics(data_log: np.ndarray, u_log: np.ndarray, status: np.ndarray,
                   ex: np.ndarray) -> None:
     """``allocators.checks.problem_metrics`` of the logged calls k0..k1-1: the bound violation
     (at least the one the guard saw before it clipped), |Bu - v| and the gap to ``exact``
-    (NaN where no scale defines it, experiments/gaps.py). They do not feed back, so the
+    (NaN where no scale defines it, experiments/sim/gaps.py). They do not feed back, so the
     compiled driver runs them on a second thread beside the loop."""
     for k in range(k0, k1):
         if status[k] < 0:
@@ -517,7 +517,7 @@ def _loop_blocks(spec: RunSpec, m: Maneuver, var: Variation, speed: float, veh: 
 
 def _guard_allocator(ctrl: Any, spec: RunSpec) -> AllocatorGuard | None:
     """Put the controller's allocator behind the guard that checks every call (shape,
-    finiteness, bounds, status, deadline; experiments/alloc_guard.py)."""
+    finiteness, bounds, status, deadline; experiments/sim/alloc_guard.py)."""
     inner = getattr(ctrl, "allocator", None)
     if inner is None:
         return None
@@ -575,20 +575,20 @@ def simulate(spec: RunSpec, bus: Bus | None = None) -> RunResult:
     give the same logs bit for bit except the timing columns.
 
     ``bus``: with ``spec.mil``, the bus every plant <-> controller signal crosses (the CAN bus
-    of ``experiments.mil.simulate_mil``); the Python driver runs it.
+    of ``experiments.mil.sil_vs_mil.simulate_mil``); the Python driver runs it.
 
     A real Ctrl-C interrupts; a KeyboardInterrupt raised by an allocator is its failure
-    (experiments/alloc_guard.py)."""
+    (experiments/sim/alloc_guard.py)."""
     if spec.driver not in DRIVERS:
         raise ValueError(f"unknown driver {spec.driver!r}; known: {', '.join(DRIVERS)}")
     if spec.mil != (bus is not None):
-        raise ValueError("RunSpec(mil=True) runs with a bus: use experiments.mil.simulate_mil"
+        raise ValueError("RunSpec(mil=True) runs with a bus: use experiments.mil.sil_vs_mil.simulate_mil"
                          if spec.mil else "a bus is for a RunSpec(mil=True)")
     driver = spec.driver
     if driver == "auto":
         driver = "compiled" if compiled_supported(spec) else "python"
     if driver == "compiled":
-        from experiments.compiled_loop import simulate_compiled
+        from experiments.sim.compiled_loop import simulate_compiled
 
         if not compiled_supported(spec):
             raise ValueError(f"{spec.label()}: {compiled_unsupported_reason(spec)}; use "
@@ -675,7 +675,7 @@ def run_meta(su: LoopSetup, driver: str) -> dict[str, Any]:
 class Bus(Protocol):
     """What a MIL run puts between the loop's kernels (Python driver only): the sensor frames
     (plant -> controller, in place on the input vector) and the command frames (controller
-    -> plant, in place on the command vector). experiments/mil.py gives the CAN bus; the
+    -> plant, in place on the command vector). experiments/mil/sil_vs_mil.py gives the CAN bus; the
     simulation itself imports no CAN code."""
 
     clamp_counts: dict[str, int]

@@ -1,6 +1,6 @@
 """The look of every figure: paper sizes (one and two columns), fonts of at least 7 pt, the
 readable name and the one colour of each allocator and controller, panel letters and legends
-outside the data. ``experiments.figures`` draws with these; the campaign and MIL figures too."""
+outside the data. ``experiments.reporting.figures`` draws with these; the campaign and MIL figures too."""
 
 from __future__ import annotations
 

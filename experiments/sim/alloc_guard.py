@@ -1,6 +1,6 @@
 """The closed loop's guard around an allocator: it trusts no result, whatever the allocator says.
 
-:class:`AllocatorGuard` wraps the allocator a controller calls (``experiments.loop`` installs it
+:class:`AllocatorGuard` wraps the allocator a controller calls (``experiments.sim.loop`` installs it
 on every run of the Python loop). Every call is checked, in this order:
 
 1. **the call itself**: any exception the allocator raises, ``SystemExit`` and a
@@ -290,7 +290,7 @@ class AllocatorGuard:
 
 def stats_from_log(name: str, status: np.ndarray, alloc_call_ns: np.ndarray, deadline_s: float,
                    warmup_calls: int = 1) -> tuple[dict[str, Any], str | None]:
-    """The guard's counts for a run of the compiled loop (``experiments/compiled_loop.py``), whose
+    """The guard's counts for a run of the compiled loop (``experiments/sim/compiled_loop.py``), whose
     in-house kernels return finite, clipped results by construction: failures are the
     ``failed``/``infeasible`` statuses of the log (their reasons are not recorded there), misses
     the logged solve times over the deadline. Returns ``(stats, warning)``."""

@@ -285,7 +285,7 @@ class Maneuver:
 
 
 def _builtin_dir() -> Path:
-    return Path(str(resources.files("experiments") / "maneuvers"))
+    return Path(str(resources.files("experiments.sim") / "maneuvers"))
 
 
 def builtin_maneuvers() -> list[str]:

@@ -42,7 +42,7 @@ from allocators import AllocationProblem, RegistryError, available, get
 from allocators.checks import allocation_error, bound_violation, objective_gap, residuals
 from allocators.exact import solve_exact
 from allocators.testing import random_problems, seed_like_sequence
-from experiments.gaps import defined_gap, gap_applies
+from experiments.sim.gaps import defined_gap, gap_applies
 
 SHIFT_US = 10.0
 PENALTY_US = 10_000.0

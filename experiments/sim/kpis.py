@@ -66,7 +66,7 @@ different clocks, never pooled;
 ``alloc_iter_median/_max``; ``alloc_flops_median/_max`` with ``alloc_flops_exact`` from
 ``meta["flops_exact"]`` (True = counted, False = estimated); ``alloc_viol_max`` (max bound
 violation), ``alloc_err_max`` (max ``||Bu - v||``), ``alloc_gap_median/_max`` (objective gap to
-the exact reference, over the calls where it is defined: ``experiments/gaps.py``) and
+the exact reference, over the calls where it is defined: ``experiments/sim/gaps.py``) and
 ``alloc_gap_calls`` (how many calls have a defined gap: 0 for an allocator of another
 criterion); ``alloc_fallbacks`` (rows with ``alloc_fallback``
 true); ``alloc_status_counts`` (dict status -> count). Without any call: ``alloc_calls`` = 0,

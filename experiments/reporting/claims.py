@@ -2,10 +2,10 @@
 
 One source for every place that states them: the report's "Seed claims" section, the README's
 claim table (between the ``claims:begin``/``claims:end`` markers, rewritten by
-``python -m experiments.claims RESULTS --readme README.md``) and, with the same criteria,
+``python -m experiments.reporting.claims RESULTS --readme README.md``) and, with the same criteria,
 ``tests/test_claims.py``. Only the seed's own maneuvers count (the four asphalt ones, and snow
 for claim 5); the proposed rows come from the exact allocator (``active_set``), as in
-``experiments/reproduction.py``.
+``experiments/reporting/reproduction.py``.
 """
 
 from __future__ import annotations
@@ -16,8 +16,8 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from experiments.kpis import shaft_yield_mpa
-from experiments.reproduction import EXACT_SOLVER, load_summary
+from experiments.reporting.reproduction import EXACT_SOLVER, load_summary
+from experiments.sim.kpis import shaft_yield_mpa
 
 ASPHALT = ("lane_change_dry", "lane_change_wet", "j_turn_dry", "j_turn_wet")
 LANE_CHANGES = ("lane_change_dry", "lane_change_wet")
@@ -176,7 +176,7 @@ def rewrite_block(text: str, table: str) -> str:
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if not argv or (len(argv) == 3 and argv[1] != "--readme") or len(argv) not in (1, 3):
-        print("usage: python -m experiments.claims RESULTS_DIR [--readme README.md]", file=sys.stderr)
+        print("usage: python -m experiments.reporting.claims RESULTS_DIR [--readme README.md]", file=sys.stderr)
         return 2
     try:
         table = markdown(load_summary(Path(argv[0])))
