@@ -547,7 +547,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if command == "figures":
             return harness.cmd_figures(args)
         if command == "mil":
-            from experiments.mil.sil_vs_mil import sil_vs_mil as mil
+            from experiments.mil import sil_vs_mil as mil
 
             return mil.cmd_mil(args)
         raise AssertionError(f"unhandled command {command!r}")  # pragma: no cover

@@ -171,7 +171,7 @@ def test_allocator_failure_and_fallback(short_wet):
     """A wildly noisy wheel-load signal makes some steps' problems overflow double precision:
     the Python driver's AllocationProblem refuses them, the compiled driver's kernel fails on
     them; both count a failed call, the fallback acts, and the logs agree."""
-    var = Variation(noise=(("Fz_fl", 3e153, 0.0),), seed=1)
+    var = Variation(noise=(("Fz_fl", 1e156, 0.0),), seed=1)  # 275 of 2000 steps overflow
     a, b = _pair(RunSpec(short_wet, "proposed", variation=var))
     assert_same_run(a, b)
     fb = a.timeseries["alloc_fallback"]

@@ -153,7 +153,7 @@ def test_closed_loop_kpis_equal(tmp_path):
     ka, kc = compute_kpis(a.timeseries, a.meta), compute_kpis(c.timeseries, c.meta)
     compared = 0
     for k, va in ka.items():
-        if k.startswith("alloc_call_ns") or not isinstance(va, float):
+        if k.startswith(("alloc_call_ns", "alloc_compute_ns")) or not isinstance(va, float):
             continue
         assert abs(kc[k] - va) <= 1e-9 * max(1.0, abs(va)), k
         compared += 1

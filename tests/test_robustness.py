@@ -221,12 +221,12 @@ def test_report_names_the_fixed_point_winner():
     from experiments.reporting.report import findings
 
     rows = [{"maneuver": "lane_change_dry", "controller": "proposed", "solver": s,
-             "alloc_flops_median": fl, "alloc_call_ns_median": ns, "alloc_gap_max": g,
+             "alloc_flops_median": fl, "alloc_compute_ns_median": ns, "alloc_gap_max": g,
              "alloc_iter_median": it}
             for s, fl, ns, g, it in (("fixed_point", 10932, 5800, 255.0, 200),
                                      ("fixed_point_newton", 798, 5700, 2.8e-23, 1),
                                      ("fixed_point_fista", 33700, 42900, 1.5e-2, 200))]
     text = " ".join(findings(rows))
     assert "on flops **fixed_point_newton**" in text
-    assert "on time **fixed_point_newton**" in text
+    assert "on compute time **fixed_point_newton**" in text
     assert "on gap **fixed_point_newton**" in text

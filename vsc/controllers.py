@@ -757,6 +757,11 @@ class NoVSC(_Controller):
     name = "none"
     kind = K_NONE
 
+    @property
+    def _bp(self) -> np.ndarray:
+        """The packed brake pedal (:meth:`BrakePedal.packed`), live in ``P``."""
+        return host_view(self.P, self.PO, P_BP)
+
     def __init__(self, nominal: vp.NominalVehicle, blocks: dict, powertrain: str,
                  brake_pedal: BrakePedal | None = None, dt: float = 1e-3) -> None:
         self._setup_pedals(nominal, blocks, powertrain, brake_pedal, dt)

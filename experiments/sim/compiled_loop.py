@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
+from allocators.kernel_abi import clip_ud
 from allocators.kernels import (
     I_NS,
     KERNEL_CODES,
@@ -35,6 +36,7 @@ from allocators.kernels import (
     solve_kernel,
     ticks,
 )
+from allocators.layout import NEEDS_EIG, OK, check_packed
 from experiments.sim.alloc_guard import stats_from_log
 from experiments.sim.gaps import gap_applies
 from experiments.sim.loop import (
@@ -63,6 +65,16 @@ CHUNK = MetricsPipe.CHUNK  # steps per compiled call: their metrics run beside t
 ERR_NONE, ERR_NONFINITE, ERR_MU = 0, 1, 2
 
 
+@njit(cache=True)
+def _refused(data: np.ndarray) -> bool:
+    """Whether ``AllocationProblem.from_packed`` refuses the problem (the same compiled check:
+    non-finite fields, lb > ub, weights, H or f overflowing once formed). A weight that is not
+    diagonal needs numpy's eigenvalues there (NEEDS_EIG); the controllers' weights are
+    diagonal, so it never arises here and passes."""
+    code = check_packed(data)[0]
+    return code != OK and code != NEEDS_EIG
+
+
 @njit(cache=True, nogil=True)
 def run_steps(k0: int, k1: int, dt: float, kind: int, P: np.ndarray, PO: np.ndarray,
               X: np.ndarray, XO: np.ndarray, data: np.ndarray, ctx: np.ndarray,
@@ -85,8 +97,12 @@ def run_steps(k0: int, k1: int, dt: float, kind: int, P: np.ndarray, PO: np.ndar
         if call < 0:
             return ERR_MU, k
         if call == 1:
-            sc, it, fl = solve_kernel(acode, data, ctx, afs, ais, aopt, ures)
-            st = smap[sc]
+            if _refused(data):  # as AllocationProblem refuses it in the Python driver
+                clip_ud(data, ures)
+                st, it, fl, cns = vc.ST_FAILED, 0, 0, -1
+            else:
+                sc, it, fl = solve_kernel(acode, data, ctx, afs, ais, aopt, ures)
+                st, cns = smap[sc], ais[I_NS]
             vc.control_post(kind, P, PO, X, XO, inp, True, ures, st, out)
             ctrl_ticks[k] = ticks() - c0
             status[k] = st
@@ -94,7 +110,7 @@ def run_steps(k0: int, k1: int, dt: float, kind: int, P: np.ndarray, PO: np.ndar
                 data_log[k, j] = data[j]
             for i in range(4):
                 u_log[k, i] = ures[i]
-            ex[k, E_CNS] = ais[I_NS]  # the kernel's own time [ns], as its Python call reports
+            ex[k, E_CNS] = cns  # the kernel's own time [ns], as its Python call reports
             ex[k, E_ITER] = it
             ex[k, E_FLOPS] = fl
         else:
