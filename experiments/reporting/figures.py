@@ -512,7 +512,7 @@ def solvers_figure(runs: Sequence[Any], maneuver: str | None = None):
         patch.set_facecolor(c)
     a_box.set_xticks(range(1, len(names) + 1), names, rotation=30, ha="right")
     a_box.set_yscale("log")
-    a_box.set(ylabel=r"compute time [$\mu$s]", title="allocator compute time (whiskers p1-p99)")
+    a_box.set(ylabel=r"compute time [$\mu$s]", title="compute time (whiskers p1-p99)")
     for i, (_, d) in enumerate(data):
         c = colors[i]
         a_it.step(d["t"], d["alloc_iter"], where="post", color=c, label=names[i], linewidth=0.8)
