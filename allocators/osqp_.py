@@ -166,6 +166,7 @@ class Osqp(Allocator):
         s = osqp.OSQP()
         s.setup(P, sc.mfs, sp.identity(n, format="csc"), sc.lbs, sc.ubs, **self.settings)
         self._solver, self._n = s, n
+        self._updates = False  # the first solve uses the set-up data
         self._polish_flops = cholesky_flops(2 * n)
 
     def _solve(self, p: AllocationProblem) -> AllocationResult:
@@ -174,14 +175,23 @@ class Osqp(Allocator):
             return finish(p, None, False, "H has a non-positive diagonal", 0, 0)
         if self._solver is None or self._n != p.n:
             self._setup(p)
-        else:
-            self._solver.update(Px=sc.Hs[self._r, self._c], q=sc.mfs, l=sc.lbs, u=sc.ubs)
-        res = self._solver.solve(raise_error=False)
-        info = res.info
+            self._inf = float(self._solver.constant("OSQP_INFTY"))
+        # the compiled solver object itself (osqp.OSQP's update/solve wrappers rebuild a
+        # namespace of every info field and a derivative cache on each call: about 40 us of
+        # the 115 us a closed-loop call took); the same update and solve calls they make
+        ext = self._solver._solver
+        if self._updates:
+            ext.update_data_vec(q=sc.mfs, l=np.maximum(sc.lbs, -self._inf),
+                                u=np.minimum(sc.ubs, self._inf))
+            ext.update_data_mat(P_x=sc.Hs[self._r, self._c], P_i=None, A_x=None, A_i=None)
+        self._updates = True
+        ext.solve()
+        info = ext.info
+        x = np.array(ext.solution.x)
         it = int(info.iter)
         n = p.n
         fl = self._flops(n, n, it, "solve", setup="kkt", extra=self._polish_flops)
-        out = finish_scaled(p, sc, res.x, info.status_val == _SOLVED, str(info.status), it, fl,
+        out = finish_scaled(p, sc, x, info.status_val == _SOLVED, str(info.status), it, fl,
                             tol=DEFAULT_TOL, max_iter_hit=info.status_val == _MAX_ITER,
                             extras={"polish_status": int(info.status_polish)})
         out.compute_ns = ns_of(info.solve_time)  # OSQP's own solve time [s] (polish included)
