@@ -268,7 +268,7 @@ class Campaign:
     mu_source: str = "true"
     exact_gap: bool = False
     timeseries: bool = False
-    fast: bool = True  # the compiled loop where it supports the run (experiments/fastloop.py)
+    fast: bool = True  # the compiled driver where it runs the case (experiments/sim/compiled_loop.py)
     batch: int = 0  # rows per KPI part (0: every batch of finished runs, see run_campaign)
     criteria: dict[str, float] = field(default_factory=lambda: dict(_CRITERIA))
     description: str = ""
