@@ -76,7 +76,8 @@ def test_tcs_cut_is_a_wheel_torque_in_every_gear():
     3rd asks the same wheel torque of the engine (the engine request times the gear's torque
     ratio); the former gain on the engine request gave 2.4x the wheel torque in 1st."""
     from plant.engine import drive_torque_ratio, load_engine, pack_engine
-    from vsc.controllers import I_ERAT, I_S, I_TENGMAX, I_THS, I_V, N_IN, BrakePedal, driver_kernel
+    from vsc.inputs import I_ERAT, I_S, I_TENGMAX, I_THS, I_V, N_IN
+    from vsc.pedals import BrakePedal, driver_kernel
 
     pk = pack_engine(load_engine())
     wheel = {}

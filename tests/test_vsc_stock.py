@@ -92,7 +92,7 @@ def test_hybrid_brake_pedal_is_blended_not_doubled():
     """Section 4.2: the driver's braking command is met by the motors *instead of* another
     actuator: motor regeneration plus friction equals the pedal's demand (formerly Eq 60's
     regeneration came on top of the full friction pedal)."""
-    from vsc.controllers import pedal_brakes_kernel
+    from vsc.pedals import pedal_brakes_kernel
 
     ctl = _none()
     i_f, i_r = ctl.bp.i_f, ctl.bp.i_r
@@ -115,7 +115,7 @@ def test_hybrid_brake_pedal_is_blended_not_doubled():
 
 
 def test_brake_blend_readings():
-    from vsc.controllers import pedal_brakes_kernel
+    from vsc.pedals import pedal_brakes_kernel
 
     inp = _hybrid_inputs(0.4)
     demand = np.zeros(4)

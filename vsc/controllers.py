@@ -62,9 +62,6 @@ from vsc import params as vp
 from vsc.abs_tcs import (
     AbsTcs,
     abs_kernel,
-    regen_latch_kernel,
-    tcs_brake_kernel,
-    tcs_kernel,
 )
 from vsc.allocation_step import (
     AllocationParams,
@@ -76,6 +73,40 @@ from vsc.allocation_step import (
 )
 from vsc.distributor import TorqueDistributor, distributor_kernel
 from vsc.fuzzy import Fuzzy1, Fuzzy2, fuzzy1_kernel, fuzzy2_kernel
+from vsc.inputs import (  # noqa: F401 - the input layout, public as vsc.controllers.* too
+    I_ACC,
+    I_AL,
+    I_AX,
+    I_AY,
+    I_BETA,
+    I_BRK,
+    I_DELTA,
+    I_DSW,
+    I_ERAT,
+    I_FZ,
+    I_MU,
+    I_OM,
+    I_P,
+    I_R,
+    I_S,
+    I_TB,
+    I_TENGMAX,
+    I_THS,
+    I_TMAXF,
+    I_TMAXR,
+    I_TMINF,
+    I_TMINR,
+    I_V,
+    I_VTGT,
+    I_VX,
+    I_VY,
+    I_WEMF,
+    I_WEMR,
+    INPUTS,
+    IX,
+    N_IN,
+    W4,
+)
 from vsc.observer import (
     MP_MU_NOMINAL,
     MX_CONFIDENT,
@@ -87,6 +118,7 @@ from vsc.observer import (
     observer_kernel,
 )
 from vsc.packed import Packed, host_view, view, view2
+from vsc.pedals import BrakePedal, driver_kernel
 from vsc.reference import (
     ReferenceGenerator,
     beta_max_kernel,
@@ -99,30 +131,8 @@ from vsc.slip_control import SlipController, slip_kernel
 from vsc.stock import (
     BLEND_MODES,
     TorqueIntervention,
-    blend_kernel,
-    hybrid_motor_torque_kernel,
     intervention_kernel,
 )
-
-W4 = ("fl", "fr", "rl", "rr")
-INPUTS: tuple[str, ...] = (
-    ("vx", "vy", "r", "ax", "ay", "beta", "delta", "delta_sw", "p")
-    + tuple(f"omega_{w}" for w in W4) + tuple(f"s_{w}" for w in W4)
-    + tuple(f"alpha_{w}" for w in W4) + tuple(f"V_{w}" for w in W4)
-    + tuple(f"Fz_{w}" for w in W4) + tuple(f"mu_{w}" for w in W4)
-    + tuple(f"T_hs_{w}" for w in W4) + tuple(f"T_b_{w}" for w in W4)
-    + ("t_em_min_f", "t_em_max_f", "t_em_min_r", "t_em_max_r", "omega_em_f", "omega_em_r",
-       "t_eng_max", "eng_ratio", "accel", "brake", "v_target")
-)
-IX = {n: i for i, n in enumerate(INPUTS)}
-I_VX, I_VY, I_R, I_AX, I_AY, I_BETA, I_DELTA, I_DSW, I_P = range(9)
-I_OM, I_S, I_AL, I_V, I_FZ, I_MU, I_THS, I_TB = (IX[f"{n}_fl"] for n in
-                                                 ("omega", "s", "alpha", "V", "Fz", "mu",
-                                                  "T_hs", "T_b"))
-I_TMINF, I_TMAXF, I_TMINR, I_TMAXR, I_WEMF, I_WEMR, I_TENGMAX, I_ERAT, I_ACC, I_BRK, I_VTGT = (
-    IX[n] for n in ("t_em_min_f", "t_em_max_f", "t_em_min_r", "t_em_max_r", "omega_em_f",
-                    "omega_em_r", "t_eng_max", "eng_ratio", "accel", "brake", "v_target"))
-N_IN = len(INPUTS)
 
 #: controller kinds of the compiled step
 K_PROPOSED, K_FUZZY1, K_FUZZY2, K_NONE = 0, 1, 2, 3
@@ -149,25 +159,15 @@ P_LAST = P_INT
 M_DT, M_ADAPT, M_SFLOOR, M_WSPLIT, M_MUPER, M_MUEST, M_HYBRID, M_ACTM, M_TBMAX, M_RW = range(10)
 # state blocks of X
 (X_YAW, X_US, X_DS, X_SPD, X_YWS, X_SLIP, X_OBS, X_DIST, X_COEF, X_MUC, X_UPREV, X_FLAGS,
- X_FXHAT, X_MUHAT, X_MUE, X_INP, X_ABS, X_TCS, X_INT, X_OUT3) = range(20)
+ X_FXHAT, X_MUHAT, X_MUE, X_INP, X_ABS, X_TCS, X_INT, X_OUT3, X_SCR) = range(21)
+X_LAST = X_SCR
+# X_SCR: the proposed VSC's per-step scratch (no allocation in the step): B (2 x 4), v(s0),
+# the slip SMC's torques, the motors' limits and speeds, the distributor's output
+SCR_B, SCR_V0, SCR_TDES, SCR_LIM, SCR_WEM, SCR_DOUT, N_SCR = 0, 8, 10, 14, 18, 20, 26
 # X_FLAGS: [hold, k, e_prev, first]
 F_HOLD, F_K, F_EPREV, F_FIRST = range(4)
 
 ERR_MU = -1  # control_pre: a friction coefficient that is not finite and > 0
-
-
-def _reference(ref: ReferenceGenerator, inp: np.ndarray) -> tuple[float, float, float, float]:
-    """(r_des, rdot_des, vx_des, beta_max) of a Python ``ReferenceGenerator`` (the same
-    arithmetic as :func:`reference_kernel`, for callers outside the compiled step)."""
-    mu_mean = 0.25 * (inp[I_MU] + inp[I_MU + 1] + inp[I_MU + 2] + inp[I_MU + 3])
-    r_des, rdot, vx_des, beta_lim, _ = ref.step(
-        float(inp[I_DELTA]), float(inp[I_VX]), float(mu_mean), float(inp[I_BETA]),
-        float(inp[I_ACC]), float(inp[I_BRK]))
-    v_t = float(inp[I_VTGT])
-    if math.isfinite(v_t):
-        ref.speed.reset(v_t)
-        vx_des = v_t
-    return r_des, rdot, vx_des, beta_lim
 
 
 @njit(cache=True)
@@ -218,96 +218,6 @@ class ControlOutput:
     alloc_flops: int = 0
     alloc_flops_exact: bool = True
     alloc_fallback: bool = False
-
-
-@dataclass(frozen=True)
-class BrakePedal:
-    """Driver brake pedal to friction brakes (and, hybrid, the motors) for ``none`` and stock.
-
-    The total brake force follows the same progressive pedal map as the desired speed of Eq 63
-    (Fig 46b: ``F = f_max (l b + (1 - l) b^2)``), so the deceleration a pedal asks for is the one
-    the reference generator expects; it is split front/rear by a fixed balance (chosen: 60/40,
-    typical of an SUV). On the hybrid car the motors take part of it (``blend``: a
-    :data:`vsc.stock.BLEND_MODES` code; ``i_f``, ``i_r``: motor-to-wheel ratios). The wheel slip
-    is then limited by the production ABS of :mod:`vsc.abs_tcs`. ``ideal_cap`` = 1 restores
-    the former "ideal ABS" (each wheel's demand capped at ``mu Fz r_w``; off by default: the cap
-    sits at or above the pure-slip peak and lets wheels lock under combined slip).
-    """
-
-    f_max: float  # N, full-pedal total brake force (vsc.toml [desired_speed] f_brake_max)
-    linear: float  # share of the linear term (vsc.toml [desired_speed] brake_linear)
-    r_w: float  # m, rolling radius
-    front_share: float = 0.6
-    ideal_cap: float = 0.0
-    blend: float = 2.0  # vsc.stock.BLEND_MODES["envelope"]
-    i_f: float = 1.0
-    i_r: float = 1.0
-
-    def packed(self) -> np.ndarray:
-        return np.array([self.f_max, self.linear, self.r_w, self.front_share, self.ideal_cap,
-                         self.blend, self.i_f, self.i_r])
-
-
-@njit(cache=True)
-def pedal_brakes_kernel(brake: float, bp: np.ndarray, mu: np.ndarray, fz: np.ndarray,
-                        out: np.ndarray) -> None:
-    """Brake pedal to the four brake-torque demands (:class:`BrakePedal`, packed), callable
-    from numba. ``mu``, ``fz``: per-wheel friction and load for the optional ideal cap."""
-    b = min(max(brake, 0.0), 1.0)
-    f = bp[0] * (bp[1] * b + (1.0 - bp[1]) * b * b)  # Fig 46b, as Eq 63
-    tf = 0.5 * bp[3] * f * bp[2]
-    tr = 0.5 * (1.0 - bp[3]) * f * bp[2]
-    out[0] = tf
-    out[1] = tf
-    out[2] = tr
-    out[3] = tr
-    if bp[4] != 0.0:
-        for i in range(4):
-            cap = mu[i] * max(fz[i], 0.0) * bp[2]
-            if out[i] > cap:
-                out[i] = cap
-
-
-@njit(cache=True)
-def driver_kernel(acc: float, brk: float, tract_gain: float, hybrid: bool, bp: np.ndarray,
-                  p_at: np.ndarray, x_abs: np.ndarray, x_tcs: np.ndarray, inp: np.ndarray,
-                  fric: np.ndarray, out3: np.ndarray) -> None:
-    """The driver's pedals to the powertrain and the friction-brake demand (before the ABS),
-    for ``none`` and the stock VSC. ``out3`` = [T_em_f, T_em_r, T_eng]; ``fric``: friction
-    torques [N m]. ``tract_gain``: the Section 2.4 intervention; the TCS (vsc.abs_tcs) cuts each
-    driven axle's tractive torque by its own gain."""
-    pedal_brakes_kernel(brk, bp, inp[I_MU:I_MU + 4], inp[I_FZ:I_FZ + 4], fric)
-    # the TCS works in the wheel's frame: the driver's request and the half-shaft torques at
-    # each driven axle's wheels (the engine's ratio in the engaged gear, the motors' i_f, i_r)
-    demand = np.zeros(2)
-    measured = np.zeros(2)
-    gain = np.ones(2)
-    tcs_b = np.zeros(2)
-    if hybrid:
-        demand[0] = max(acc * tract_gain * inp[I_TMAXF], 0.0) * bp[6]
-        demand[1] = max(acc * tract_gain * inp[I_TMAXR], 0.0) * bp[7]
-        measured[1] = inp[I_THS + 2] + inp[I_THS + 3]
-    else:
-        demand[0] = max(acc * tract_gain * inp[I_TENGMAX], 0.0) * inp[I_ERAT]
-    measured[0] = inp[I_THS] + inp[I_THS + 1]
-    tcs_kernel(p_at, x_tcs, inp[I_S:I_S + 4], inp[I_V:I_V + 4], demand, measured, gain, tcs_b)
-    if hybrid:
-        # Eq 60's accelerator part; the brake part blended with the friction brakes
-        regen_latch_kernel(p_at, x_abs, brk, inp[I_S:I_S + 4], inp[I_V:I_V + 4])
-        blend_kernel(bp[5], brk, fric, inp[I_TMINF], inp[I_TMINR], bp[6], bp[7], x_abs[8:10],
-                     fric, out3)
-        out3[0] = hybrid_motor_torque_kernel(acc * tract_gain * gain[0], 0.0, inp[I_TMAXF],
-                                             inp[I_TMINF]) + out3[0]
-        out3[1] = hybrid_motor_torque_kernel(acc * tract_gain * gain[1], 0.0, inp[I_TMAXR],
-                                             inp[I_TMINR]) + out3[1]
-        out3[2] = 0.0
-    else:
-        out3[0] = 0.0
-        out3[1] = 0.0
-        out3[2] = acc * tract_gain * gain[0] * inp[I_TENGMAX]  # FWD: the front axle's TCS
-    for i in range(4):
-        fric[i] += tcs_b[i // 2]
-    tcs_brake_kernel(p_at, inp[I_S:I_S + 4], inp[I_V:I_V + 4], fric)
 
 
 # --------------------------------------------------------------------------- compiled step
@@ -420,7 +330,7 @@ def control_pre(kind: int, P: np.ndarray, PO: np.ndarray, X: np.ndarray, XO: np.
                             hold)  # Eq 83
         mz_des = smc_kernel(view(P, PO, P_YWS), view(X, XO, X_YWS), src[I_R] - r_des, dt,
                             hold)  # Eq 84
-        mu = src[I_MU:I_MU + 4].copy()
+        mu = src[I_MU:I_MU + 4]
         if not _mu_changed(X, XO, P, PO, mu):
             return ERR_MU
         # allocation (Eq 85-95): B and v(s0) about the present slips, the Eq 92 bound
@@ -428,8 +338,9 @@ def control_pre(kind: int, P: np.ndarray, PO: np.ndarray, X: np.ndarray, XO: np.
         alpha = src[I_AL:I_AL + 4]
         fz = src[I_FZ:I_FZ + 4]
         coef = view2(X, XO, X_COEF)
-        B = np.empty((2, 4))
-        v0 = np.empty(2)
+        scr = view(X, XO, X_SCR)
+        B = scr[SCR_B:SCR_B + 8].reshape((2, 4))
+        v0 = scr[SCR_V0:SCR_V0 + 2]
         allocation_terms(s0, alpha, fz, coef, src[I_DELTA], view(P, PO, P_XW),
                          view(P, PO, P_YW), B, v0)
         ub = out[OUT_SB:OUT_SB + 4]
@@ -524,18 +435,19 @@ def control_post(kind: int, P: np.ndarray, PO: np.ndarray, X: np.ndarray, XO: np
         fx_hat = view(X, XO, X_FXHAT)
         observer_kernel(view(P, PO, P_OBS), view(X, XO, X_OBS), inp[I_OM:I_OM + 4],
                         inp[I_THS:I_THS + 4], inp[I_TB:I_TB + 4], dt, fx_hat)
-        t_des = np.empty(4)
+        scr = view(X, XO, X_SCR)
+        t_des = scr[SCR_TDES:SCR_TDES + 4]
         slip_kernel(view(P, PO, P_SLIP), view(X, XO, X_SLIP), u, inp[I_OM:I_OM + 4],
                     inp[I_V:I_V + 4], fx_hat, dt, t_des)
-        lim = np.empty(4)
+        lim = scr[SCR_LIM:SCR_LIM + 4]
         lim[0] = inp[I_TMINF]
         lim[1] = inp[I_TMAXF]
         lim[2] = inp[I_TMINR]
         lim[3] = inp[I_TMAXR]
-        w_em = np.empty(2)
+        w_em = scr[SCR_WEM:SCR_WEM + 2]
         w_em[0] = inp[I_WEMF]
         w_em[1] = inp[I_WEMR]
-        dout = np.empty(6)
+        dout = scr[SCR_DOUT:SCR_DOUT + 6]
         distributor_kernel(view(P, PO, P_DIST), view(X, XO, X_DIST), t_des, lim, w_em, dt,
                            dout)  # Eq 112-114
         out[OUT_TEMF] = dout[0]
@@ -576,7 +488,7 @@ class _Controller:
             pk.add(params.get(i, _DUMMY))
         self.P, self.PO = pk.build()
         xk = Packed()
-        for i in range(X_OUT3 + 1):
+        for i in range(X_LAST + 1):
             xk.add(states.get(i, _DUMMY))
         self.X, self.XO = xk.build()
         for i, (obj, attr) in owners.items():
@@ -587,11 +499,12 @@ class _Controller:
         self.ctx = np.zeros(3)
         self._u0 = np.zeros(4)
 
-    def _misc(self, dt: float, **kw: float) -> np.ndarray:
+    @staticmethod
+    def _misc(slots: dict[int, float]) -> np.ndarray:
+        """The P_MISC block from its slots (``M_*``; the others zero)."""
         m = np.zeros(M_RW + 1)
-        m[M_DT] = dt
-        for k, v in kw.items():
-            m[globals()[f"M_{k.upper()}"]] = v
+        for i, v in slots.items():
+            m[i] = v
         return m
 
     def problem(self) -> AllocationProblem:
@@ -667,7 +580,7 @@ class _Controller:
         if res is not None:
             o.problem, o.alloc_u = p, res.u
             o.alloc_status, o.alloc_call_ns = str(res.status), res.solve_ns
-            o.alloc_compute_ns = int(getattr(res, "compute_ns", -1))
+            o.alloc_compute_ns = int(res.compute_ns)
             o.alloc_iter, o.alloc_flops = res.iterations, res.flops
             o.alloc_flops_exact = res.flops_exact
         return o
@@ -719,9 +632,10 @@ class ProposedVSC(_Controller):
             owners[P_MUE] = (est, "p")
             sowners[X_MUE] = (est, "x")
         params.update({
-            P_MISC: self._misc(dt, adapt=1.0, sfloor=float(self.ap.s_floor),
-                               wsplit=float(self.ap.w_split), muper=float(self.mu_period),
-                               muest=1.0 if mu_source == "estimated" else 0.0),
+            P_MISC: self._misc({M_DT: dt, M_ADAPT: 1.0, M_SFLOOR: float(self.ap.s_floor),
+                                M_WSPLIT: float(self.ap.w_split),
+                                M_MUPER: float(self.mu_period),
+                                M_MUEST: 1.0 if mu_source == "estimated" else 0.0}),
             P_SPD: self.speed._p, P_YWS: self.yaw._p, P_SLIP: self.slip._p,
             P_OBS: self.observer._p, P_DIST: self.dist._p, P_XW: sa.xw, P_YW: sa.yw,
             P_MUG: sa.mu_grid, P_ALG: sa.alpha_grid, P_SBT: sa.table,
@@ -730,7 +644,7 @@ class ProposedVSC(_Controller):
                        X_OBS: self.observer.state, X_DIST: self.dist.state,
                        X_COEF: np.zeros((4, tire.NCOEF)), X_MUC: np.full(4, -1.0),
                        X_UPREV: np.zeros(4), X_FLAGS: np.zeros(4), X_FXHAT: np.zeros(4),
-                       X_MUHAT: np.ones(4), X_INP: np.zeros(N_IN)})
+                       X_MUHAT: np.ones(4), X_INP: np.zeros(N_IN), X_SCR: np.zeros(N_SCR)})
         owners.update({P_SPD: (self.speed, "_p"), P_YWS: (self.yaw, "_p"),
                        P_SLIP: (self.slip, "_p"), P_OBS: (self.observer, "_p"),
                        P_DIST: (self.dist, "_p")})
@@ -744,10 +658,6 @@ class ProposedVSC(_Controller):
         ub = np.ones(4)
         self.data = AllocationProblem(np.ones((m, 4)), np.zeros(m), wv, sa.Wu, -ub,
                                       ub).data.copy()
-
-    @property
-    def _u_prev(self) -> np.ndarray:
-        return host_view(self.X, self.XO, X_UPREV)
 
 
 class NoVSC(_Controller):
@@ -765,7 +675,7 @@ class NoVSC(_Controller):
     def __init__(self, nominal: vp.NominalVehicle, blocks: dict, powertrain: str,
                  brake_pedal: BrakePedal | None = None, dt: float = 1e-3) -> None:
         self._setup_pedals(nominal, blocks, powertrain, brake_pedal, dt)
-        self._pack(*self._pedal_blocks(self._misc(dt, hybrid=self._hybrid)))
+        self._pack(*self._pedal_blocks(self._misc({M_DT: dt, M_HYBRID: self._hybrid})))
         self.data = np.zeros(4)
 
     def _setup_pedals(self, nominal: vp.NominalVehicle, blocks: dict, powertrain: str,
@@ -812,8 +722,8 @@ class StockVSC(NoVSC):
         self.dt = dt
         self.active_moment = active_moment
         self.t_brake_max = t_brake_max  # N m per wheel, chosen (the distributor's ceiling)
-        misc = self._misc(dt, hybrid=self._hybrid, actm=active_moment, tbmax=t_brake_max,
-                          rw=nominal.r_w)
+        misc = self._misc({M_DT: dt, M_HYBRID: self._hybrid, M_ACTM: active_moment,
+                           M_TBMAX: t_brake_max, M_RW: nominal.r_w})
         params, states, owners, sowners = self._pedal_blocks(misc)
         params.update({P_FZ: self.fuzzy.p, P_FZS: self.fuzzy.z, P_INT: self.intervention._p})
         states[X_INT] = self.intervention.state

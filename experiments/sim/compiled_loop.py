@@ -144,7 +144,7 @@ def simulate_compiled(spec: RunSpec) -> RunResult:
     acode, afs, ais, aopt = _allocator_arrays(ctrl)
     smap = np.array([vc.STATUS_CODE[str(s)] for s in STATUS_OF_CODE], dtype=np.int64)
     PP, PS = veh.kernel_arrays()
-    log = RunLog(n, ctrl.data.shape[0], False)
+    log = RunLog(n, ctrl.data.shape[0])
     inp = np.zeros(vc.N_IN)
     cmd = np.zeros(N_CMD)
     ures = np.zeros(4)

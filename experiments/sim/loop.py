@@ -621,16 +621,13 @@ def compiled_unsupported_reason(spec: RunSpec) -> str | None:
 def compiled_supported(spec: RunSpec) -> bool:
     """Whether the compiled driver runs ``spec``: every controller, both friction sources,
     every maneuver kind, variations, with the in-house allocators; not MIL or realtime."""
-    try:
-        return compiled_unsupported_reason(spec) is None
-    except ImportError:
-        return False
+    return compiled_unsupported_reason(spec) is None
 
 
 class RunLog:
     """The arrays a run fills, and their conversion to the time series of RunResult."""
 
-    def __init__(self, n: int, ndata: int, record_problems: bool) -> None:
+    def __init__(self, n: int, ndata: int) -> None:
         self.ts = np.empty((n, len(MEASUREMENT_NAMES)))
         self.ex = np.full((n, len(EXTRA_COLUMNS)), np.nan)
         self.status = np.full(n, -1, dtype=np.int64)
@@ -707,7 +704,7 @@ def _simulate_python(spec: RunSpec, bus: Bus | None = None) -> RunResult:
     data, ctx, out = ctrl.data, ctrl.ctx, ctrl.out
     alloc = ctrl.allocator
     n = su.n
-    log = RunLog(n, data.shape[0], spec.record_problems)
+    log = RunLog(n, data.shape[0])
     ts, ex, status, data_log, u_log = log.ts, log.ex, log.status, log.data_log, log.u_log
     problems: list[tuple[int, np.ndarray]] | None = [] if spec.record_problems else None
     bus_ns = np.zeros(n, dtype=np.int64)
@@ -749,7 +746,7 @@ def _simulate_python(spec: RunSpec, bus: Bus | None = None) -> RunResult:
                 u_log[k] = u
                 row = ex[k]
                 row[E_NS] = guard.last_call_ns if guard is not None else res.solve_ns
-                row[E_CNS] = getattr(res, "compute_ns", -1)
+                row[E_CNS] = res.compute_ns
                 row[E_ITER] = res.iterations
                 row[E_FLOPS] = res.flops
                 if guard is not None:
