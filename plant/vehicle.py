@@ -407,6 +407,19 @@ def _rk4(x: np.ndarray, u: np.ndarray, mode: int, pc: np.ndarray, pw: np.ndarray
             x[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
 
 
+@njit(cache=True, inline="always")
+def _commit_shafts(x: np.ndarray, xt: np.ndarray, nax: int) -> None:
+    """The ETD steps' last line: each driven axle's shaft coordinates (side-gear speeds and
+    twists, its two wheel speeds), computed exactly into ``xt``, become the new state."""
+    for ax in range(nax):
+        sd = S_DF if ax == 0 else S_DR
+        om0 = bd.OM + 2 * ax
+        for r in range(4):
+            x[sd + r] = xt[sd + r]
+        x[om0] = xt[om0]
+        x[om0 + 1] = xt[om0 + 1]
+
+
 @njit(cache=True)
 def _etd(x: np.ndarray, u: np.ndarray, mode: int, pc: np.ndarray, pw: np.ndarray,
          pmf: np.ndarray, pmr: np.ndarray, pdf: np.ndarray, pdr: np.ndarray, pe: np.ndarray,
@@ -464,13 +477,7 @@ def _etd(x: np.ndarray, u: np.ndarray, mode: int, pc: np.ndarray, pw: np.ndarray
             x[j] += h6 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
         for j in range(S_EHB + 5, n):
             x[j] += h6 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
-        for ax in range(nax):
-            sd = S_DF if ax == 0 else S_DR
-            om0 = bd.OM + 2 * ax
-            for r in range(4):
-                x[sd + r] = xt[sd + r]
-            x[om0] = xt[om0]
-            x[om0 + 1] = xt[om0 + 1]
+        _commit_shafts(x, xt, nax)
 
 
 @njit(cache=True)
@@ -518,13 +525,7 @@ def _etd3(x: np.ndarray, u: np.ndarray, mode: int, pc: np.ndarray, pw: np.ndarra
             x[j] += h6 * (k1[j] + 4.0 * k2[j] + k3[j])
         for j in range(S_EHB + 5, n):
             x[j] += h6 * (k1[j] + 4.0 * k2[j] + k3[j])
-        for ax in range(nax):
-            sd = S_DF if ax == 0 else S_DR
-            om0 = bd.OM + 2 * ax
-            for r in range(4):
-                x[sd + r] = xt[sd + r]
-            x[om0] = xt[om0]
-            x[om0 + 1] = xt[om0 + 1]
+        _commit_shafts(x, xt, nax)
 
 
 @njit(cache=True)
