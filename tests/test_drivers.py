@@ -9,6 +9,7 @@ maneuver kind, variations, and a run where the allocator fails and the fallback 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -41,9 +42,18 @@ speed_driver = "both"
 
 
 def _pair(spec: RunSpec):
-    a = simulate(RunSpec(**{**spec.__dict__, "driver": "python"}))
-    b = simulate(RunSpec(**{**spec.__dict__, "driver": "compiled"}))
-    return a, b
+    return (simulate(dataclasses.replace(spec, driver="python")),
+            simulate(dataclasses.replace(spec, driver="compiled")))
+
+
+def _same_error(spec: RunSpec, exc_type: type[Exception]) -> None:
+    """Both drivers stop ``spec`` with the same error and message."""
+    msgs = []
+    for driver in ("python", "compiled"):
+        with pytest.raises(exc_type) as exc:
+            simulate(dataclasses.replace(spec, driver=driver))
+        msgs.append(str(exc.value))
+    assert msgs[0] == msgs[1]
 
 
 def assert_same_run(a, b) -> None:
@@ -188,21 +198,10 @@ def test_external_solvers_are_python_only(short_wet):
 
 
 def test_bad_friction_from_noise_is_the_same_error():
-    spec = RunSpec("lane_change_snow", "proposed",
-                   variation=Variation(noise=(("mu_fl", 0.0, -5.0),)))
-    msgs = []
-    for driver in ("python", "compiled"):
-        with pytest.raises(ValueError) as exc:
-            simulate(RunSpec(**{**spec.__dict__, "driver": driver}))
-        msgs.append(str(exc.value))
-    assert msgs[0] == msgs[1]
+    _same_error(RunSpec("lane_change_snow", "proposed",
+                        variation=Variation(noise=(("mu_fl", 0.0, -5.0),))), ValueError)
 
 
 def test_non_finite_state_is_the_same_error():
-    spec = RunSpec("lane_change_snow", "none", variation=Variation(mass_scale=1e-3))
-    msgs = []
-    for driver in ("python", "compiled"):
-        with pytest.raises(SimulationError) as exc:
-            simulate(RunSpec(**{**spec.__dict__, "driver": driver}))
-        msgs.append(str(exc.value))
-    assert msgs[0] == msgs[1]
+    _same_error(RunSpec("lane_change_snow", "none", variation=Variation(mass_scale=1e-3)),
+                SimulationError)
