@@ -100,6 +100,11 @@ def simulate(maneuver: str | Path, controller: str = "proposed", solver: str | N
         from allocators import get
 
         get(solver)  # RegistryError (a ValueError) naming the known ones
+    from experiments.sim.variants import resolve
+
+    for key, kind in (("vehicle_file", "vehicle"), ("vsc_file", "vsc")):
+        if options.get(key):  # a file, a built-in variant name (e.g. "roll_row") or "default"
+            options[key] = resolve(kind, str(options[key]))
     sp = RunSpec(str(maneuver), controller, solver if controller == "proposed" else None, **options)
     why = impossible(sp)
     if why:
@@ -151,6 +156,7 @@ def load_results(path: str | Path) -> pd.DataFrame:
         row.setdefault("maneuver", r.maneuver)
         row.setdefault("controller", r.controller)
         row.setdefault("solver", r.solver or "")
+        row.setdefault("variant", r.variant or "")
         row["powertrain"] = row.get("powertrain") or r.powertrain
         row["path"] = str(r.path)
         rows.append({n: v for n, v in row.items() if not isinstance(v, dict | list)})

@@ -216,6 +216,10 @@ def _cmd_list(args: argparse.Namespace) -> int:
     out["unavailable"] = [{"module": k, "reason": v} for k, v in SKIPPED.items()]
     out["maneuvers"] = [{"name": n, "description": getattr(load_maneuver(n), "description", "") or ""}
                         for n in builtin_maneuvers()]
+    from experiments.sim.variants import KINDS, builtin_variants, describe
+
+    out["variants"] = [{"flag": f"--{k}", "name": n, "description": describe(p)}
+                       for k in KINDS for n, p in builtin_variants(k).items()]
     if args.json:
         print(json.dumps(out, indent=2))
         return 0
@@ -245,6 +249,13 @@ def _cmd_list(args: argparse.Namespace) -> int:
     t.add_column("description", overflow="fold")
     for k, v in CONTROLLERS.items():
         t.add_row(k, escape(v))
+    con.print(t)
+    t = Table(title="Parameter variants (--vehicle/--vsc NAME; 'default' = the built-in files)",
+              title_justify="left", box=None)
+    for h in ("flag", "name", "description"):
+        t.add_column(h, overflow="fold")
+    for v in out["variants"]:  # type: ignore[union-attr]
+        t.add_row(v["flag"], v["name"], escape(v["description"]))
     con.print(t)
     return 0
 
@@ -307,7 +318,7 @@ def _cmd_test(args: argparse.Namespace) -> int:
     try:
         return run_cli(names, controllers, solvers, args.powertrain, harness.out_dir(args.out),
                        jobs=args.jobs, plugins=tuple(args.plugin or ()), as_json=args.json,
-                       exact_gap=args.exact_gap, **harness.param_files(args))
+                       exact_gap=args.exact_gap, **harness.param_files(args, "test"))
     except StandardError as exc:
         raise UsageError(f"test: {exc}") from None
     except ManeuverError as exc:  # a test file's numbers gave a maneuver the parser refuses
@@ -339,12 +350,16 @@ def _global_options(p: argparse.ArgumentParser, top: bool) -> None:
 
 
 def _param_files(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--vehicle", default=None, metavar="FILE.toml",
-                   help="another car: a vehicle.toml like plant/data/vehicle.toml "
-                   "(default: the seed's SUV)")
-    p.add_argument("--vsc", default=None, metavar="FILE.toml",
-                   help="other controller gains: a vsc.toml like vsc/data/vsc.toml "
-                   "(default: the built-in gains)")
+    p.add_argument("--vehicle", default=None, metavar="FILE.toml|NAME",
+                   help="another car: a vehicle.toml like plant/data/vehicle.toml (or a few "
+                   "lines with base = \"plant:vehicle.toml\"), a built-in variant (suv_handling; "
+                   "'alloc-bench list' shows them) or 'default' (the seed's SUV); the default "
+                   "command takes a comma-separated list and compares them")
+    p.add_argument("--vsc", default=None, metavar="FILE.toml|NAME",
+                   help="other controller gains: a vsc.toml like vsc/data/vsc.toml (or a few "
+                   "lines with base = \"vsc:vsc.toml\"), a built-in variant (roll_row) or "
+                   "'default' (the built-in gains); the default command takes a list, e.g. "
+                   "--vsc default,roll_row, and the report compares them")
 
 
 def _mu_source(p: argparse.ArgumentParser) -> None:

@@ -231,7 +231,8 @@ def finish(rows: list[dict[str, Any]], out: Path, as_json: bool, failures, not_d
     from experiments.campaign.report import write_comparison_report
     from experiments.sim.alloc_guard import FAILED_SHARE_FLAG
 
-    rows = sorted(rows, key=lambda r: (r["maneuver"], r["controller"], r["solver"], r["powertrain"]))
+    rows = sorted(rows, key=lambda r: (r["maneuver"], r["controller"], r["solver"], r["powertrain"],
+                                       r.get("variant") or ""))
     write_comparison_report(out, rows)
     flagged = [r for r in rows if r.get("alloc_suspect")]
     if as_json:
@@ -289,7 +290,8 @@ def print_tables(rows: list[dict[str, Any]]) -> None:
 
 def _row_label(r: dict[str, Any]) -> str:
     s = f"{r['maneuver']}/{r['controller']}"
-    return s + (f"-{r['solver']}" if r.get("solver") else "") + f"@{r['powertrain']}"
+    s += (f"-{r['solver']}" if r.get("solver") else "") + f"@{r['powertrain']}"
+    return s + (f"+{r['variant']}" if r.get("variant") else "")
 
 
 def out_dir(arg: str | None) -> Path:
@@ -300,26 +302,48 @@ def out_dir(arg: str | None) -> Path:
         raise _usage(str(exc)) from None
 
 
-def param_files(args: argparse.Namespace) -> dict[str, str | None]:
-    """``--vehicle``/``--vsc`` checked (the loaders parse them now: one line on a bad file) and
-    resolved: RunSpec fields ``vehicle_file``/``vsc_file``."""
+def param_variants(args: argparse.Namespace) -> list[dict[str, str | None]]:
+    """``--vehicle``/``--vsc`` (each a comma-separated list of ``default``, built-in variant
+    names or files: experiments/sim/variants.py) checked (the loaders parse every file now:
+    one line on a bad one) and resolved: one ``{vehicle_file, vsc_file}`` (RunSpec fields) per
+    vehicle x vsc pair, the defaults as None."""
+    import itertools
+
+    from experiments.sim.variants import VariantError, resolve_list
     from plant.params import load_vehicle
     from vsc import params as vp
     from vsc.allocation_step import load_allocation_params
+    from vsc.faults import load_fault_params
 
-    out: dict[str, str | None] = {"vehicle_file": None, "vsc_file": None}
-    for flag, key, loaders in (("vehicle", "vehicle_file", (load_vehicle,)),
-                               ("vsc", "vsc_file", (vp.load_all, load_allocation_params))):
-        f = getattr(args, flag, None)
-        if not f:
-            continue
+    lists: dict[str, list[str | None]] = {}
+    for flag, loaders in (("vehicle", (load_vehicle,)),
+                          ("vsc", (vp.load_all, load_allocation_params, load_fault_params))):
         try:
-            for load in loaders:
-                load(f)
-        except ValueError as exc:
-            raise _usage(f"--{flag}: {exc}") from None
-        out[key] = str(Path(f).resolve())
-    return out
+            files = resolve_list(flag, getattr(args, flag, None))
+        except VariantError as exc:
+            raise _usage(str(exc)) from None
+        for f in files:
+            if f is None:
+                continue
+            try:
+                for load in loaders:
+                    load(f)
+            except ValueError as exc:
+                raise _usage(f"--{flag}: {exc}") from None
+        lists[flag] = files
+    return [{"vehicle_file": a, "vsc_file": b}
+            for a, b in itertools.product(lists["vehicle"], lists["vsc"])]
+
+
+def param_files(args: argparse.Namespace, command: str) -> dict[str, str | None]:
+    """:func:`param_variants` for a command that runs one of each (``run``, ``test``): a list
+    is refused, naming the command that takes one."""
+    pairs = param_variants(args)
+    if len(pairs) > 1:
+        raise _usage(f"{command}: --vehicle/--vsc take "
+                     "one file or variant each here; compare several with the default command: "
+                     "alloc-bench --vsc default,FILE.toml ...")
+    return pairs[0]
 
 
 def deadline(args: argparse.Namespace) -> float:
@@ -357,7 +381,7 @@ def cmd_run(args: argparse.Namespace) -> int:
                  solver if args.controller == "proposed" else None, args.powertrain,
                  mu_source=args.mu_source, alloc_deadline_s=deadline(args),
                  record_problems=bool(getattr(args, "record_problems", False)),
-                 **{k: v for k, v in param_files(args).items() if v})
+                 **{k: v for k, v in param_files(args, "run").items() if v})
     why = impossible(sp)
     if why:
         raise _usage(f"run: --controller {sp.controller} --powertrain {sp.powertrain}"

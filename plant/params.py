@@ -36,9 +36,18 @@ def data_path(name: str) -> Path:
 def read_toml(path: str | Path) -> dict[str, Any]:
     """Read a TOML file, turning parse errors into one-line ParameterError messages.
 
+    A file may start from another: a top-level ``base = "FILE.toml"`` (relative to the file's
+    folder) or ``base = "<package>:<name>.toml"`` (a file shipped in ``<package>/data``, e.g.
+    ``"vsc:vsc.toml"`` or ``"vsc:variants/roll_row.toml"``) is read first and this file's tables are merged over it, key by key
+    (tables recursively; numbers, strings and arrays replace). A variant is then the few lines
+    that differ, not a copy of the whole file.
+
     The file is read every time; its parse is memoised on the bytes read (a run reads a
     dozen files, and parsing them was a third of its set-up), and the caller gets a copy."""
-    p = Path(path)
+    return _read_toml(Path(path), ())
+
+
+def _read_toml(p: Path, chain: tuple[Path, ...]) -> dict[str, Any]:
     try:
         raw = p.read_bytes()
     except FileNotFoundError:
@@ -56,7 +65,48 @@ def read_toml(path: str | Path) -> dict[str, Any]:
         if len(_PARSED) >= 256:  # a bound for processes that read many generated files
             _PARSED.clear()
         _PARSED[raw] = doc
-    return copy.deepcopy(doc)
+    doc = copy.deepcopy(doc)
+    if "base" not in doc:
+        return doc
+    base = doc.pop("base")
+    if not isinstance(base, str) or not base:
+        raise ParameterError(f"{p} base: expected a file name (\"FILE.toml\" or "
+                             f"\"<package>:<name>.toml\"), got {base!r}")
+    bp = _base_path(base, p)
+    here = p.resolve()
+    if bp.resolve() in chain + (here,):
+        raise ParameterError(f"{p} base: {base!r} leads back to {p.name} (a cycle)")
+    return _merge(_read_toml(bp, chain + (here,)), doc)
+
+
+def _base_path(base: str, p: Path) -> Path:
+    pkg, sep, name = base.partition(":")
+    if sep and pkg.isidentifier() and name and ".." not in Path(name).parts \
+            and not Path(name).is_absolute():
+        try:
+            return Path(str(resources.files(pkg) / "data" / name))
+        except (ModuleNotFoundError, TypeError):
+            raise ParameterError(f"{p} base: {base!r}: no package {pkg!r}") from None
+    b = Path(base)
+    return b if b.is_absolute() else p.parent / b
+
+
+def _merge(under: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    """``over``'s keys on ``under``'s: tables merged recursively, anything else replaced."""
+    out = dict(under)
+    for k, v in over.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def toml_digest(path: str | Path) -> str:
+    """sha256 (hex) of a parameter file's content as read (its ``base`` chain merged in), so
+    that a run's inputs change when a file it starts from changes."""
+    import hashlib
+    import json
+
+    return hashlib.sha256(json.dumps(read_toml(path), sort_keys=True,
+                                     default=str).encode()).hexdigest()
 
 
 _PARSED: dict[bytes, dict[str, Any]] = {}  # read_toml's memo: file bytes -> parsed document

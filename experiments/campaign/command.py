@@ -48,9 +48,8 @@ def _comparison(args: Any) -> int:
     for n in notes:
         print(f"alloc-bench: note: {n}", file=sys.stderr)
     dl = harness.deadline(args)
-    pf = harness.param_files(args)
-    specs = [dataclasses.replace(sp, alloc_deadline_s=dl,
-                                 **{k: v for k, v in pf.items() if v}) for sp in specs]
+    specs = [dataclasses.replace(sp, alloc_deadline_s=dl, **pf)
+             for pf in harness.param_variants(args) for sp in specs]
     out = harness.out_dir(args.out)
     try:
         jobs = check_jobs(args.jobs) or (os.cpu_count() or 1)

@@ -171,6 +171,7 @@ def comparison_plan(specs: Sequence[Any], out: Path, plugins: tuple[str, ...] = 
     from experiments.reporting import outputs
 
     by_name: dict[str, str] = {}
+    by_label: dict[str, tuple[str | None, str | None]] = {}
     cases: list[dict[str, Any]] = []
     info: dict[str, tuple[str, str]] = {}
     for sp in dict.fromkeys(specs):
@@ -180,6 +181,12 @@ def comparison_plan(specs: Sequence[Any], out: Path, plugins: tuple[str, ...] = 
         if by_name.setdefault(name, src) != src:
             raise CampaignError(f"--maneuver: {by_name[name]} and {src} both have name {name!r} "
                                 "(their results would overwrite each other); rename one")
+        files = (sp.vehicle_file, sp.vsc_file)
+        if sp.variant and by_label.setdefault(sp.variant, files) != files:
+            other = " and ".join(f for f in by_label[sp.variant] + files if f)
+            raise CampaignError(f"--vehicle/--vsc: {other} give the same variant label "
+                                f"{sp.variant!r} (their results would overwrite each other); "
+                                "rename one")
         try:
             d = run_dir_of(out, sp, name)
         except outputs.OutputError as exc:
@@ -191,6 +198,7 @@ def comparison_plan(specs: Sequence[Any], out: Path, plugins: tuple[str, ...] = 
         cases.append({"run_id": str(d.relative_to(out)), "maneuver": sp.maneuver,
                       "maneuver_name": name, "controller": sp.controller,
                       "solver": sp.solver or "", "powertrain": sp.powertrain,
+                      "variant": sp.variant or "",
                       "mu_source": sp.mu_source, "exact_gap": sp.exact_gap, "fast": fast,
                       "spec": sp, "run_dir": str(d), "run_inputs": inputs,
                       "run_hash": run_hash(inputs), "plugins": plugins, "fault": None,

@@ -71,6 +71,7 @@ def run_inputs(sp: Any, plugins: tuple[str, ...] = ()) -> dict[str, Any]:
     maneuver file content, controller, powertrain, allocator and options, friction source,
     parameter files, plugin files, package version (and the loop's own settings)."""
     from experiments.campaign.plan import maneuver_info
+    from plant.params import toml_digest
 
     _, src = maneuver_info(sp.maneuver)
     params = {f"{f.parent.parent.name}/{f.name}": outputs.file_digest(f) for f in _param_files()}
@@ -79,8 +80,9 @@ def run_inputs(sp: Any, plugins: tuple[str, ...] = ()) -> dict[str, Any]:
         "powertrain": sp.powertrain, "allocator": sp.solver or "", "mu_source": sp.mu_source,
         "exact_gap": sp.exact_gap, "dt": sp.dt, "alloc_deadline_s": sp.alloc_deadline_s,
         "variation": repr(sp.variation), "parameter_files": params,
-        **({"vehicle_file": outputs.file_digest(sp.vehicle_file)} if sp.vehicle_file else {}),
-        **({"vsc_file": outputs.file_digest(sp.vsc_file)} if sp.vsc_file else {}),
+        # a parameter file's content with its base chain merged (a variant's base counts)
+        **({"vehicle_file": toml_digest(sp.vehicle_file)} if sp.vehicle_file else {}),
+        **({"vsc_file": toml_digest(sp.vsc_file)} if sp.vsc_file else {}),
         "plugins": {pl: _plugin_digest(pl) for pl in plugins},
         "version": outputs.package_version(),
     } | ({"record_problems": True} if sp.record_problems else {})
@@ -93,7 +95,7 @@ def run_hash(inputs: dict[str, Any]) -> str:
 def run_dir_of(out: Path, sp: Any, maneuver_name: str) -> Path:
     """The run's directory; a name that would leave ``out`` is refused (OutputError)."""
     pt = sp.powertrain if sp.powertrain != "hybrid" else None
-    d = outputs.run_dir(out, maneuver_name, sp.controller, sp.solver, pt)
+    d = outputs.run_dir(out, maneuver_name, sp.controller, sp.solver, pt, sp.variant)
     if not d.resolve().is_relative_to(out.resolve()):
         raise outputs.OutputError(f"run directory {d} would be outside --out {out}")
     return d
@@ -176,8 +178,8 @@ class RunDirStore(Store):
         else:  # a stale recording of an earlier run must not pass for this one's
             (d / PROBLEMS_NAME).unlink(missing_ok=True)
         kpis = {k: v for k, v in disk_row.items()
-                if k not in ("maneuver", "controller", "powertrain", "solver", "mu_source",
-                             "run_hash")}
+                if k not in ("maneuver", "controller", "powertrain", "solver", "variant",
+                             "mu_source", "run_hash")}
         outputs.write_run(d, res.timeseries,
                           kpis | {"run": {"spec": _asdict(case["spec"]), "meta": res.meta},
                                   "row": disk_row, "run_hash": h,
@@ -200,7 +202,7 @@ class RunDirStore(Store):
         return {"maneuver": case["maneuver_name"], "controller": case["controller"],
                 "controller_used": k.get("controller_used", case["controller"]),
                 "powertrain": case["powertrain"], "solver": case["solver"],
-                "mu_source": case["mu_source"], **k}
+                "variant": case.get("variant") or "", "mu_source": case["mu_source"], **k}
 
     def rows(self, cases: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]:
         """The rows of every case complete on disk (read back: a summary has the same

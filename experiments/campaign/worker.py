@@ -93,7 +93,8 @@ def _base_row(case: Mapping[str, Any]) -> dict[str, Any]:
     if case.get("spec") is not None:  # the default comparison: the summary.csv columns
         return {"maneuver": case["maneuver_name"], "controller": case["controller"],
                 "controller_used": "", "powertrain": case["powertrain"],
-                "solver": case["solver"], "mu_source": case["mu_source"]}
+                "solver": case["solver"], "variant": case.get("variant") or "",
+                "mu_source": case["mu_source"]}
     return {"run_id": case["run_id"], "sample": int(case["sample"]),
             "maneuver": case["maneuver_name"], "controller": case["controller"],
             "solver": case["solver"], "powertrain": case["powertrain"], **case["params"],

@@ -91,14 +91,16 @@ IMPLIED_POWERTRAIN = {"fuzzy1": "conventional", "fuzzy2": "conventional", "propo
 GAP_FLOOR = 1e-16  # log axes: gaps of exactly 0 are drawn at this floor
 MAX_SCATTER = 3000  # per allocator per panel
 def display_name(run: Run) -> str:
-    """"Proposed, active set", "Stock, conventional", "No VSC" (the legend name of a run)."""
+    """"Proposed, active set", "Stock, conventional", "No VSC" (the legend name of a run),
+    with ", <variant>" for a run of non-default parameter files."""
     name = CONTROLLER_NAMES.get(run.controller, run.controller)
+    var = f", {run.variant}" if getattr(run, "variant", None) else ""
     if run.controller == "proposed":
         hub = ", hub motors" if run.powertrain == "hub" else ""
-        return f"{name}, {allocator_name(run.solver or DEFAULT_SOLVER)}{hub}"
+        return f"{name}, {allocator_name(run.solver or DEFAULT_SOLVER)}{hub}{var}"
     if run.controller in ("stock", "fuzzy1", "fuzzy2") and run.powertrain:
-        return f"{name}, {run.powertrain}"
-    return name
+        return f"{name}, {run.powertrain}{var}"
+    return name + var
 
 @dataclass
 class Run:
@@ -109,6 +111,7 @@ class Run:
     solver: str | None
     powertrain: str | None
     path: Path
+    variant: str | None = None  # the label of non-default parameter files (sim/variants.py)
     _ts: dict[str, np.ndarray] | None = field(default=None, repr=False)
     _kpis: dict[str, Any] | None = field(default=None, repr=False)
 
@@ -128,7 +131,8 @@ class Run:
     @property
     def label(self) -> str:
         s = self.controller + (f"-{self.solver}" if self.solver else "")
-        return s + (f"@{self.powertrain}" if self.powertrain else "")
+        s += f"@{self.powertrain}" if self.powertrain else ""
+        return s + (f"+{self.variant}" if self.variant else "")
 
     @property
     def name(self) -> str:
@@ -152,10 +156,13 @@ class FigureFiles(list):
 
 # --------------------------------------------------------------------------- discovery
 
-def _parse_dir(name: str) -> tuple[str, str | None, str | None]:
+def _parse_dir(name: str) -> tuple[str, str | None, str | None, str | None]:
+    """(controller, solver, powertrain, variant) of ``<controller>[-<solver>][@<powertrain>]
+    [+<variant>]``."""
+    name, _, variant = name.partition("+")
     base, _, pt = name.partition("@")
     ctl, _, solver = base.partition("-")
-    return ctl, (solver or None), (pt or None)
+    return ctl, (solver or None), (pt or None), (variant or None)
 
 
 def _stored_powertrain(run: Run) -> str | None:
@@ -187,8 +194,8 @@ def scan_runs(results_dir: str | Path) -> list[Run]:
         for rdir in sorted(p for p in mdir.iterdir() if p.is_dir()):
             if not is_complete(rdir):
                 continue
-            ctl, solver, pt = _parse_dir(rdir.name)
-            run = Run(mdir.name, ctl, solver, pt, rdir)
+            ctl, solver, pt, variant = _parse_dir(rdir.name)
+            run = Run(mdir.name, ctl, solver, pt, rdir, variant=variant)
             if pt is None:
                 run.powertrain = _stored_powertrain(run) or IMPLIED_POWERTRAIN.get(ctl, "hybrid")
             runs.append(run)
@@ -200,6 +207,8 @@ def _pick(runs: Sequence[Run], maneuver: str, controller: str,
     cands = [r for r in runs if r.maneuver == maneuver and r.controller == controller
              and (powertrain is None or r.powertrain in (powertrain, None))
              and (solver is None or r.solver == solver)]
+    # the seed's figures show the default parameter files; a variant only where none is held
+    cands = [r for r in cands if r.variant is None] or cands
     if not cands:
         return None
     exact = [r for r in cands if r.powertrain == powertrain]

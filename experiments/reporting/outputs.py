@@ -296,26 +296,30 @@ def _component(value: str, what: str) -> str:
 
 
 def run_dir_name(controller: str, solver: str | None = None,
-                 powertrain: str | None = None) -> str:
-    """``<controller>[-<solver>][@<powertrain>]``."""
+                 powertrain: str | None = None, variant: str | None = None) -> str:
+    """``<controller>[-<solver>][@<powertrain>][+<variant>]``."""
     name = _component(controller, "controller")
     if solver:
         name += "-" + _component(solver, "solver")
     if powertrain:
         name += "@" + _component(powertrain, "powertrain")
+    if variant:
+        name += "+" + _component(variant, "variant")
     return name
 
 
 def run_dir(out: str | Path, maneuver: str, controller: str, solver: str | None = None,
-            powertrain: str | None = None) -> Path:
-    """``<out>/<maneuver>/<controller>[-<solver>][@<powertrain>]/`` (not created).
+            powertrain: str | None = None, variant: str | None = None) -> Path:
+    """``<out>/<maneuver>/<controller>[-<solver>][@<powertrain>][+<variant>]/`` (not created).
 
     ``powertrain`` is an extension of the SPEC layout: the default campaign runs ``stock`` with
     both powertrains, which would otherwise share one directory; leave it None where the
-    controller implies the powertrain.
+    controller implies the powertrain. ``variant`` is another: the label of a run's
+    non-default parameter files (experiments/sim/variants.py), so that it sits beside the
+    default run.
     """
     return Path(out) / _component(maneuver, "maneuver") / run_dir_name(controller, solver,
-                                                                        powertrain)
+                                                                        powertrain, variant)
 
 
 def _is_parquet_file(p: Path) -> bool:

@@ -13,7 +13,12 @@ A *row* is one run: a flat dict with ``maneuver, controller, powertrain, solver`
 * :func:`seed_reference` -> the seed's published table rows (transcribed from the text).
 * :func:`format_terminal_tables` -> the same tables as plain text.
 
-Row labels: ``<controller>[-<solver>][@<powertrain>]`` (the run directory's name).
+Row labels: ``<controller>[-<solver>][@<powertrain>][+<variant>]`` (the run directory's name).
+A run of non-default parameter files (a *variant*, ``--vsc default,roll_row``) is a row of its
+own, with a ``variant`` column in ``summary.csv`` after the four ids; the report compares it
+with the default run in a "Parameter variants" table and finding
+(experiments/reporting/variant_report.py); the other findings and the seed claims use the
+default runs only.
 """
 
 from __future__ import annotations
@@ -26,6 +31,8 @@ from typing import Any
 from experiments.reporting.fault_report import NOTE as FAULT_NOTE
 from experiments.reporting.fault_report import fault_table
 from experiments.reporting.outputs import atomic_write_text, write_csv
+from experiments.reporting.variant_report import NOTE as VARIANT_NOTE
+from experiments.reporting.variant_report import variant_findings, variant_table
 from experiments.sim.kpis import KPI_KEYS, shaft_yield_mpa
 
 __all__ = [
@@ -181,7 +188,7 @@ def _flat(row: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
-def row_label(row: Mapping[str, Any]) -> str:
+def config_label(row: Mapping[str, Any]) -> str:
     """``<controller>[-<solver>][@<powertrain>]``."""
     s = str(row.get("controller") or "?")
     if row.get("solver"):
@@ -191,10 +198,15 @@ def row_label(row: Mapping[str, Any]) -> str:
     return s
 
 
+def row_label(row: Mapping[str, Any]) -> str:
+    """``<controller>[-<solver>][@<powertrain>][+<variant>]``."""
+    return config_label(row) + (f"+{row['variant']}" if row.get("variant") else "")
+
+
 def _sort_key(r: Mapping[str, Any]) -> tuple:
     return (str(r.get("maneuver") or ""), CONTROLLER_ORDER.get(str(r.get("controller")), 9),
             str(r.get("controller") or ""), str(r.get("powertrain") or ""),
-            str(r.get("solver") or ""))
+            str(r.get("solver") or ""), str(r.get("variant") or ""))
 
 
 def _rows(rows: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]:
@@ -218,13 +230,14 @@ def _is_scalar(v: Any) -> bool:
 def summary_columns(rows: Sequence[Mapping[str, Any]]) -> list[str]:
     """Columns of ``summary.csv``: ids, KPI_KEYS (scalars), status counts, other scalars."""
     flat = [_flat(r) for r in rows]
-    cols = list(ID_COLUMNS) + [k for k in KPI_KEYS if k != "alloc_status_counts"]
+    variants = ["variant"] if any(r.get("variant") for r in flat) else []
+    cols = list(ID_COLUMNS) + variants + [k for k in KPI_KEYS if k != "alloc_status_counts"]
     statuses: dict[str, None] = {}
     for r in flat:
         for s in (r.get("alloc_status_counts") or {}):
             statuses.setdefault(f"alloc_status_{s}", None)
     cols += list(statuses)
-    seen = set(cols)
+    seen = set(cols) | {"variant"}
     for r in flat:
         for k, v in r.items():
             if k not in seen and k != "alloc_status_counts" and _is_scalar(v):
@@ -573,10 +586,11 @@ def _finding_hub(rows: list[dict[str, Any]]) -> list[str]:
 def findings(rows: Sequence[Mapping[str, Any]]) -> list[str]:
     """Statements computed from the rows (each a sentence; empty when nothing to say). The
     allocator comparisons are on the seed's hybrid car; the hub car has its own finding."""
-    rs = _rows(rows)
+    every = _rows(rows)
+    rs = [r for r in every if not r.get("variant")]
     hy = [r for r in rs if not (r.get("controller") == "proposed" and r.get("powertrain") == "hub")]
     return (_finding_fastest(hy) + _finding_fixed_point(hy) + _finding_allocators_on_the_car(hy)
-            + _finding_hub(rs) + _finding_beta(rs))
+            + _finding_hub(rs) + _finding_beta(rs) + variant_findings(_by_maneuver(every)))
 
 
 # --------------------------------------------------------------------------- outputs
@@ -610,6 +624,9 @@ def write_report(out_dir: str | Path, rows: Sequence[Mapping[str, Any]],
         ft = fault_table(mr, row_label, _fmt)  # issue 17: a fault maneuver's allocation error
         if ft is not None:
             lines += ["### Under the fault", "", FAULT_NOTE, "", _md_table(*ft), ""]
+        vt = variant_table(mr, config_label)  # issue 17: e.g. the roll row's trade-off
+        if vt is not None:
+            lines += ["### Parameter variants", "", VARIANT_NOTE, "", _md_table(*vt), ""]
     if any(_alloc_rows(mr) for mr in _by_maneuver(rs).values()):
         lines += ["### The allocator columns", ""]
         lines += [f"- **{k}**: {v}." for k, v in ALLOC_COLUMN_DEFS] + [""]
@@ -617,6 +634,7 @@ def write_report(out_dir: str | Path, rows: Sequence[Mapping[str, Any]],
     lines += ["## Findings", ""]
     lines += [f"- {s}" for s in f] if f else ["- (no comparison possible with these runs)"]
     lines.append("")
+    rs = [r for r in rs if not r.get("variant")]  # the seed's claims: the default files
     if any(r.get("maneuver") in ASPHALT for r in rs):
         from experiments.reporting import claims  # the one source of the claim table (README too)
 

@@ -150,11 +150,19 @@ class RunSpec:
     # "compiled" (in-house allocators, the whole run in one compiled call) or "auto"
     driver: str = "auto"
 
+    @property
+    def variant(self) -> str | None:
+        """The label of its non-default parameter files (experiments/sim/variants.py), or None."""
+        from experiments.sim.variants import label
+
+        return label(self.vehicle_file, self.vsc_file)
+
     def label(self) -> str:
         s = f"{self.maneuver}/{self.controller}"
         if self.solver:
             s += f"-{self.solver}"
-        return s + f"@{self.powertrain}"
+        s += f"@{self.powertrain}"
+        return s + (f"+{self.variant}" if self.variant else "")
 
 
 @dataclass
