@@ -38,8 +38,9 @@ def read_toml(path: str | Path) -> dict[str, Any]:
 
     A file may start from another: a top-level ``base = "FILE.toml"`` (relative to the file's
     folder) or ``base = "<package>:<name>.toml"`` (a file shipped in ``<package>/data``, e.g.
-    ``"vsc:vsc.toml"`` or ``"vsc:variants/roll_row.toml"``) is read first and this file's tables are merged over it, key by key
-    (tables recursively; numbers, strings and arrays replace). A variant is then the few lines
+    ``"vsc:vsc.toml"`` or ``"vsc:variants/roll_row.toml"``) is read first and this file's
+    tables are merged over it, key by key (tables recursively; numbers, strings and arrays
+    replace). A variant is then the few lines
     that differ, not a copy of the whole file.
 
     The file is read every time; its parse is memoised on the bytes read (a run reads a
