@@ -252,17 +252,17 @@ def test_brake_in_turn_deviations_on_a_known_response() -> None:
 
 # ------------------------------------------------------------------ bad test files
 @pytest.mark.parametrize(("cls", "doc", "msg"), [
-    (ISO4138, {"radius_m": -5}, "radius_m must be >= 10"),
-    (ISO4138, {"radius": 100}, "unknown field 'radius'"),
-    (ISO4138, {"ay_rate": "slow"}, "ay_rate must be a finite number"),
+    (ISO4138, {"radius_m": -5}, "radius_m: must be >= 10"),
+    (ISO4138, {"radius": 100}, "radius: unknown field"),
+    (ISO4138, {"ay_rate": "slow"}, "ay_rate: expected a finite number"),
     (ISO4138, {"linear_ay_max": 8.0, "ay_end": 6.0}, "above ay_end"),
     (ISO4138, {"surface": "gravel"}, "surface must be"),
-    (ISO3888_2, {}, "missing field 'vehicle_width_m'"),
+    (ISO3888_2, {}, "vehicle_width_m: missing field"),
     (ISO3888_2, {"vehicle_width_m": 1.85, "vehicle_length_m": 2.0}, "shorter than the wheelbase"),
     (ISO3888_2, {"vehicle_width_m": 1.85, "vehicle_length_m": 4.5, "speed_step_kph": 0},
-     "speed_step_kph must be > 0"),
-    (BrakeInTurn, {"decelerations": [4.0, 2.0]}, "increasing numbers"),
-    (BrakeInTurn, {"decelerations": 4.0}, "non-empty list"),
+     "speed_step_kph: must be > 0"),
+    (BrakeInTurn, {"decelerations": [4.0, 2.0]}, "decelerations: expected increasing numbers"),
+    (BrakeInTurn, {"decelerations": 4.0}, "decelerations: expected a non-empty list"),
     (BrakeInTurn, {"ay_initial": True}, "finite number"),
 ])
 def test_bad_test_file_is_one_line_standard_error(cls, doc, msg) -> None:

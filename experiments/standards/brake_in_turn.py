@@ -40,13 +40,17 @@ import numpy as np
 
 from experiments.standards import signals_iso as sg
 from experiments.standards.procedure import (
+    DESCRIPTIVE,
     Evaluation,
     Measured,
     Procedure,
     Series,
     StandardError,
     TestRun,
+    increasing_numbers,
+    number,
     register,
+    unknown_fields,
 )
 
 RAD2DEG = 180.0 / math.pi
@@ -62,19 +66,18 @@ class BrakeInTurn(Procedure):
     def __init__(self, doc: Mapping[str, Any], name: str) -> None:
         super().__init__(doc, name)
         d, w = self.doc, f"{name} (brake_in_turn)"
-        sg.check_fields(d, _FIELDS, w)
-        self.radius = sg.field(d, "radius_m", 100.0, lo=10.0, where=w)
-        self.ay0 = sg.field(d, "ay_initial", 5.0, lo=0.0, strict_lo=True, hi=12.0, where=w)
-        self.decels = sg.numbers(d, "decelerations", [2.0, 4.0, 6.0, 8.0, 10.0], where=w)
-        self.t_b = sg.field(d, "brake_s", 6.0, lo=2.0, where=w)
-        self.t_eval = sg.field(d, "t_eval_s", 1.0, lo=0.0, strict_lo=True, where=w)
-        self.calib_s = sg.field(d, "calib_s", 8.0, lo=3.0, where=w)
-        self.look = sg.field(d, "look_ahead_m", 15.0, lo=0.0, strict_lo=True, where=w)
-        self.v_stop = sg.field(d, "v_stop", 0.1, lo=0.0, strict_lo=True, where=w)
+        unknown_fields(d, _FIELDS | DESCRIPTIVE, w)
+        self.radius = number(d, "radius_m", w, 100.0, lo=10.0)
+        self.ay0 = number(d, "ay_initial", w, 5.0, gt=0.0, hi=12.0)
+        self.decels = increasing_numbers(d, "decelerations", w, [2.0, 4.0, 6.0, 8.0, 10.0])
+        self.t_b = number(d, "brake_s", w, 6.0, lo=2.0)
+        self.t_eval = number(d, "t_eval_s", w, 1.0, gt=0.0)
+        self.calib_s = number(d, "calib_s", w, 8.0, lo=3.0)
+        self.look = number(d, "look_ahead_m", w, 15.0, gt=0.0)
+        self.v_stop = number(d, "v_stop", w, 0.1, gt=0.0)
         from plant.params import load_vehicle
 
-        self.ratio = sg.field(d, "steering_ratio", float(load_vehicle().steering.ratio), lo=0.0,
-                              strict_lo=True, where=w)
+        self.ratio = number(d, "steering_ratio", w, float(load_vehicle().steering.ratio), gt=0.0)
         surface = d.get("surface", "dry")
         if surface not in ("dry", "wet", "snow", "ice"):
             raise StandardError(f"{w}: surface must be dry, wet, snow or ice, got {surface!r}")
@@ -213,13 +216,13 @@ class SplitMuBrake(Procedure):
     def __init__(self, doc: Mapping[str, Any], name: str) -> None:
         super().__init__(doc, name)
         d, w = self.doc, f"{name} (split_mu_brake)"
-        sg.check_fields(d, _SPLIT_FIELDS, w)
+        unknown_fields(d, _SPLIT_FIELDS | DESCRIPTIVE, w)
         self.base = d.get("maneuver", "split_mu_brake")
         if not isinstance(self.base, str):
             raise StandardError(f"{w}: maneuver must be a built-in maneuver name, got {self.base!r}")
-        self.duration = sg.field(d, "duration_s", 8.0, lo=1.0, hi=60.0, where=w)
-        self.t_eval = sg.field(d, "t_eval_s", 1.0, lo=0.0, strict_lo=True, where=w)
-        self.v_stop = sg.field(d, "v_stop", 0.5, lo=0.0, strict_lo=True, where=w)
+        self.duration = number(d, "duration_s", w, 8.0, lo=1.0, hi=60.0)
+        self.t_eval = number(d, "t_eval_s", w, 1.0, gt=0.0)
+        self.v_stop = number(d, "v_stop", w, 0.5, gt=0.0)
 
     def maneuver(self) -> dict[str, Any]:
         import tomllib

@@ -28,13 +28,16 @@ import numpy as np
 
 from experiments.standards import signals_iso as sg
 from experiments.standards.procedure import (
+    DESCRIPTIVE,
     Evaluation,
     Measured,
     Procedure,
     Series,
     StandardError,
     TestRun,
+    number,
     register,
+    unknown_fields,
 )
 
 _FIELDS = {"vehicle_width_m", "vehicle_length_m", "front_overhang_m", "surface",
@@ -61,29 +64,29 @@ class ISO3888_2(Procedure):
     def __init__(self, doc: Mapping[str, Any], name: str) -> None:
         super().__init__(doc, name)
         d, w = self.doc, f"{name} (iso3888_2)"
-        sg.check_fields(d, _FIELDS, w)
-        self.width = sg.field(d, "vehicle_width_m", lo=1.0, hi=3.0, where=w)
-        self.length = sg.field(d, "vehicle_length_m", lo=2.0, hi=8.0, where=w)
+        unknown_fields(d, _FIELDS | DESCRIPTIVE, w)
+        self.width = number(d, "vehicle_width_m", w, lo=1.0, hi=3.0)
+        self.length = number(d, "vehicle_length_m", w, lo=2.0, hi=8.0)
         a, L, ratio = _chassis()
-        over = sg.field(d, "front_overhang_m", (self.length - L) / 2, lo=0.0, where=w)
+        over = number(d, "front_overhang_m", w, (self.length - L) / 2, lo=0.0)
         if L + over > self.length:
             raise StandardError(f"{w}: vehicle_length_m {self.length:g} is shorter than the "
                                 f"wheelbase {L:g} plus front_overhang_m {over:g}")
         self.front = a + over  # CG to front bumper
         self.rear = self.length - self.front
-        self.v0 = sg.field(d, "speed_start_kph", 50.0, lo=10.0, where=w)
-        self.dv = sg.field(d, "speed_step_kph", 2.0, lo=0.0, strict_lo=True, where=w)
-        self.vmax = sg.field(d, "speed_max_kph", 120.0, lo=self.v0, where=w)
-        self.v_nom = sg.field(d, "speed_nominal_kph", 80.0, lo=0.0, strict_lo=True, where=w)
-        self.lead = sg.field(d, "lead_in_m", 30.0, lo=self.front + 1.0, where=w)
-        self.run_out = sg.field(d, "run_out_m", 30.0, lo=0.0, where=w)
-        self.look = sg.field(d, "look_ahead_m", 8.0, lo=0.0, strict_lo=True, where=w)
-        self.delay = sg.field(d, "delay_s", 0.1, lo=0.0, hi=1.0, where=w)
-        self.aim_lead = sg.field(d, "aim_lead_s", 0.0, lo=-2.0, hi=2.0, where=w)
-        self.gain = sg.field(d, "driver_gain", 4.0, lo=0.0, strict_lo=True, hi=20.0, where=w)
-        self.spacing = sg.field(d, "cone_spacing_m", 3.0, lo=0.0, strict_lo=True, where=w)
-        self.cone_r = sg.field(d, "cone_radius_m", 0.0, lo=0.0, hi=0.5, where=w)
-        self.ratio = sg.field(d, "steering_ratio", ratio, lo=0.0, strict_lo=True, where=w)
+        self.v0 = number(d, "speed_start_kph", w, 50.0, lo=10.0)
+        self.dv = number(d, "speed_step_kph", w, 2.0, gt=0.0)
+        self.vmax = number(d, "speed_max_kph", w, 120.0, lo=self.v0)
+        self.v_nom = number(d, "speed_nominal_kph", w, 80.0, gt=0.0)
+        self.lead = number(d, "lead_in_m", w, 30.0, lo=self.front + 1.0)
+        self.run_out = number(d, "run_out_m", w, 30.0, lo=0.0)
+        self.look = number(d, "look_ahead_m", w, 8.0, gt=0.0)
+        self.delay = number(d, "delay_s", w, 0.1, lo=0.0, hi=1.0)
+        self.aim_lead = number(d, "aim_lead_s", w, 0.0, lo=-2.0, hi=2.0)
+        self.gain = number(d, "driver_gain", w, 4.0, gt=0.0, hi=20.0)
+        self.spacing = number(d, "cone_spacing_m", w, 3.0, gt=0.0)
+        self.cone_r = number(d, "cone_radius_m", w, 0.0, lo=0.0, hi=0.5)
+        self.ratio = number(d, "steering_ratio", w, ratio, gt=0.0)
         surface = d.get("surface", "dry")
         if surface not in ("dry", "wet", "snow", "ice"):
             raise StandardError(f"{w}: surface must be dry, wet, snow or ice, got {surface!r}")

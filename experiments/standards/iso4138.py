@@ -29,7 +29,18 @@ from typing import Any
 import numpy as np
 
 from experiments.standards import signals_iso as sg
-from experiments.standards.procedure import Evaluation, Measured, Procedure, Series, StandardError, TestRun, register
+from experiments.standards.procedure import (
+    DESCRIPTIVE,
+    Evaluation,
+    Measured,
+    Procedure,
+    Series,
+    StandardError,
+    TestRun,
+    number,
+    register,
+    unknown_fields,
+)
 
 RAD2DEG = 180.0 / math.pi
 _FIELDS = {"radius_m", "surface", "ay_start", "ay_end", "ay_rate", "settle_s", "ay_fit_min",
@@ -53,20 +64,20 @@ class ISO4138(Procedure):
     def __init__(self, doc: Mapping[str, Any], name: str) -> None:
         super().__init__(doc, name)
         d, w = self.doc, f"{name} (iso4138)"
-        sg.check_fields(d, _FIELDS, w)
-        self.radius = sg.field(d, "radius_m", 100.0, lo=10.0, where=w)
-        self.ay_start = sg.field(d, "ay_start", 0.5, lo=0.0, strict_lo=True, where=w)
-        self.ay_end = sg.field(d, "ay_end", 9.5, lo=self.ay_start, strict_lo=True, hi=15.0, where=w)
-        self.ay_rate = sg.field(d, "ay_rate", 0.1, lo=0.0, strict_lo=True, hi=5.0, where=w)
-        self.settle = sg.field(d, "settle_s", 5.0, lo=0.5, where=w)
-        self.fit_lo = sg.field(d, "ay_fit_min", 0.5, lo=0.0, where=w)
-        self.fit_hi = sg.field(d, "linear_ay_max", 4.0, lo=self.fit_lo, strict_lo=True, where=w)
-        self.tol = sg.field(d, "path_tolerance_m", 2.0, lo=0.0, strict_lo=True, where=w)
-        self.window = sg.field(d, "steady_window_s", 1.0, lo=0.0, strict_lo=True, where=w)
-        self.look = sg.field(d, "look_ahead_m", 15.0, lo=0.0, strict_lo=True, where=w)
-        self.gain = sg.field(d, "driver_gain", 1.0, lo=0.0, strict_lo=True, hi=20.0, where=w)
+        unknown_fields(d, _FIELDS | DESCRIPTIVE, w)
+        self.radius = number(d, "radius_m", w, 100.0, lo=10.0)
+        self.ay_start = number(d, "ay_start", w, 0.5, gt=0.0)
+        self.ay_end = number(d, "ay_end", w, 9.5, gt=self.ay_start, hi=15.0)
+        self.ay_rate = number(d, "ay_rate", w, 0.1, gt=0.0, hi=5.0)
+        self.settle = number(d, "settle_s", w, 5.0, lo=0.5)
+        self.fit_lo = number(d, "ay_fit_min", w, 0.5, lo=0.0)
+        self.fit_hi = number(d, "linear_ay_max", w, 4.0, gt=self.fit_lo)
+        self.tol = number(d, "path_tolerance_m", w, 2.0, gt=0.0)
+        self.window = number(d, "steady_window_s", w, 1.0, gt=0.0)
+        self.look = number(d, "look_ahead_m", w, 15.0, gt=0.0)
+        self.gain = number(d, "driver_gain", w, 1.0, gt=0.0, hi=20.0)
         self.wheelbase, ratio = _vehicle()
-        self.ratio = sg.field(d, "steering_ratio", ratio, lo=0.0, strict_lo=True, where=w)
+        self.ratio = number(d, "steering_ratio", w, ratio, gt=0.0)
         surface = d.get("surface", "dry")
         if surface not in ("dry", "wet", "snow", "ice"):
             raise StandardError(f"{w}: surface must be dry, wet, snow or ice, got {surface!r}")

@@ -155,11 +155,14 @@ def table(doc: Mapping[str, Any], key: str, where: str) -> dict[str, Any]:
     return v
 
 
+DESCRIPTIVE = frozenset({"kind", "name", "description"})  # fields every test file may have
+
+
 def number(doc: Mapping[str, Any], key: str, where: str, default: float | None = None, *,
-           lo: float | None = None, hi: float | None = None, positive: bool = False,
-           prefix: str = "") -> float:
+           lo: float | None = None, hi: float | None = None, gt: float | None = None,
+           positive: bool = False, prefix: str = "") -> float:
     """A finite number field (``default`` when absent; required when ``default`` is None)
-    within ``[lo, hi]`` (and > 0 with ``positive``)."""
+    within ``[lo, hi]``, above ``gt`` (and > 0 with ``positive``, i.e. ``gt=0``)."""
     name = prefix + key
     if key not in doc:
         if default is None:
@@ -169,13 +172,30 @@ def number(doc: Mapping[str, Any], key: str, where: str, default: float | None =
     if isinstance(v, bool) or not isinstance(v, int | float) or not np.isfinite(v):
         raise StandardError(f"{where}: {name}: expected a finite number, got {v!r}")
     x = float(v)
-    if positive and not x > 0:
-        raise StandardError(f"{where}: {name}: must be > 0, got {v!r}")
+    gt = 0.0 if positive and gt is None else gt
+    if gt is not None and not x > gt:
+        raise StandardError(f"{where}: {name}: must be > {gt:g}, got {v!r}")
     if lo is not None and x < lo:
         raise StandardError(f"{where}: {name}: must be >= {lo:g}, got {v!r}")
     if hi is not None and x > hi:
         raise StandardError(f"{where}: {name}: must be <= {hi:g}, got {v!r}")
     return x
+
+
+def increasing_numbers(doc: Mapping[str, Any], key: str, where: str,
+                       default: list[float] | None = None, *, gt: float = 0.0) -> list[float]:
+    """A non-empty list of numbers above ``gt``, strictly increasing."""
+    v = doc.get(key, default)
+    if v is None:
+        raise StandardError(f"{where}: {key}: missing field")
+    if (not isinstance(v, list) or not v
+            or not all(isinstance(a, int | float) and not isinstance(a, bool) for a in v)):
+        raise StandardError(f"{where}: {key}: expected a non-empty list of numbers, got {v!r}")
+    out = [float(a) for a in v]
+    if not all(np.isfinite(out)) or min(out) <= gt or any(
+            b <= a for a, b in zip(out, out[1:], strict=False)):
+        raise StandardError(f"{where}: {key}: expected increasing numbers > {gt:g}, got {v!r}")
+    return out
 
 
 def choice(doc: Mapping[str, Any], key: str, where: str, options: Sequence[str],

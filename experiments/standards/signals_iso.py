@@ -23,7 +23,7 @@ from experiments.standards.procedure import StandardError
 __all__ = [
     "ConeCourse", "body_corners", "cones_hit", "iso3888_2_course", "lateral_deviation",
     "linear_gradient", "max_steady", "mean_deceleration", "stopping_distance",
-    "understeer_angle", "value_at", "check_fields", "circle_path", "field", "numbers", "series",
+    "understeer_angle", "value_at", "circle_path", "series",
 ]
 
 G = 9.81  # m/s^2: deg/g conversions (plant/data/vehicle.toml [chassis] g)
@@ -228,44 +228,7 @@ def mean_deceleration(t: np.ndarray, speed: np.ndarray, t0: float, t1: float) ->
 
 
 # --------------------------------------------------------------------------------- test files
-def field(doc: dict, key: str, default: float | None = None, *, lo: float | None = None,
-          hi: float | None = None, strict_lo: bool = False, where: str = "test file") -> float:
-    """A number of a test file, checked: StandardError naming the field otherwise."""
-    if key not in doc:
-        if default is None:
-            raise StandardError(f"{where}: missing field {key!r}")
-        return float(default)
-    v = doc[key]
-    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-        raise StandardError(f"{where}: {key} must be a finite number, got {v!r}")
-    v = float(v)
-    if lo is not None and (v <= lo if strict_lo else v < lo):
-        raise StandardError(f"{where}: {key} must be {'>' if strict_lo else '>='} {lo:g}, got {v:g}")
-    if hi is not None and v > hi:
-        raise StandardError(f"{where}: {key} must be <= {hi:g}, got {v:g}")
-    return v
-
-
-def numbers(doc: dict, key: str, default: list[float] | None = None, *, lo: float = 0.0,
-            where: str = "test file") -> list[float]:
-    """A non-empty list of numbers > lo, strictly increasing."""
-    v = doc.get(key, default)
-    if v is None:
-        raise StandardError(f"{where}: missing field {key!r}")
-    if (not isinstance(v, list) or not v
-            or not all(isinstance(a, int | float) and not isinstance(a, bool) for a in v)):
-        raise StandardError(f"{where}: {key} must be a non-empty list of numbers, got {v!r}")
-    out = [float(a) for a in v]
-    if min(out) <= lo or any(b <= a for a, b in zip(out, out[1:], strict=False)):
-        raise StandardError(f"{where}: {key} must be increasing numbers > {lo:g}, got {v!r}")
-    return out
-
-
-def check_fields(doc: dict, known: set[str], where: str) -> None:
-    """StandardError naming the first unknown field of a test file."""
-    bad = sorted(set(doc) - known - {"kind", "name", "description"})
-    if bad:
-        raise StandardError(f"{where}: unknown field {bad[0]!r}; known: {', '.join(sorted(known))}")
+# (their fields are read by procedure.number / increasing_numbers / unknown_fields)
 
 
 def circle_path(radius: float, length: float, ds: float = 2.0) -> tuple[list[float], list[float]]:
