@@ -348,3 +348,44 @@ def test_every_allocator_under_a_lost_motor_with_the_roll_row(tmp_path, solver):
         assert np.all(ts[f"s_des_{w}"][after] <= 1e-6)
     k = compute_kpis(ts, r.meta)
     assert k["fault_mz_err_rms"] is not None and np.isfinite(k["fault_mz_err_rms"])
+
+
+def test_fallback_keeps_the_box_a_fault_collapsed(tmp_path):
+    """The fallback rule (a failed allocation: the last slips, clipped into the box) clips to
+    the problem's box, the one a flagged fault collapsed, not the symmetric Eq 92 box: before,
+    a hub motor limited to 100 N m kept the slip asked before the flag (the box's top) on every
+    failed call after it. A plugin answers with the top of the box until the flag is up, then
+    fails on every call."""
+    from allocators import AllocationError, AllocationResult, Allocator, Status, register
+    from allocators.layout import unpack
+    from allocators.registry import REGISTRY
+    from experiments.sim.loop import RunSpec, simulate
+
+    class TopThenFail(Allocator):
+        description = "test: the box's top until the box collapses, then failures"
+        top: float | None = None
+
+        def _solve(self, p):
+            if self.top is not None and p.ub[1] < 0.5 * self.top:
+                raise AllocationError("test_top_then_fail: rejected")
+            self.top = float(p.ub[1])
+            return AllocationResult(u=p.ub.copy(), status=Status.OPTIMAL)
+
+    register("test_top_then_fail")(TopThenFail)
+    f = tmp_path / "hub.toml"
+    f.write_text(SHORT_HUB_STUCK)
+    try:
+        res = simulate(RunSpec(str(f), "proposed", "test_top_then_fail", driver="python",
+                               record_problems=True, powertrain="hub", exact_gap=False))
+    finally:
+        REGISTRY.entries.pop("test_top_then_fail", None)
+    ts = res.timeseries
+    checked = 0
+    for k, data in res.problems:
+        if not ts["alloc_fallback"][k]:
+            continue
+        _, _, _, _, _, _, _, lb, ub = unpack(data)
+        u = np.array([ts[f"s_des_{w}"][k] for w in ("fl", "fr", "rl", "rr")])
+        assert np.all(u >= lb - 1e-12) and np.all(u <= ub + 1e-12)
+        checked += 1
+    assert checked > 500  # every call after the flag fell back

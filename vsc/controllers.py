@@ -186,8 +186,10 @@ N_MISC = 14
  X_FXHAT, X_MUHAT, X_MUE, X_INP, X_ABS, X_TCS, X_INT, X_OUT3, X_SCR) = range(21)
 X_LAST = X_SCR
 # X_SCR: the proposed VSC's per-step scratch (no allocation in the step): B (2 x 4), v(s0),
-# the slip SMC's torques, the motors' limits and speeds, the distributor's output
-SCR_B, SCR_V0, SCR_TDES, SCR_LIM, SCR_WEM, SCR_DOUT, N_SCR = 0, 8, 10, 14, 18, 20, 28
+# the slip SMC's torques, the motors' limits and speeds, the distributor's output, the
+# allocation problem's box of this step (the fallback rule clips to it)
+SCR_B, SCR_V0, SCR_TDES, SCR_LIM, SCR_WEM, SCR_DOUT, SCR_LB, SCR_UB, N_SCR = (
+    0, 8, 10, 14, 18, 20, 28, 32, 36)
 # X_FLAGS: [hold, k, e_prev, first]
 F_HOLD, F_K, F_EPREV, F_FIRST = range(4)
 
@@ -411,6 +413,8 @@ def control_pre(kind: int, P: np.ndarray, PO: np.ndarray, X: np.ndarray, XO: np.
             lim[0], lim[1], lim[2], lim[3] = src[I_TMINF], src[I_TMAXF], src[I_TMINR], src[I_TMAXR]
             fault_bounds_kernel(src, I_FAULT, view(P, PO, P_DIST), lim, misc[M_RW], alpha, fz,
                                 coef, lb, ubd, misc[M_HUB] != 0.0)
+        scr[SCR_LB:SCR_LB + 4] = lb  # the box the fallback rule keeps (a fault collapses it)
+        scr[SCR_UB:SCR_UB + 4] = ubd
         out[OUT_RDES] = r_des
         out[OUT_VXDES] = vx_des
         out[OUT_BMAX] = bmax
@@ -477,11 +481,13 @@ def control_post(kind: int, P: np.ndarray, PO: np.ndarray, X: np.ndarray, XO: np
     out[OUT_CALL] = 1.0 if called else 0.0
     out[OUT_FALLBACK] = 1.0 if fallback else 0.0
     if kind == K_PROPOSED:
-        ub = out[OUT_SB:OUT_SB + 4]
+        # the fallback: the last slips, clipped to this step's box (the Eq 92 box, or the one
+        # a flagged fault collapsed: control_pre keeps it in the scratch)
+        box = view(X, XO, X_SCR)
         u_prev = view(X, XO, X_UPREV)
         u = out[OUT_SDES:OUT_SDES + 4]
         for i in range(4):
-            u[i] = min(max(u_prev[i], -ub[i]), ub[i]) if fallback else u_res[i]
+            u[i] = min(max(u_prev[i], box[SCR_LB + i]), box[SCR_UB + i]) if fallback else u_res[i]
         view(X, XO, X_FLAGS)[F_HOLD] = 1.0 if fallback else 0.0
         u_prev[:] = u
         # slip control (Eq 111) with the observed forces (Eq 58-59)
