@@ -5,13 +5,14 @@ the roll row, per allocator.
                                                  [--w-roll 100]
 
 Runs the proposed VSC on the fault built-ins (and their fault-free maneuvers, for reference)
-and on the NHTSA fishhook with ``[allocation] roll_row`` off and on (a copy of the package's
-vsc.toml with ``roll_row = true`` and the given ``w_roll``), and prints two Markdown tables.
+and on the NHTSA fishhook with ``[allocation] roll_row`` off and on (a variant of the package's
+vsc.toml's gains with ``roll_row = true`` and the given ``w_roll``), and prints two Markdown tables.
 The same runs from the CLI: ``alloc-bench --maneuver lane_change_dry_motor_r_lost,
 j_turn_wet_brake_fl_stuck,fishhook_dry --controller proposed --powertrain hybrid --solver
 active_set,osqp``, ``alloc-bench --maneuver lane_change_dry_hub_motor_rl_stuck --controller
-proposed --powertrain hub --solver active_set,osqp`` and, for the row, ``--vsc FILE.toml`` with
-``roll_row = true``.
+proposed --powertrain hub --solver active_set,osqp`` and, for the row, ``--vsc
+default,roll_row,roll_row_strong`` (the built-in variants; the report's "Parameter variants"
+table compares them per allocator).
 """
 
 from __future__ import annotations
@@ -65,9 +66,9 @@ def main() -> None:
             print(f"| {man} | {sv} | {' | '.join(cells)} | "
                   f"{_f(k['r_err_rms_degs'])} ({_f(k0['r_err_rms_degs'])}) | "
                   f"{_f(k['beta_max_deg'])} ({_f(k0['beta_max_deg'])}) |")
-    src = (Path(__file__).resolve().parents[1] / "vsc" / "data" / "vsc.toml").read_text()
-    text = src.replace("roll_row = false", "roll_row = true").replace(
-        "w_roll = 100.0 ", f"w_roll = {float(a.w_roll)!r} ")
+    # a variant of the built-in gains: the roll row on at the given weight
+    text = (f'base = "vsc:variants/roll_row.toml"\n[allocation]\n'
+            f"w_roll = {float(a.w_roll)!r}\n")
     with tempfile.TemporaryDirectory() as d:
         vsc = str(Path(d) / "vsc_roll.toml")
         Path(vsc).write_text(text)

@@ -77,8 +77,8 @@ def variant_table(rows: Sequence[Mapping[str, Any]],
 
 
 def variant_findings(by_maneuver: Mapping[str, Sequence[Mapping[str, Any]]]) -> list[str]:
-    """One sentence per maneuver and variant: per configuration, the roll-over margin and the
-    yaw-rate error rms with the default files and with the variant, and which allocator of the
+    """One sentence per maneuver and variant: per configuration, the roll-over margin, the
+    yaw-rate error rms and the speed error max with the default files and with the variant, and which allocator of the
     proposed VSC the variant gives the most margin."""
     out = []
     for m, rows in by_maneuver.items():
@@ -99,6 +99,9 @@ def variant_findings(by_maneuver: Mapping[str, Sequence[Mapping[str, Any]]]) -> 
                         gains.append((m1 - m0, solver))
                 if e0 is not None and e1 is not None:
                     bits.append(f"r error rms {e0:.2f} -> {e1:.2f} deg/s")
+                x0, x1 = _num(b.get("vx_err_max_kph")), _num(v.get("vx_err_max_kph"))
+                if x0 is not None and x1 is not None:
+                    bits.append(f"vx error max {x0:.1f} -> {x1:.1f} kph")
                 if bits:
                     parts.append(f"{name}: " + ", ".join(bits))
             if not parts:
