@@ -389,3 +389,52 @@ def test_fallback_keeps_the_box_a_fault_collapsed(tmp_path):
         assert np.all(u >= lb - 1e-12) and np.all(u <= ub + 1e-12)
         checked += 1
     assert checked > 500  # every call after the flag fell back
+
+
+def _dist_params():
+    from vsc.distributor import TorqueDistributor
+    from vsc.params import DistributorParams, load
+
+    return TorqueDistributor(load(DistributorParams))._p
+
+
+def test_fault_redistribution_keeps_the_healthy_brakes_rate_limit():
+    """The rear motor lost with the rear wheels asked to brake: the brakes take over, but a
+    healthy brake's command still moves at most rate_ehb dt a step (Section 5.3.5); before, the
+    redistribution jumped them to the full trim in one step."""
+    from vsc.distributor import distributor_kernel
+
+    p, dt = _dist_params(), 1e-3
+    inp = np.zeros(2 * vf.N_ACT)
+    inp[vf.A_MOTOR_R] = vf.K_LOST
+    prev = np.zeros(10)
+    x = prev.copy()
+    t_des = np.array([0.0, 0.0, -1500.0, -1500.0])
+    lim = np.array([-300.0, 300.0, -300.0, 300.0])
+    w_em = np.array([300.0, 300.0])
+    out = np.zeros(6)
+    distributor_kernel(p, x, t_des, lim, w_em, dt, out)
+    vf.fault_distribute_kernel(inp, 0, p, t_des, lim, w_em, dt, prev, out, x)
+    db = p[9] * dt
+    assert out[1] == 0.0  # the lost motor
+    assert np.all(np.abs(out[2:] - prev[2:6]) <= db + 1e-9)
+    assert out[4] == pytest.approx(db) and out[5] == pytest.approx(db)  # ramping up
+    assert np.array_equal(x[:6], out)
+
+
+def test_fault_redistribution_keeps_the_battery_window():
+    """A lost front-left brake: the front motor gives the faulty wheel its tractive demand
+    itself, and that torque stays inside the battery's discharge limit at a high motor speed."""
+    p, dt = _dist_params(), 1e-3
+    inp = np.zeros(2 * vf.N_ACT)
+    inp[vf.A_BRAKE0 + 0] = vf.K_LOST
+    t_des = np.array([1200.0, 0.0, 0.0, 0.0])  # 281 N m at the shaft (i 9, eta 0.95)
+    lim = np.array([-300.0, 300.0, -300.0, 300.0])
+    w_em = np.array([900.0, 0.0])  # rad/s: 300 N m would draw about 290 kW
+    prev = np.zeros(10)
+    prev[0] = 225.0  # near the answer: the rate limit (10 N m a step) is not what binds
+    out = np.array([300.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    vf.fault_distribute_kernel(inp, 0, p, t_des, lim, w_em, dt, prev, out, np.zeros(10))
+    p_drawn = out[0] * w_em[0] / p[4]
+    assert p_drawn == pytest.approx(p[5], rel=1e-12)  # at the window's edge, not beyond
+    assert out[2] == 0.0  # the lost brake

@@ -188,8 +188,9 @@ X_LAST = X_SCR
 # X_SCR: the proposed VSC's per-step scratch (no allocation in the step): B (2 x 4), v(s0),
 # the slip SMC's torques, the motors' limits and speeds, the distributor's output, the
 # allocation problem's box of this step (the fallback rule clips to it)
-SCR_B, SCR_V0, SCR_TDES, SCR_LIM, SCR_WEM, SCR_DOUT, SCR_LB, SCR_UB, N_SCR = (
-    0, 8, 10, 14, 18, 20, 28, 32, 36)
+# (SCR_PREV: the distributor's outputs of the step before, for a fault's redistribution)
+SCR_B, SCR_V0, SCR_TDES, SCR_LIM, SCR_WEM, SCR_DOUT, SCR_LB, SCR_UB, SCR_PREV, N_SCR = (
+    0, 8, 10, 14, 18, 20, 28, 32, 36, 46)
 # X_FLAGS: [hold, k, e_prev, first]
 F_HOLD, F_K, F_EPREV, F_FIRST = range(4)
 
@@ -506,13 +507,18 @@ def control_post(kind: int, P: np.ndarray, PO: np.ndarray, X: np.ndarray, XO: np
         w_em = scr[SCR_WEM:SCR_WEM + 2]
         w_em[0] = inp[I_WEMF]
         w_em[1] = inp[I_WEMR]
+        faulty = any_fault(inp, I_FAULT)
+        x_dist = view(X, XO, X_DIST)
+        prev = scr[SCR_PREV:SCR_PREV + 10]
+        if faulty:  # the step before's commands, for the rate limits of the redistribution
+            prev[:x_dist.shape[0]] = x_dist
         if misc[M_HUB] != 0.0:  # one motor per wheel: no Eq 112-114 coupling
             dh = scr[SCR_DOUT:SCR_DOUT + 8]
-            hub_distributor_kernel(view(P, PO, P_DIST), view(X, XO, X_DIST), t_des, lim,
+            hub_distributor_kernel(view(P, PO, P_DIST), x_dist, t_des, lim,
                                    inp[I_OM:I_OM + 4], dt, dh)
-            if any_fault(inp, I_FAULT):  # a flagged motor or brake: that wheel redone
-                hub_fault_distribute_kernel(inp, I_FAULT, view(P, PO, P_DIST), t_des, lim, dh,
-                                            view(X, XO, X_DIST))
+            if faulty:  # a flagged motor or brake: that wheel redone
+                hub_fault_distribute_kernel(inp, I_FAULT, view(P, PO, P_DIST), t_des, lim,
+                                            inp[I_OM:I_OM + 4], dt, prev, dh, x_dist)
             out[OUT_TEMF] = 0.0
             out[OUT_TEMR] = 0.0
             for i in range(4):
@@ -521,11 +527,11 @@ def control_post(kind: int, P: np.ndarray, PO: np.ndarray, X: np.ndarray, XO: np
             out[OUT_TENG] = 0.0
             return
         dout = scr[SCR_DOUT:SCR_DOUT + 6]
-        distributor_kernel(view(P, PO, P_DIST), view(X, XO, X_DIST), t_des, lim, w_em, dt,
+        distributor_kernel(view(P, PO, P_DIST), x_dist, t_des, lim, w_em, dt,
                            dout)  # Eq 112-114
-        if any_fault(inp, I_FAULT):  # the brakes take over a flagged motor (vsc/faults.py)
-            fault_distribute_kernel(inp, I_FAULT, view(P, PO, P_DIST), t_des, lim, dout,
-                                    view(X, XO, X_DIST))
+        if faulty:  # the brakes take over a flagged motor (vsc/faults.py)
+            fault_distribute_kernel(inp, I_FAULT, view(P, PO, P_DIST), t_des, lim, w_em, dt,
+                                    prev, dout, x_dist)
         out[OUT_TEMF] = dout[0]
         out[OUT_TEMR] = dout[1]
         for i in range(4):

@@ -33,9 +33,11 @@ of these ranges:
    axle, the motor torque is the faulty motor's (lost 0, stuck v, limited clipped) or, with a
    brake fault on the axle, the one that gives the faulty wheel its demand (``m = max(T_partner,
    T_faulty + Tb_lo)`` capped at ``T_faulty + Tb_hi``); then every brake trims its wheel from that
-   share, inside its own range: the brakes take over what the motor cannot give. Rate limits
-   and the battery window are not re-applied on this path (the motor's torque is the faulty
-   one's, or the envelope's clip).
+   share, inside its own range: the brakes take over what the motor cannot give. The healthy
+   actuators keep the distributor's limits (Section 5.3.5): a recomputed motor torque passes the
+   battery window (against the other motors' power as they stand) and the motor rate limit, a
+   healthy brake's trim the brake rate limit, each from the step before's command; a lost or
+   stuck actuator's torque is its fault's.
 
 3. The hub car (four in-wheel motors, no differential): each wheel's torque is its own motor's
    minus its own brake's, so a fault narrows one wheel's range only (``motor_fl..rr``,
@@ -54,7 +56,7 @@ import numpy as np
 from numba import njit
 
 from plant import tire
-from vsc.distributor import _EF, _ER, _IF, _IR, _TBMAX
+from vsc.distributor import _EEM, _EF, _ER, _IF, _IR, _PCHG, _PDIS, _RATEB, _RATEM, _TBMAX
 
 #: actuator names; the same order as plant/faults.py ACTUATORS (tests/test_faults.py checks)
 ACTUATORS: tuple[str, ...] = (
@@ -216,14 +218,42 @@ def fault_bounds_kernel(inp: np.ndarray, i_fault: int, pdist: np.ndarray, lim: n
             ub[w] = s_hi
 
 
+@njit(cache=True, inline="always")
+def _power(t: float, w: float, eem: float) -> float:
+    """Battery power of a motor torque at speed ``w`` (as vsc.distributor: drawn / eta_em,
+    regenerated x eta_em)."""
+    m = t * w
+    return m / eem if m > 0.0 else m * eem
+
+
+@njit(cache=True)
+def _battery_cap(t: float, w: float, p_other: float, pdist: np.ndarray) -> float:
+    """``t`` scaled so that its power and ``p_other`` stay inside the battery window
+    [-p_chg, p_dis] (the distributor's window, applied to one recomputed motor)."""
+    pw = _power(t, w, pdist[_EEM])
+    if pw > 0.0 and pw + p_other > pdist[_PDIS]:
+        return t * min(max((pdist[_PDIS] - p_other) / pw, 0.0), 1.0)
+    if pw < 0.0 and pw + p_other < -pdist[_PCHG]:
+        return t * min(max((-pdist[_PCHG] - p_other) / pw, 0.0), 1.0)
+    return t
+
+
+@njit(cache=True, inline="always")
+def _rate(t: float, prev: float, d: float) -> float:
+    return min(max(t, prev - d), prev + d)
+
+
 @njit(cache=True)
 def fault_distribute_kernel(inp: np.ndarray, i_fault: int, pdist: np.ndarray,
-                            t_des: np.ndarray, lim: np.ndarray, out: np.ndarray,
-                            x: np.ndarray) -> None:
+                            t_des: np.ndarray, lim: np.ndarray, w_em: np.ndarray, dt: float,
+                            prev: np.ndarray, out: np.ndarray, x: np.ndarray) -> None:
     """Redo Eq 112-114 on every axle with a flagged motor or brake (module docstring, item 2):
-    ``out`` = [T_em_f, T_em_r, Tb_fl..Tb_rr] from the distributor, rewritten; the distributor's
-    state ``x`` (its previous outputs) follows."""
+    ``out`` = [T_em_f, T_em_r, Tb_fl..Tb_rr] from the distributor, rewritten; ``prev`` the
+    distributor's previous outputs (before this step), for the rate limits; ``w_em`` the motor
+    speeds (battery window); the distributor's state ``x`` follows."""
     tb_max = pdist[_TBMAX]
+    dm = pdist[_RATEM] * dt
+    db = pdist[_RATEB] * dt
     for ax in range(2):
         gi = pdist[_IF] if ax == 0 else pdist[_IR]
         eta = pdist[_EF] if ax == 0 else pdist[_ER]
@@ -243,24 +273,38 @@ def fault_distribute_kernel(inp: np.ndarray, i_fault: int, pdist: np.ndarray,
             if bf1:
                 m = min(m, d1 + hi1)
             t_em = min(max(_shaft(m, gi, eta), t_lo), t_hi)
+        # the distributor's limits: battery window, rate, then the range again (a lost or
+        # stuck motor's range is its one torque)
+        t_em = _battery_cap(t_em, w_em[ax], _power(out[1 - ax], w_em[1 - ax], pdist[_EEM]), pdist)
+        t_em = min(max(_rate(t_em, prev[ax], dm), t_lo), t_hi)
         out[ax] = t_em
         m = _share(t_em, gi, eta)
-        out[2 + 2 * ax] = min(max(m - t_des[2 * ax], lo0), hi0)
-        out[2 + 2 * ax + 1] = min(max(m - t_des[2 * ax + 1], lo1), hi1)
+        w0, w1 = 2 * ax, 2 * ax + 1
+        tb0, tb1 = m - t_des[w0], m - t_des[w1]
+        if not bf0:  # a healthy brake keeps its rate limit
+            tb0 = _rate(tb0, prev[2 + w0], db)
+        if not bf1:
+            tb1 = _rate(tb1, prev[2 + w1], db)
+        out[2 + w0] = min(max(tb0, lo0), hi0)
+        out[2 + w1] = min(max(tb1, lo1), hi1)
     for j in range(6):
         x[j] = out[j]
 
 
 @njit(cache=True)
 def hub_fault_distribute_kernel(inp: np.ndarray, i_fault: int, pdist: np.ndarray,
-                                t_des: np.ndarray, lim: np.ndarray, out: np.ndarray,
-                                x: np.ndarray) -> None:
+                                t_des: np.ndarray, lim: np.ndarray, w_m: np.ndarray, dt: float,
+                                prev: np.ndarray, out: np.ndarray, x: np.ndarray) -> None:
     """The hub car's distribution redone on every wheel with a flagged motor or brake (module
     docstring, item 3): ``out`` = [T_m0..T_m3, Tb_0..Tb_3] from the hub distributor, rewritten,
     and its state ``x`` (Tb at 2..5, T_m at 6..9) follows. Per wheel, no coupling: the motor's
     torque is the faulty one's (lost 0, stuck v, limited clipped), or with a faulty brake the
-    one that gives the wheel its demand beside the brake's torque; the brake trims the rest."""
+    one that gives the wheel its demand beside the brake's torque; the brake trims the rest.
+    The healthy actuators keep the hub distributor's limits (battery window against the other
+    motors' power, the rate ``rate_ehb`` at the wheel from ``prev``, the distributor's state
+    before this step); ``w_m`` the four motor speeds."""
     tb_max = pdist[_TBMAX]
+    d_r = pdist[_RATEB] * dt
     for w in range(4):
         ax = 0 if w < 2 else 1
         t_lo, t_hi, mfault = _hub_motor_range(inp, i_fault, w, lim[2 * ax], lim[2 * ax + 1])
@@ -273,8 +317,17 @@ def hub_fault_distribute_kernel(inp: np.ndarray, i_fault: int, pdist: np.ndarray
         else:  # wheel torque t_m - Tb = d with Tb inside the faulty brake's range
             t_m = min(max(out[w], d + b_lo), d + b_hi)
             t_m = min(max(t_m, t_lo), t_hi)
+        p_other = 0.0
+        for j in range(4):
+            if j != w:
+                p_other += _power(out[j], w_m[j], pdist[_EEM])
+        t_m = _battery_cap(t_m, w_m[w], p_other, pdist)
+        t_m = min(max(_rate(t_m, prev[6 + w], d_r), t_lo), t_hi)
         out[w] = t_m
-        out[4 + w] = min(max(t_m - d, b_lo), b_hi)
+        tb = t_m - d
+        if not bfault:
+            tb = _rate(tb, prev[2 + w], d_r)
+        out[4 + w] = min(max(tb, b_lo), b_hi)
         x[6 + w] = out[w]
         x[2 + w] = out[4 + w]
 
