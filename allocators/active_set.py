@@ -19,7 +19,7 @@ from __future__ import annotations
 from time import perf_counter_ns
 
 import numpy as np
-from numba import njit
+from numba import njit, types
 
 from .kernel_abi import (
     I_BODY,
@@ -37,8 +37,8 @@ from .kernel_abi import (
     _stamp,
     clip_ud,
 )
-from .layout import field_offsets, unpack
-from .linalg import all_finite, chol_solve_subset, form_hf_ws, reduced_rhs
+from .layout import WU_DIAG, WV_DIAG, field_offsets, unpack
+from .linalg import all_finite, form_hf_ws
 from .problem import AllocationError, AllocationProblem, AllocationResult, Status
 from .registry import register
 
@@ -59,89 +59,142 @@ def active_set_kernel(H, f, lb, ub, u, W, max_iter):
 def active_set_ws(H, f, lb, ub, u, W, max_iter, ws, idx):
     """:func:`active_set_kernel` with caller-supplied workspace (3n + n^2 floats, n ints)."""
     n = H.shape[0]
+    return _box_qp(n, np.ascontiguousarray(H).reshape(n * n), 0, f, 0, lb, 0, ub, 0, u, W, 0,
+                   idx, 0, ws, 0, max_iter)
+
+
+@njit(inline="always", error_model="numpy")
+def _box_qp(n, H, oH, f, of, lb, olb, ub, oub, u, W, oW, idx, oI, ws, ows, max_iter):
+    """The active-set iteration (module docstring) on flat buffers read by offset: ``H``
+    row-major at ``H[oH:]``, ``f``, ``lb``, ``ub``, the working set ``W`` and the index
+    scratch ``idx`` at their offsets, ``u`` at ``u[:n]``; ``ws[ows:]`` holds rhs (n), x (n),
+    n unused, L (n^2). Inlined where it is called, so a caller that passes a constant ``n``
+    (:func:`active_set_rule` on the 2 x 4 problem) gets loops the compiler unrolls; one
+    source for every size. Returns (status, iterations, flops): 0 optimal, 1 iteration cap,
+    2 non-positive pivot."""
     fl = 0
     width = 0.0
     for i in range(n):
-        if lb[i] == ub[i]:
-            W[i] = -1
-        if W[i] == -1:
-            u[i] = lb[i]
-        elif W[i] == 1:
-            u[i] = ub[i]
+        lbi = lb[olb + i]
+        ubi = ub[oub + i]
+        if lbi == ubi:
+            W[oW + i] = -1
+        if W[oW + i] == -1:
+            u[i] = lbi
+        elif W[oW + i] == 1:
+            u[i] = ubi
         else:
-            u[i] = min(max(u[i], lb[i]), ub[i])
-        w = ub[i] - lb[i]
+            u[i] = min(max(u[i], lbi), ubi)
+        w = ubi - lbi
         if w > width:
             width = w
     tol = 1e-12 * max(width, 1e-300)
-    rhs = ws[:n]
-    x = ws[n:2 * n]
-    L = ws[3 * n:3 * n + n * n].reshape((n, n))
+    orhs = ows
+    ox = ows + n
+    oL = ows + 3 * n
     for it in range(1, max_iter + 1):
         k = 0
         for i in range(n):
-            if W[i] == 0:
-                idx[k] = i
+            if W[oW + i] == 0:
+                idx[oI + k] = i
                 k += 1
         feasible = True
         alpha = 1.0
         block = -1
         side = 0
         if k > 0:
-            fl += reduced_rhs(H, f, u, W, idx, k, rhs)
-            ok, cf = chol_solve_subset(H, rhs, idx, k, L, x)
-            fl += cf
-            if not ok:
-                return 2, it, fl
+            # rhs = f_F - H_FA u_A (linalg.reduced_rhs)
             for a in range(k):
-                i = idx[a]
-                if x[a] < lb[i] - tol or x[a] > ub[i] + tol:
+                i = idx[oI + a]
+                t = f[of + i]
+                for j in range(n):
+                    if W[oW + j] != 0:
+                        t -= H[oH + i * n + j] * u[j]
+                        fl += 2
+                ws[orhs + a] = t
+            # H_FF x = rhs by Cholesky, L row-major n x n (linalg.chol_solve_subset)
+            for j in range(k):
+                ij = idx[oI + j]
+                s = H[oH + ij * n + ij]
+                for q in range(j):
+                    s -= ws[oL + j * n + q] * ws[oL + j * n + q]
+                fl += 2 * j
+                if s <= 0.0:
+                    return 2, it, fl
+                d = np.sqrt(s)
+                fl += 1
+                ws[oL + j * n + j] = d
+                for r in range(j + 1, k):
+                    t = H[oH + idx[oI + r] * n + ij]
+                    for q in range(j):
+                        t -= ws[oL + r * n + q] * ws[oL + j * n + q]
+                    ws[oL + r * n + j] = t / d
+                fl += (k - 1 - j) * (2 * j + 1)
+            for r in range(k):  # forward: L y = rhs
+                t = ws[orhs + r]
+                for q in range(r):
+                    t -= ws[oL + r * n + q] * ws[ox + q]
+                ws[ox + r] = t / ws[oL + r * n + r]
+                fl += 2 * r + 1
+            for r in range(k - 1, -1, -1):  # back: L' x = y
+                t = ws[ox + r]
+                for q in range(r + 1, k):
+                    t -= ws[oL + q * n + r] * ws[ox + q]
+                ws[ox + r] = t / ws[oL + r * n + r]
+                fl += 2 * (k - 1 - r) + 1
+            for a in range(k):
+                i = idx[oI + a]
+                if ws[ox + a] < lb[olb + i] - tol or ws[ox + a] > ub[oub + i] + tol:
                     feasible = False
             if not feasible:
                 for a in range(k):
-                    i = idx[a]
-                    p = x[a] - u[i]
+                    i = idx[oI + a]
+                    xa = ws[ox + a]
+                    p = xa - u[i]
                     fl += 1
-                    if p < 0.0 and x[a] < lb[i] - tol:
-                        s = (lb[i] - u[i]) / p
+                    if p < 0.0 and xa < lb[olb + i] - tol:
+                        s = (lb[olb + i] - u[i]) / p
                         fl += 2
                         if s < alpha:
                             alpha, block, side = s, i, -1
-                    elif p > 0.0 and x[a] > ub[i] + tol:
-                        s = (ub[i] - u[i]) / p
+                    elif p > 0.0 and xa > ub[oub + i] + tol:
+                        s = (ub[oub + i] - u[i]) / p
                         fl += 2
                         if s < alpha:
                             alpha, block, side = s, i, 1
                 if alpha < 0.0:
                     alpha = 0.0
                 for a in range(k):
-                    i = idx[a]
-                    u[i] = u[i] + alpha * (x[a] - u[i])
+                    i = idx[oI + a]
+                    u[i] = u[i] + alpha * (ws[ox + a] - u[i])
                     fl += 3
-                    u[i] = min(max(u[i], lb[i]), ub[i])
-                W[block] = side
-                u[block] = lb[block] if side == -1 else ub[block]
+                    u[i] = min(max(u[i], lb[olb + i]), ub[oub + i])
+                if block < 0:  # as an array view's index -1 would (no infeasible step lacks
+                    block += n  # a blocking variable; kept so every input reads the same)
+                W[oW + block] = side
+                u[block] = lb[olb + block] if side == -1 else ub[oub + block]
                 continue
             for a in range(k):
-                i = idx[a]
-                u[i] = min(max(x[a], lb[i]), ub[i])
+                i = idx[oI + a]
+                u[i] = min(max(ws[ox + a], lb[olb + i]), ub[oub + i])
         # feasible face minimiser: check the multipliers of the fixed variables
         worst = -1
         worst_val = -1e-11 * max(width, 1e-300)
         for i in range(n):
-            if W[i] != 0 and lb[i] < ub[i]:
-                g = -f[i]
+            if W[oW + i] != 0 and lb[olb + i] < ub[oub + i]:
+                g = -f[of + i]
                 for j in range(n):
-                    g += H[i, j] * u[j]
+                    g += H[oH + i * n + j] * u[j]
                 fl += 2 * n + 1
-                lam = g / H[i, i] if W[i] == -1 else -g / H[i, i]
+                hii = H[oH + i * n + i]
+                lam = g / hii if W[oW + i] == -1 else -g / hii
                 fl += 1
                 if lam < worst_val:
                     worst_val = lam
                     worst = i
         if worst < 0:
             return 0, it, fl
-        W[worst] = 0
+        W[oW + worst] = 0
     return 1, max_iter, fl
 
 
@@ -173,10 +226,30 @@ def active_set_rule(data, ctx, fs, is_, opts, u_out):
     ``fs``: the warm-start ``u`` (n) then the scratch of :func:`workspace_size`; ``is_``: the
     common slots, then the working set (n) and index scratch (n); ``opts``: max_iter, warm.
     Codes: 0 optimal, 1 iteration cap, 2 non-positive pivot, 3 non-finite answer, 5 state too
-    small. ``ctx`` is not read."""
+    small. ``ctx`` is not read.
+
+    The seed's 2 x 4 problem runs the same code with the sizes known to the compiler (its
+    loops unrolled: about 2.5x faster here); the operations and their order are the same, so
+    the answer is the same to the bit (``tests/test_active_set_speed.py``)."""
     t0 = _readcyclecounter()
-    m = int(data[0])
-    n = int(data[1])
+    if data[0] == 2.0 and data[1] == 4.0:
+        return _rule(data, 2, 4, fs, is_, opts, u_out, t0)
+    return _rule(data, int(data[0]), int(data[1]), fs, is_, opts, u_out, t0)
+
+
+@njit(cache=True, error_model="numpy")
+def active_set_rule_any(data, ctx, fs, is_, opts, u_out):
+    """:func:`active_set_rule` with the sizes read at run time for every problem (the 2 x 4
+    problem too): the reference its specialised path is tested against."""
+    t0 = _readcyclecounter()
+    return _rule(data, int(data[0]), int(data[1]), fs, is_, opts, u_out, t0)
+
+
+@njit(inline="always", error_model="numpy")
+def _rule(data, m, n, fs, is_, opts, u_out, t0):
+    """The body of :func:`active_set_rule` for an (m, n) problem (inlined: constant sizes
+    propagate into :func:`_form_hf_at` and :func:`_box_qp`). Layout of ``fs``: u (n), H
+    (n^2), f (n), form scratch (m n + m), active-set scratch (3n + n^2)."""
     if u_out.shape[0] != n:
         is_[I_NS] = -1
         return ST_BAD_STATE, 0, 0
@@ -186,28 +259,25 @@ def active_set_rule(data, ctx, fs, is_, opts, u_out):
         _stamp(is_, opts, t0)
         return ST_BAD_STATE, 0, 0
     ob, ov, owv, owu, oud, olb, oub, end = field_offsets(m, n)
-    u = fs[:n]
-    W = is_[I_BODY:I_BODY + n]
     if is_[I_COLD] != 0 or opts[O_WARM] == 0.0 or is_[I_M] != m or is_[I_N] != n:
         for i in range(n):  # cold start: u = ud (clipped by the kernel), empty working set
-            u[i] = data[oud + i]
-            W[i] = 0
+            fs[i] = data[oud + i]
+            is_[I_BODY + i] = 0
         is_[I_M] = m
         is_[I_N] = n
         is_[I_COLD] = 0
-    H = fs[n:n + n * n].reshape((n, n))
-    k = n + n * n
-    f = fs[k:k + n]
-    k += n
-    fl = form_hf_ws(data, H, f, fs[k:k + m * n + m])
-    k += m * n + m
-    st, it, fl2 = active_set_ws(H, f, data[olb:oub], data[oub:end], u, W, int(opts[O_MAX_ITER]),
-                                fs[k:], is_[I_BODY + n:I_BODY + 2 * n])
-    if st < 2 and not all_finite(u):
-        st = ST_NONFINITE
+    of = n + n * n
+    osc = of + n
+    fl = _form_hf_at(data, m, n, fs, n, of, osc)
+    st, it, fl2 = _box_qp(n, fs, n, fs, of, data, olb, data, oub, fs, is_, I_BODY, is_,
+                          I_BODY + n, fs, osc + m * n + m, int(opts[O_MAX_ITER]))
     if st < 2:
         for i in range(n):
-            u_out[i] = u[i]
+            if not np.isfinite(fs[i]):
+                st = ST_NONFINITE
+    if st < 2:
+        for i in range(n):
+            u_out[i] = fs[i]
     else:
         clip_ud(data, u_out)
         is_[I_COLD] = 1
@@ -215,16 +285,114 @@ def active_set_rule(data, ctx, fs, is_, opts, u_out):
     return st, it, fl + fl2
 
 
+@njit(inline="always", error_model="numpy")
+def _form_hf_at(data, m, n, out, oH, of, osc):
+    """``linalg.form_hf_ws`` (H = B'WvB + Wu, f = B'Wv v + Wu ud, seed eq 91's normal
+    equations, diagonal weights exploited) writing H row-major at ``out[oH:]``, f at
+    ``out[of:]`` with scratch ``out[osc:osc + m n + m]``, for sizes the caller gives (constant
+    ones unroll). The same operations in the same order (tested bit for bit against it);
+    returns flops."""
+    ob, ov, owv, owu, oud, olb, oub, end = field_offsets(m, n)
+    fl = 0
+    wv_diag = data[WV_DIAG] != 0.0
+    wu_diag = data[WU_DIAG] != 0.0
+    if wv_diag:  # WB = Wv B (row-major at out[osc:])
+        for i in range(m):
+            w = data[owv + i * m + i]
+            for j in range(n):
+                out[osc + i * n + j] = w * data[ob + i * n + j]
+        fl += m * n
+    else:
+        for i in range(m):
+            for j in range(n):
+                s = data[owv + i * m] * data[ob + j]
+                for k in range(1, m):
+                    s += data[owv + i * m + k] * data[ob + k * n + j]
+                out[osc + i * n + j] = s
+        fl += m * n * (2 * m - 1)
+    for i in range(n):  # H = B' (Wv B)
+        for j in range(n):
+            s = data[ob + i] * out[osc + j]
+            for k in range(1, m):
+                s += data[ob + k * n + i] * out[osc + k * n + j]
+            out[oH + i * n + j] = s
+    fl += n * n * (2 * m - 1)
+    if wu_diag:
+        for i in range(n):
+            out[oH + i * n + i] += data[owu + i * n + i]
+        fl += n
+    else:
+        for i in range(n):
+            for j in range(n):
+                out[oH + i * n + j] += data[owu + i * n + j]
+        fl += n * n
+    o2 = osc + m * n  # Wvv = Wv v; f = B' Wvv + Wu ud
+    if wv_diag:
+        for i in range(m):
+            out[o2 + i] = data[owv + i * m + i] * data[ov + i]
+        fl += m
+    else:
+        for i in range(m):
+            s = data[owv + i * m] * data[ov]
+            for k in range(1, m):
+                s += data[owv + i * m + k] * data[ov + k]
+            out[o2 + i] = s
+        fl += m * (2 * m - 1)
+    for i in range(n):
+        s = data[ob + i] * out[o2]
+        for k in range(1, m):
+            s += data[ob + k * n + i] * out[o2 + k]
+        out[of + i] = s
+    fl += n * (2 * m - 1)
+    if wu_diag:
+        for i in range(n):
+            out[of + i] += data[owu + i * n + i] * data[oud + i]
+        fl += 2 * n
+    else:
+        for i in range(n):
+            s = data[owu + i * n] * data[oud]
+            for k in range(1, n):
+                s += data[owu + i * n + k] * data[oud + k]
+            out[of + i] += s
+        fl += n * (2 * n - 1) + n
+    return fl
+
+
 _NO_CTX = np.zeros(3)
 
 
 @njit(cache=True)
-def active_set_call(data, buf, is_, u_out):
+def _active_set_call(data, buf, is_, u_out):
     """:func:`active_set_rule` for the Python path: ``buf`` = [opts | fs] (the instance's one
     buffer, ``KernelAllocator``), no ``ctx``, and the kernel's own time returned (two
     arguments and one array read fewer per call)."""
     st, it, fl = active_set_rule(data, _NO_CTX, buf[N_OPTS:], is_, buf[:N_OPTS], u_out)
     return st, it, fl, is_[I_NS]
+
+
+#: the one specialisation the Python path calls: the problem's packed buffer (read-only, as
+#: ``AllocationProblem`` owns it), the instance's float and int state, a fresh answer
+_CALL_SIG = (types.Array(types.float64, 1, "C", readonly=True), types.float64[::1],
+             types.int64[::1], types.float64[::1])
+
+
+def _first_call(data: np.ndarray, buf: np.ndarray, is_: np.ndarray, u_out: np.ndarray
+                ) -> tuple[int, int, int, int]:
+    """Load (or compile) the one specialisation :data:`_CALL_SIG` of :func:`_active_set_call`
+    and rebind :data:`active_set_call` to its entry point; then call it."""
+    global active_set_call
+    active_set_call = _active_set_call.compile(_CALL_SIG)
+    return active_set_call(data, buf, is_, u_out)
+
+
+#: :func:`_active_set_call` through its compiled entry point, without numba's type dispatch
+#: (about 0.1-0.4 us per call here, most of it typing the read-only ``data``, which misses
+#: the dispatcher's fast path for writeable arrays). The entry point unboxes the arguments
+#: as :data:`_CALL_SIG` says without checking their types: callers pass a 1-D float64
+#: C-ordered ``data`` (the buffer an ``AllocationProblem`` builds; :meth:`ActiveSet.allocate`
+#: checks the rank, an itemsize other than 8 is a ``TypeError``), the instance's own ``buf``
+#: and ``is_`` and a fresh ``u_out = np.empty(n)``. Until the first call: :func:`_first_call`.
+active_set_call = _first_call
 
 
 @njit(cache=True)
@@ -262,9 +430,12 @@ class ActiveSet(KernelAllocator):
         ``kernels.solve_kernel`` calls), timing, reset on failure and result."""
         if type(problem) is not AllocationProblem and not isinstance(problem, AllocationProblem):
             raise AllocationError("problem: expected an AllocationProblem")
+        data = problem.data
+        if data.ndim != 1:  # the entry point would read a larger array header out of bounds
+            raise AllocationError("problem.data: expected the packed 1-D buffer")
         t0 = perf_counter_ns()
         u = _empty(self._n)
-        st, it, fl, ns = active_set_call(problem.data, self._buf, self._is, u)
+        st, it, fl, ns = active_set_call(data, self._buf, self._is, u)
         if st < 2:
             t1 = perf_counter_ns()
             r = _new(AllocationResult)  # the dataclass's fields, without its __init__ call
