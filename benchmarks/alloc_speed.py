@@ -7,7 +7,10 @@ call, median time within 2x of ``active_set``).
 
 Times are per call from Python (``Allocator.allocate``, problem already built), the best of
 ``--repeat`` passes over the sequence per call index (removes scheduler noise on a shared
-machine); compare ratios, not absolute numbers, across machines.
+machine), the passes of all rows and of DAQP interleaved so that the ratios printed compare
+rows measured under the same load; compare ratios, not absolute numbers, across machines.
+Issue 13's ``active_set`` targets are printed beside the figures: median <= 1.5 us per call,
+<= 0.5x DAQP's native ``daqp.solve``.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ configure()  # numba's cache for this source tree, before anything imports numba
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -31,26 +35,32 @@ from allocators.checks import objective_gap  # noqa: E402
 from allocators.exact import solve_exact  # noqa: E402
 from allocators.testing import seed_like_sequence  # noqa: E402
 
+#: issue 13's speed targets for active_set: median per call from Python [us], and its ratio
+#: to DAQP's native API measured in the same run
+TARGET_US, TARGET_RATIO = 1.5, 0.5
+
 DEFAULT = ["exact", "active_set", "fixed_point", "fixed_point_seed", "fixed_point_jacobi",
            "fixed_point_fista", "fixed_point_anderson", "fixed_point_newton", "pinv_clip", "cgi"]
 
 
-def time_allocator(name: str, probs, repeat: int) -> dict:
-    best = np.full(len(probs), np.inf)
-    results = None
-    for _ in range(repeat):
-        alloc = A.get(name)()
-        alloc.allocate(probs[0])  # compile / set up outside the timing
-        alloc.reset()
-        res = []
-        for i, p in enumerate(probs):
-            t0 = time.perf_counter_ns()
-            r = alloc.allocate(p)
-            t1 = time.perf_counter_ns()
-            best[i] = min(best[i], t1 - t0)
-            res.append(r)
-        results = res
-    assert results is not None
+def _allocator_pass(name: str, probs, best: np.ndarray) -> list:
+    """One timed pass of a fresh instance over the sequence (compiled and set up outside the
+    timing); ``best`` keeps the fastest time per call index."""
+    alloc = A.get(name)()
+    alloc.allocate(probs[0])
+    alloc.reset()
+    res = []
+    for i, p in enumerate(probs):
+        t0 = time.perf_counter_ns()
+        r = alloc.allocate(p)
+        t1 = time.perf_counter_ns()
+        if t1 - t0 < best[i]:
+            best[i] = t1 - t0
+        res.append(r)
+    return res
+
+
+def _allocator_row(name: str, probs, best: np.ndarray, results: list) -> dict:
     gaps = np.array([objective_gap(p, r.u, solve_exact(p)) for p, r in zip(probs, results, strict=True)])
     its = np.array([r.iterations for r in results])
     fl = np.array([r.flops for r in results])
@@ -72,27 +82,52 @@ def time_allocator(name: str, probs, repeat: int) -> dict:
     }
 
 
-def time_daqp_native(probs, repeat: int) -> dict | None:
+def _daqp_data(probs) -> list | None:
     try:
-        import daqp
+        import daqp  # noqa: F401
     except ImportError:
         return None
-    data = [(np.ascontiguousarray(p.H), np.ascontiguousarray(-p.f), np.zeros((0, p.n)),
+    return [(np.ascontiguousarray(p.H), np.ascontiguousarray(-p.f), np.zeros((0, p.n)),
              p.ub.copy(), p.lb.copy(), np.zeros(p.n, dtype=np.int32)) for p in probs]
-    best = np.full(len(probs), np.inf)
+
+
+def _daqp_pass(data: list, best: np.ndarray) -> list:
+    import daqp
+
     xs = []
+    for i, (H, f, Am, bu, bl, sense) in enumerate(data):
+        t0 = time.perf_counter_ns()
+        x, fval, flag, info = daqp.solve(H, f, Am, bu, bl, sense)
+        t1 = time.perf_counter_ns()
+        if t1 - t0 < best[i]:
+            best[i] = t1 - t0
+        xs.append(np.asarray(x))
+    return xs
+
+
+def measure(names: list[str], probs, repeat: int) -> tuple[list[dict], dict | None]:
+    """Every row and DAQP's native API, ``repeat`` passes each, the passes interleaved (pass 1
+    of every row, then pass 2, ...): on a shared machine whose load drifts, the rows compared
+    in one run (active_set against DAQP, the fixed-point variants against active_set) see the
+    same load."""
+    best = {n: np.full(len(probs), np.inf) for n in names}
+    results: dict[str, list] = {}
+    data = _daqp_data(probs)
+    best_d = np.full(len(probs), np.inf)
+    xs: list = []
     for _ in range(repeat):
-        xs = []
-        for i, (H, f, Am, bu, bl, sense) in enumerate(data):
-            t0 = time.perf_counter_ns()
-            x, fval, flag, info = daqp.solve(H, f, Am, bu, bl, sense)
-            t1 = time.perf_counter_ns()
-            best[i] = min(best[i], t1 - t0)
-            xs.append(np.asarray(x))
+        for n in names:
+            results[n] = _allocator_pass(n, probs, best[n])
+        if data is not None:
+            xs = _daqp_pass(data, best_d)
+    rows = [_allocator_row(n, probs, best[n], results[n]) for n in names]
+    if data is None:
+        return rows, None
     gaps = np.array([objective_gap(p, x, solve_exact(p)) for p, x in zip(probs, xs, strict=True)])
-    return {"allocator": "daqp (native daqp.solve, H and f given)", "median_us": float(np.median(best) / 1e3),
-            "p99_us": float(np.percentile(best, 99) / 1e3), "gap_median": float(np.median(gaps)),
-            "gap_max": float(gaps.max())}
+    d = {"allocator": "daqp (native daqp.solve, H and f given)", "median_us": float(np.median(best_d) / 1e3),
+         "p99_us": float(np.percentile(best_d, 99) / 1e3), "gap_median": float(np.median(gaps)),
+         "gap_max": float(gaps.max())}
+    return rows, d
 
 
 def main() -> int:
@@ -103,12 +138,17 @@ def main() -> int:
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args()
     probs = seed_like_sequence(a.count, seed=0)
-    rows = [time_allocator(n, probs, a.repeat) for n in a.solver.split(",")]
-    d = time_daqp_native(probs, a.repeat)
+    load0 = os.getloadavg()[0]
+    rows, d = measure(a.solver.split(","), probs, a.repeat)
+    load1 = os.getloadavg()[0]
     if a.json:
-        print(json.dumps({"rows": rows, "daqp_native": d}, indent=2))
+        print(json.dumps({"rows": rows, "daqp_native": d, "load_average": [load0, load1],
+                          "targets": {"active_set_median_us": TARGET_US,
+                                      "active_set_over_daqp": TARGET_RATIO}}, indent=2))
         return 0
-    print(f"{a.count} problems of the smooth seed-like sequence, best of {a.repeat} per call\n")
+    print(f"{a.count} problems of the smooth seed-like sequence, best of {a.repeat} per call (passes "
+          f"of every row interleaved); load average {load0:.1f} before, {load1:.1f} after on "
+          f"{os.cpu_count()} CPUs\n")
     print("med us: per call from Python (Allocator.allocate); own us: the allocator's own compute "
           "time (AllocationResult.compute_ns, last pass; nan where none)\n")
     print(f"{'allocator':<18}{'med us':>8}{'own us':>8}{'p99 us':>8}{'it med':>7}{'it max':>7}{'flops med':>11}"
@@ -121,19 +161,23 @@ def main() -> int:
     if d:
         print(f"{d['allocator']:<18}: median {d['median_us']:.2f} us, p99 {d['p99_us']:.2f} us, "
               f"gap max {d['gap_max']:.1e}")
-        act = next((r for r in rows if r["allocator"] == "active_set"), None)
-        if act:
-            ratio = act["median_us"] / d["median_us"]
-            print(f"\nactive_set median {act['median_us']:.2f} us (issue 13 target <= 1.5 us: "
-                  f"{'met' if act['median_us'] <= 1.5 else 'NOT met'}); active_set / daqp native "
-                  f"{ratio:.2f} (target <= 0.5: {'met' if ratio <= 0.5 else 'NOT met'})")
-            for r in rows:
-                if r["allocator"].startswith("fixed_point_") and r["allocator"] != "fixed_point_seed":
-                    goal = (r["iter_median"] <= 30 and r["gap_max"] <= 1e-6
-                            and r["median_us"] <= 2 * act["median_us"])
-                    print(f"{r['allocator']}: {r['median_us'] / act['median_us']:.2f}x active_set's "
-                          f"median time, {r['iter_median']:.0f} iterations median, gap max "
-                          f"{r['gap_max']:.1e}: issue 13 goal {'met' if goal else 'not met'}")
+    act = next((r for r in rows if r["allocator"] == "active_set"), None)
+    if act:
+        med = act["median_us"]
+        print(f"\nactive_set median {med:.2f} us per call (issue 13 target <= {TARGET_US} us: "
+              f"{'met' if med <= TARGET_US else 'NOT met'}; its kernel's own time "
+              f"{act['compute_median_us']:.2f} us)")
+        if d:
+            ratio = med / d["median_us"]
+            print(f"active_set / daqp native {ratio:.2f} (issue 13 target <= {TARGET_RATIO}: "
+                  f"{'met' if ratio <= TARGET_RATIO else 'NOT met'})")
+        for r in rows:
+            if r["allocator"].startswith("fixed_point_") and r["allocator"] != "fixed_point_seed":
+                goal = (r["iter_median"] <= 30 and r["gap_max"] <= 1e-6
+                        and r["median_us"] <= 2 * med)
+                print(f"{r['allocator']}: {r['median_us'] / med:.2f}x active_set's "
+                      f"median time, {r['iter_median']:.0f} iterations median, gap max "
+                      f"{r['gap_max']:.1e}: issue 13 goal {'met' if goal else 'not met'}")
     return 0
 
 
