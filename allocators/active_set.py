@@ -12,6 +12,11 @@ this terminates at the exact optimum in finitely many iterations.
 Iterations: equality-constrained subproblems solved (Härkegård's count). Warm start: the
 working set and ``u`` of the previous call (``u`` clipped into the new box), so in a closed
 loop most calls take one or two iterations. Flops are counted as it runs.
+
+Speed (issue 13): the kernel reads its buffers by offset (:func:`_box_qp`, :func:`_form_hf_at`,
+inlined), the seed's 2 x 4 problem gets the same source with constant sizes (unrolled), and
+the Python path skips numba's type dispatch (:data:`active_set_call`). All of it is tested
+bit for bit against the array-view kernel it replaced (``tests/test_active_set_speed.py``).
 """
 
 from __future__ import annotations
@@ -427,7 +432,9 @@ class ActiveSet(KernelAllocator):
     def allocate(self, problem: AllocationProblem) -> AllocationResult:
         """:meth:`Allocator.allocate` in fewer steps (this is the per-call cost the closed
         loop pays most often): the same checks, rule (:func:`active_set_rule`, the one
-        ``kernels.solve_kernel`` calls), timing, reset on failure and result."""
+        ``kernels.solve_kernel`` calls), timing, reset on failure and result; the rule is
+        called through its compiled entry point (:data:`active_set_call`), which trusts the
+        argument types, hence the rank check on ``problem.data``."""
         if type(problem) is not AllocationProblem and not isinstance(problem, AllocationProblem):
             raise AllocationError("problem: expected an AllocationProblem")
         data = problem.data
