@@ -164,12 +164,12 @@ def main() -> int:
     act = next((r for r in rows if r["allocator"] == "active_set"), None)
     if act:
         med = act["median_us"]
-        print(f"\nactive_set median {med:.2f} us per call (issue 13 target <= {TARGET_US} us: "
+        print(f"\nactive_set median {med:.3f} us per call (issue 13 target <= {TARGET_US} us: "
               f"{'met' if med <= TARGET_US else 'NOT met'}; its kernel's own time "
               f"{act['compute_median_us']:.2f} us)")
         if d:
             ratio = med / d["median_us"]
-            print(f"active_set / daqp native {ratio:.2f} (issue 13 target <= {TARGET_RATIO}: "
+            print(f"active_set / daqp native {ratio:.3f} (issue 13 target <= {TARGET_RATIO}: "
                   f"{'met' if ratio <= TARGET_RATIO else 'NOT met'})")
         for r in rows:
             if r["allocator"].startswith("fixed_point_") and r["allocator"] != "fixed_point_seed":
