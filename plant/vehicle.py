@@ -447,6 +447,28 @@ def _commit_shafts(x: np.ndarray, xt: np.ndarray, nax: int) -> None:
         x[om0 + 1] = xt[om0 + 1]
 
 
+@njit(cache=True, inline="always")
+def _etd_half_stage(x: np.ndarray, u: np.ndarray, mode: int, pc: np.ndarray, pw: np.ndarray,
+                    pmf: np.ndarray, pmr: np.ndarray, pdf: np.ndarray, pdr: np.ndarray,
+                    pg: np.ndarray, coef: np.ndarray, mf: np.ndarray, mr: np.ndarray, m: int,
+                    nsub: int, hh: float, nax: int, ne: int, k1: np.ndarray, k2: np.ndarray,
+                    xa: np.ndarray, tn: np.ndarray, tb: np.ndarray, aux: np.ndarray,
+                    sc: np.ndarray) -> None:
+    """The first two stages both ETD schemes share (sub-step ``m`` of ``nsub``): ``k1 = N(x)``
+    at the sub-step's start, the half-step point ``a = E2 x + P2 N(x)`` (Euler on the states
+    outside the shafts) into ``xa``, and ``k2 = N(a)`` with the brakes at the half step."""
+    f0 = m / nsub
+    _brake_at(tn, ne, f0, tb)
+    _deriv(x, u, tb, mode, pc, pw, pmf, pmr, pdf, pdr, pg, coef, True, k1, aux, sc)
+    for j in range(NX):
+        xa[j] = x[j] + hh * k1[j]
+    for ax in range(nax):  # a = E2 x + P2 N(x)
+        dl.shaft_matvec2(xa, S_DF if ax == 0 else S_DR, bd.OM + 2 * ax,
+                         mf if ax == 0 else mr, 0, x, N_PHI6, k1, 1.0, k1, 0.0)
+    _brake_at(tn, ne, f0 + 0.5 / nsub, tb)
+    _deriv(xa, u, tb, mode, pc, pw, pmf, pmr, pdf, pdr, pg, coef, True, k2, aux, sc)
+
+
 @njit(cache=True)
 def _etd(x: np.ndarray, u: np.ndarray, mode: int, pc: np.ndarray, pw: np.ndarray,
          pmf: np.ndarray, pmr: np.ndarray, pdf: np.ndarray, pdr: np.ndarray, pe: np.ndarray,
@@ -473,16 +495,8 @@ def _etd(x: np.ndarray, u: np.ndarray, mode: int, pc: np.ndarray, pw: np.ndarray
     h = dt / nsub
     hh = 0.5 * h
     for m in range(nsub):
-        f0 = m / nsub
-        _brake_at(tn, ne, f0, tb)
-        _deriv(x, u, tb, mode, pc, pw, pmf, pmr, pdf, pdr, pg, coef, True, k1, aux, sc)
-        for j in range(n):
-            xa[j] = x[j] + hh * k1[j]
-        for ax in range(nax):  # a = E2 x + P2 N(x)
-            dl.shaft_matvec2(xa, S_DF if ax == 0 else S_DR, bd.OM + 2 * ax,
-                             mf if ax == 0 else mr, E2, x, P2, k1, 1.0, k1, 0.0)
-        _brake_at(tn, ne, f0 + 0.5 / nsub, tb)
-        _deriv(xa, u, tb, mode, pc, pw, pmf, pmr, pdf, pdr, pg, coef, True, k2, aux, sc)
+        _etd_half_stage(x, u, mode, pc, pw, pmf, pmr, pdf, pdr, pg, coef, mf, mr, m, nsub, hh,
+                        nax, ne, k1, k2, xa, tn, tb, aux, sc)
         for j in range(n):
             xt[j] = x[j] + hh * k2[j]
         for ax in range(nax):  # b = E2 x + P2 N(a)
@@ -523,20 +537,12 @@ def _etd3(x: np.ndarray, u: np.ndarray, mode: int, pc: np.ndarray, pw: np.ndarra
     tn = wk[WK_TBN * NX:(WK_TBN + 1) * NX]
     tb = sc[SC_TB0:SC_TB0 + 4]
     nax = 2 if mode == MODE_HYBRID else (1 if mode == MODE_CONVENTIONAL else 0)
-    E2, P2, E, Q = 0, N_PHI6, 2 * N_PHI6, 6 * N_PHI6
+    E, Q = 2 * N_PHI6, 6 * N_PHI6  # offsets in an axle's matrices (E2, P2 at 0: _etd_half_stage)
     h = dt / nsub
     hh = 0.5 * h
     for m in range(nsub):
-        f0 = m / nsub
-        _brake_at(tn, ne, f0, tb)
-        _deriv(x, u, tb, mode, pc, pw, pmf, pmr, pdf, pdr, pg, coef, True, k1, aux, sc)
-        for j in range(n):
-            xa[j] = x[j] + hh * k1[j]
-        for ax in range(nax):  # a = E2 x + P2 N(x)
-            dl.shaft_matvec2(xa, S_DF if ax == 0 else S_DR, bd.OM + 2 * ax,
-                             mf if ax == 0 else mr, E2, x, P2, k1, 1.0, k1, 0.0)
-        _brake_at(tn, ne, f0 + 0.5 / nsub, tb)
-        _deriv(xa, u, tb, mode, pc, pw, pmf, pmr, pdf, pdr, pg, coef, True, k2, aux, sc)
+        _etd_half_stage(x, u, mode, pc, pw, pmf, pmr, pdf, pdr, pg, coef, mf, mr, m, nsub, hh,
+                        nax, ne, k1, k2, xa, tn, tb, aux, sc)
         for j in range(n):
             xt[j] = x[j] + h * (2.0 * k2[j] - k1[j])
         for ax in range(nax):  # b = E x + Q (2 N(a) - N(x))
