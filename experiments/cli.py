@@ -56,6 +56,7 @@ EPILOG = """examples:
   alloc-bench figures --from results/mine --out figs
   alloc-bench campaign experiments/campaign/examples/robustness_j_turn.toml --jobs 2
   alloc-bench test fmvss126 --controller proposed,stock,none --solver active_set,osqp
+  alloc-bench --maneuver fishhook_dry --controller proposed --vsc default,roll_row_strong
   alloc-bench list --json
 """
 
