@@ -45,12 +45,13 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
+from . import osqp_capi
 from .base import Allocator
 from .flops import cholesky_flops
 from .problem import AllocationProblem, AllocationResult
 from .registry import register
 from .scaling import Scaler
-from .verify import DEFAULT_TOL, FlopModel, finish, finish_scaled, ns_of
+from .verify import DEFAULT_TOL, GAP_TOL, FlopModel, finish, finish_scaled, ns_of, scaled_result
 
 SETTINGS = dict(
     eps_abs=1e-9,
@@ -64,6 +65,7 @@ SETTINGS = dict(
 
 _SOLVED = osqp.SolverStatus.OSQP_SOLVED
 _MAX_ITER = osqp.SolverStatus.OSQP_MAX_ITER_REACHED
+_MAX_ITER_VAL = int(osqp.ext_builtin.OSQP_MAX_ITER_REACHED)
 
 
 _LIBC = ctypes.CDLL(None)
@@ -143,6 +145,9 @@ class Osqp(Allocator):
     exact = True
     bound_tol = 0.0
     solution_tol = 1e-7
+    #: call OSQP through its C API from compiled code (allocators/osqp_capi.py); False, or a
+    #: build whose layout is not OSQP 1.0's, uses the pybind11 wrappers (same answers)
+    c_api = True
 
     def __init__(self, quiet: bool = True, warm_start: bool = True, **settings: float) -> None:
         super().__init__()
@@ -150,10 +155,15 @@ class Osqp(Allocator):
         self.settings = {**SETTINGS, **settings, "warm_starting": bool(warm_start)}
         self.quiet = bool(quiet)  # nothing prints with polishing off (module docstring)
         self._solver: osqp.OSQP | None = None
+        self._cs: osqp_capi.CSolver | None = None
+        self._shape: tuple[int, ...] = ()
         self._n = -1
         self._scaler = Scaler()
 
     def reset(self) -> None:
+        if self._cs is not None:
+            self._cs.close()
+        self._cs = None
         self._solver = None
         self._n = -1
 
@@ -163,19 +173,59 @@ class Osqp(Allocator):
         P, r, c = triu_pattern(n)
         self._r, self._c = r, c
         P.data[:] = sc.Hs[r, c]
+        self._polish_flops = cholesky_flops(2 * n)
+        self._n = n
+        self._updates = False  # the first solve uses the set-up data
+        lib = osqp_capi.load() if self.c_api else None
+        if lib is not None:
+            if not (np.array_equal(r, P.indices) and np.array_equal(c, np.repeat(
+                    np.arange(n), np.diff(P.indptr)))):  # the kernel writes P in this order
+                raise RuntimeError("osqp: the upper triangle's CSC order is not column-major")
+            self._cs = osqp_capi.CSolver(lib, P.indptr, P.indices, P.data, sc.mfs, sc.lbs,
+                                         sc.ubs, self.settings)
+            self._shape = sc.shape
+            return
         s = osqp.OSQP()
         s.setup(P, sc.mfs, sp.identity(n, format="csc"), sc.lbs, sc.ubs, **self.settings)
-        self._solver, self._n = s, n
-        self._updates = False  # the first solve uses the set-up data
-        self._polish_flops = cholesky_flops(2 * n)
+        self._solver = s
+        self._inf = float(s.constant("OSQP_INFTY"))
 
     def _solve(self, p: AllocationProblem) -> AllocationResult:
+        cs = self._cs
+        if cs is None or self._shape != p.B.shape:
+            if not self.c_api or osqp_capi.load() is None:
+                return self._solve_pybind(p)
+            if not self._scaler(p):
+                return finish(p, None, False, "H has a non-positive diagonal", 0, 0)
+            self.reset()
+            self._setup(p)
+            cs = self._cs
+        # one compiled call: scale, update, solve, unscale, certify (allocators/osqp_capi.py)
+        n = p.n
+        out = np.empty(2 * n)
+        osqp_capi.osqp_call(p.data, self._scaler.buf, cs.work, cs.addrs, out, GAP_TOL)
+        (code, bv, gap, width, cert_it, sv, it, t, polish, err,
+         _) = cs.work[:osqp_capi.N_RES].tolist()
+        if code == osqp_capi.BAD_H:
+            return finish(p, None, False, "H has a non-positive diagonal", 0, 0)
+        sv, it = int(sv), int(it)
+        status = cs.status_text(sv) if err == 0 else f"C API error {int(err)}"
+        fl = self._flops(n, n, it, "solve", setup="kkt", extra=self._polish_flops)
+        r = scaled_result(p, out, int(code), bv, gap, width, int(cert_it), status, it, fl,
+                          DEFAULT_TOL, sv == _MAX_ITER_VAL, {"polish_status": int(polish)},
+                          GAP_TOL)
+        r.compute_ns = ns_of(t)  # OSQP's own solve time [s]
+        return r
+
+    def _solve_pybind(self, p: AllocationProblem) -> AllocationResult:
+        """The same call through the pybind11 wrappers (when :mod:`allocators.osqp_capi`
+        cannot be used: another OSQP build)."""
         sc = self._scaler
         if not sc(p):
             return finish(p, None, False, "H has a non-positive diagonal", 0, 0)
         if self._solver is None or self._n != p.n:
+            self.reset()
             self._setup(p)
-            self._inf = float(self._solver.constant("OSQP_INFTY"))
         # the compiled solver object itself (osqp.OSQP's update/solve wrappers rebuild a
         # namespace of every info field and a derivative cache on each call: about 40 us of
         # the 115 us a closed-loop call took); the same update and solve calls they make

@@ -225,11 +225,25 @@ def finish_scaled(
                                 extras=ex)
     out = np.empty(2 * n)
     code, bv, gap, width, cert_it = certify_scaled(p.data, sc.buf, xa, out, gap_tol)
-    if code == CERTIFIED and extras is None and bv <= tol * (width if width > 1.0 else 1.0):
+    return scaled_result(p, out, code, bv, gap, width, cert_it, solver_status, iterations, flops,
+                         tol, max_iter_hit, extras, gap_tol)
+
+
+def scaled_result(p: AllocationProblem, out: np.ndarray, code: int, bv: float, gap: float,
+                  width: float, cert_it: int, solver_status: str, iterations: int, flops: int,
+                  tol: float = DEFAULT_TOL, max_iter_hit: bool = False,
+                  extras: dict[str, Any] | None = None,
+                  gap_tol: float = GAP_TOL) -> AllocationResult:
+    """The result of :func:`certify_scaled`'s outputs (``out`` = [u, KKT point], the code and
+    its figures), for a backend that ran the certificate in its own compiled call."""
+    n = p.n
+    if code == CERTIFIED and bv <= tol * (width if width > 1.0 else 1.0):
         # the common case, in as few Python steps as possible
-        return AllocationResult(out[:n], Status.OPTIMAL, iterations, flops, False, 0,
-                                {"solver_status": solver_status, "raw_bound_violation": bv,
-                                 "certified_gap": gap})
+        ex = {} if extras is None else extras
+        ex["solver_status"] = solver_status
+        ex["raw_bound_violation"] = bv
+        ex["certified_gap"] = gap
+        return AllocationResult(out[:n], Status.OPTIMAL, iterations, flops, False, 0, ex)
     ex = {} if extras is None else extras
     ex["solver_status"] = solver_status
     return _result(p, out[:n], out[n:], code, bv, gap, width, cert_it, solver_status, iterations,
