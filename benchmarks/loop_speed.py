@@ -5,7 +5,9 @@
 
 Targets (issue 14, this 2-core machine): the compiled driver with ``active_set`` at least 100x
 real time, the Python driver with ``osqp`` at least 25x. Each row is the best of ``--repeat``
-runs after one warm-up run (numba cache warm, solver imports done). ``wall`` is the whole
+runs after one warm-up run (numba cache warm, solver imports done). With ``osqp`` a row
+``osqp (pybind11)`` runs the same backend through the pybind11 wrappers instead of OSQP's C
+API (``Osqp.c_api = False``: the issue-14 code before the C API path), for the ratio in one run. ``wall`` is the whole
 call, setup included (``RunResult.wall_s``); ``steps`` the time of the steps alone (the
 run's ``ctrl_ns`` and plant are inside it; the setup is what start-up measures,
 benchmarks/startup.py). ``plant only`` is the open-loop plant over the same number of steps
@@ -83,6 +85,14 @@ def main() -> None:
                 if not compiled_supported(spec):
                     continue
             rows.append((driver, solver, *best_of(spec, a.repeat)))
+            if solver == "osqp" and driver == "python":
+                from allocators.osqp_ import Osqp
+
+                Osqp.c_api = False
+                try:
+                    rows.append((driver, "osqp (pybind11)", *best_of(spec, a.repeat)))
+                finally:
+                    Osqp.c_api = True
     for ctrl in ("stock", "none"):
         rows.append(("compiled", f"({ctrl})", *best_of(RunSpec(a.maneuver, ctrl), a.repeat)))
     w = plant_only(dur, a.repeat)

@@ -5,8 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from allocators import AllocationProblem, Status
-from allocators import osqp_capi
+from allocators import AllocationProblem, Status, osqp_capi
 from allocators.osqp_ import Osqp
 from allocators.testing import random_problems, seed_like_sequence
 

@@ -80,6 +80,7 @@ from plant.vehicle import (
     MI,
     N_CMD,
     Vehicle,
+    plant_step,
 )
 from vsc import controllers as vc
 from vsc import params as vp
@@ -376,6 +377,39 @@ def loop_log(k: int, LP: np.ndarray, LO: np.ndarray, LX: np.ndarray, LXO: np.nda
         row[E_SDES + i] = out[vc.OUT_SDES + i]
         row[E_SB + i] = out[vc.OUT_SB + i]
     row[E_FB] = out[vc.OUT_FALLBACK]
+
+
+@njit(cache=True)
+def plant_and_log(k: int, dt: float, LP: np.ndarray, LO: np.ndarray, LX: np.ndarray,
+                  LXO: np.ndarray, inp: np.ndarray, out: np.ndarray, cmd: np.ndarray,
+                  PP: np.ndarray, PS: np.ndarray, y: np.ndarray, ts: np.ndarray,
+                  ex: np.ndarray) -> bool:
+    """The Python driver's steps after the controller in one call when nothing stands between
+    them (no bus, no pacing): fill_commands, the plant step (into ``y``), loop_log. False,
+    and nothing logged, when the plant's state is not finite."""
+    fill_commands(LX, LXO, out, cmd)
+    plant_step(k * dt, PP, PS, cmd, y)
+    for i in range(y.shape[0]):
+        if not np.isfinite(y[i]):
+            return False
+    loop_log(k, LP, LO, LX, LXO, inp, out, y, ts, ex)
+    return True
+
+
+@njit(cache=True)
+def log_call(k: int, data: np.ndarray, u: np.ndarray, st: int, call_ns: float, compute_ns: float,
+             iterations: float, flops: float, raw_viol: float, status: np.ndarray,
+             data_log: np.ndarray, u_log: np.ndarray, ex: np.ndarray,
+             raw_log: np.ndarray) -> None:
+    """One allocation call's row of the log (Python driver), in one call."""
+    status[k] = st
+    data_log[k, :] = data
+    u_log[k, :] = u
+    ex[k, E_NS] = call_ns
+    ex[k, E_CNS] = compute_ns
+    ex[k, E_ITER] = iterations
+    ex[k, E_FLOPS] = flops
+    raw_log[k] = raw_viol
 
 
 @njit(cache=True, nogil=True)
@@ -746,6 +780,11 @@ def _simulate_python(spec: RunSpec, bus: Bus | None = None) -> RunResult:
     metrics = MetricsPipe(log, bool(spec.exact_gap and gap_applies(spec.solver)))
     perf = time.perf_counter_ns
     control_pre, control_post, status_code = vc.control_pre, vc.control_post, vc.STATUS_CODE
+    fused = bus is None and not spec.realtime
+    if fused:  # the plant stepped by plant_and_log into a vector of the loop's own
+        PP, PS = veh.kernel_arrays()
+        y = y.copy()
+        dt = float(veh.dt)
     wall0 = perf()
     try:
         for k in range(n):
@@ -768,19 +807,13 @@ def _simulate_python(spec: RunSpec, bus: Bus | None = None) -> RunResult:
                 u = res.u
                 if u.dtype != np.float64 or not u.flags.c_contiguous:
                     u = np.ascontiguousarray(u, dtype=np.float64)
-                st = status_code.get(str(res.status), vc.ST_FAILED)
+                st = status_code.get(res.status, vc.ST_FAILED)
                 control_post(kind, P, PO, X, XO, inp, True, u, st, out)
                 log.ctrl_ns[k] = perf() - tc0
-                status[k] = st
-                data_log[k] = data
-                u_log[k] = u
-                row = ex[k]
-                row[E_NS] = guard.last_call_ns if guard is not None else res.solve_ns
-                row[E_CNS] = res.compute_ns
-                row[E_ITER] = res.iterations
-                row[E_FLOPS] = res.flops
-                if guard is not None:
-                    log.raw_viol[k] = guard.last_raw_viol
+                log_call(k, data, u, st, guard.last_call_ns if guard is not None else res.solve_ns,
+                         res.compute_ns, res.iterations, res.flops,
+                         guard.last_raw_viol if guard is not None else 0.0, status, data_log,
+                         u_log, ex, log.raw_viol)
                 if not res.flops_exact:
                     flops_exact = False
                 if problems is not None:
@@ -790,6 +823,11 @@ def _simulate_python(spec: RunSpec, bus: Bus | None = None) -> RunResult:
                 log.ctrl_ns[k] = perf() - tc0
             else:
                 raise _mu_error(inp)
+            if fused:  # no bus, no pacing: the rest of the step in one compiled call
+                if not plant_and_log(k, dt, LP, LO, LX, LXO, inp, out, cmd, PP, PS, y, ts, ex):
+                    raise _fail_nonfinite(spec, y, k)
+                metrics.upto(k + 1)
+                continue
             fill_commands(LX, LXO, out, cmd)
             if bus is not None:
                 tb0 = perf()
