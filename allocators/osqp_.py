@@ -48,10 +48,10 @@ import scipy.sparse as sp
 from . import osqp_capi
 from .base import Allocator
 from .flops import cholesky_flops
-from .problem import AllocationProblem, AllocationResult
+from .problem import AllocationProblem, AllocationResult, Status
 from .registry import register
 from .scaling import Scaler
-from .verify import DEFAULT_TOL, GAP_TOL, FlopModel, finish, finish_scaled, ns_of, scaled_result
+from .verify import CERTIFIED, DEFAULT_TOL, GAP_TOL, FlopModel, finish, finish_scaled, ns_of, scaled_result
 
 SETTINGS = dict(
     eps_abs=1e-9,
@@ -66,6 +66,8 @@ SETTINGS = dict(
 _SOLVED = osqp.SolverStatus.OSQP_SOLVED
 _MAX_ITER = osqp.SolverStatus.OSQP_MAX_ITER_REACHED
 _MAX_ITER_VAL = int(osqp.ext_builtin.OSQP_MAX_ITER_REACHED)
+_CERTIFIED = float(CERTIFIED)
+_NR = osqp_capi.N_RES
 
 
 _LIBC = ctypes.CDLL(None)
@@ -156,7 +158,7 @@ class Osqp(Allocator):
         self.quiet = bool(quiet)  # nothing prints with polishing off (module docstring)
         self._solver: osqp.OSQP | None = None
         self._cs: osqp_capi.CSolver | None = None
-        self._shape: tuple[int, ...] = ()
+        self._dshape: tuple[float, float] = (0.0, 0.0)
         self._n = -1
         self._scaler = Scaler()
 
@@ -166,6 +168,7 @@ class Osqp(Allocator):
         self._cs = None
         self._solver = None
         self._n = -1
+        self._dshape = (0.0, 0.0)
 
     def _setup(self, p: AllocationProblem) -> None:
         n = p.n
@@ -183,7 +186,6 @@ class Osqp(Allocator):
                 raise RuntimeError("osqp: the upper triangle's CSC order is not column-major")
             self._cs = osqp_capi.CSolver(lib, P.indptr, P.indices, P.data, sc.mfs, sc.lbs,
                                          sc.ubs, self.settings)
-            self._shape = sc.shape
             return
         s = osqp.OSQP()
         s.setup(P, sc.mfs, sp.identity(n, format="csc"), sc.lbs, sc.ubs, **self.settings)
@@ -192,7 +194,8 @@ class Osqp(Allocator):
 
     def _solve(self, p: AllocationProblem) -> AllocationResult:
         cs = self._cs
-        if cs is None or self._shape != p.B.shape:
+        data = p.data
+        if cs is None or self._dshape != (data[0], data[1]):
             if not self.c_api or osqp_capi.load() is None:
                 return self._solve_pybind(p)
             if not self._scaler(p):
@@ -200,21 +203,30 @@ class Osqp(Allocator):
             self.reset()
             self._setup(p)
             cs = self._cs
+            self._dshape = (data[0], data[1])
+            fm = self._flops
+            fm(p.n, p.n, 0, "solve", setup="kkt")
+            self._fl0, self._fl1 = fm.base + self._polish_flops, fm.per_iter
         # one compiled call: scale, update, solve, unscale, certify (allocators/osqp_capi.py)
-        n = p.n
-        out = np.empty(2 * n)
-        osqp_capi.osqp_call(p.data, self._scaler.buf, cs.work, cs.addrs, out, GAP_TOL)
-        (code, bv, gap, width, cert_it, sv, it, t, polish, err,
-         _) = cs.work[:osqp_capi.N_RES].tolist()
-        if code == osqp_capi.BAD_H:
+        out = np.empty(2 * self._n)
+        osqp_capi.osqp_call(data, self._scaler.buf, cs.work, cs.addrs, out, GAP_TOL)
+        code, bv, gap, width, cert_it, sv, it, t, polish, err, _ = cs.work[:_NR].tolist()
+        it = int(it)
+        fl = self._fl0 + it * self._fl1 if it > 0 else self._fl0
+        if code == _CERTIFIED and err == 0.0 and bv <= DEFAULT_TOL * (width if width > 1.0 else 1.0):
+            # the common case, in as few Python steps as possible (scaled_result's first branch)
+            r = AllocationResult(out[:self._n], Status.OPTIMAL, it, fl, False, 0,
+                                 {"polish_status": int(polish),
+                                  "solver_status": cs.status_text(int(sv)),
+                                  "raw_bound_violation": bv, "certified_gap": gap})
+        elif code == osqp_capi.BAD_H:
             return finish(p, None, False, "H has a non-positive diagonal", 0, 0)
-        sv, it = int(sv), int(it)
-        status = cs.status_text(sv) if err == 0 else f"C API error {int(err)}"
-        fl = self._flops(n, n, it, "solve", setup="kkt", extra=self._polish_flops)
-        r = scaled_result(p, out, int(code), bv, gap, width, int(cert_it), status, it, fl,
-                          DEFAULT_TOL, sv == _MAX_ITER_VAL, {"polish_status": int(polish)},
-                          GAP_TOL)
-        r.compute_ns = ns_of(t)  # OSQP's own solve time [s]
+        else:
+            status = cs.status_text(int(sv)) if err == 0.0 else f"C API error {int(err)}"
+            r = scaled_result(p, out, int(code), bv, gap, width, int(cert_it), status, it, fl,
+                              DEFAULT_TOL, int(sv) == _MAX_ITER_VAL,
+                              {"polish_status": int(polish)}, GAP_TOL)
+        r.compute_ns = int(t * 1e9) if 0.0 <= t < 1e6 else -1  # OSQP's own solve time (ns_of)
         return r
 
     def _solve_pybind(self, p: AllocationProblem) -> AllocationResult:
