@@ -11,13 +11,12 @@ wrappers serve another OSQP build, with the same answers).
 
 Settings, and why:
 
-- ``eps_abs = eps_rel = 1e-8``: the defaults (1e-3) leave errors up to 2.5e-2 against a
+- ``eps_abs = eps_rel = 1e-9``: the defaults (1e-3) leave errors up to 2.5e-2 against a
   bound of 0.1 and bound violations of 3e-4 (SPEC hazards). The certificate decides
-  ``optimal`` (gap <= 1e-9, or the polished KKT point), so OSQP's tolerance only has to keep
-  the raw bound violation well inside the certificate's 1e-7 x max(1, width): measured on
-  600 seed-like and random problems, 4 % of it at 1e-8 (0.5 % at 1e-9, 73 % at 1e-7: too
-  close); 1e-8 takes 20 % less solve time than 1e-9 (about 17 instead of 20.5 iterations
-  on the j-turn's closed loop, the polished share unchanged at 10 %);
+  ``optimal``, but OSQP's tolerance must keep the raw bound violation inside the
+  certificate's 1e-7 x max(1, width): at 1e-8 (20 % fewer iterations) the hybrid car's
+  split-mu braking failed 208 of 4001 calls on it (1.2e-7), at 1e-9 none
+  (``tests/test_osqp_capi.py``);
 - ``polishing = False``: OSQP's own polish (guess the active set, solve the reduced KKT
   system) is replaced by the certificate's (:mod:`allocators.verify`), which does the same
   from the unscaled answer and runs for every backend; OSQP's polish also prints (below);
@@ -27,8 +26,9 @@ Settings, and why:
 - ``warm_starting = True``: the previous primal and dual solution start the next ADMM run
   (the closed-loop sequence drifts slowly); ``reset()`` forgets it;
 - ``scaling = 0``: :mod:`allocators.scaling` has already equilibrated the problem (unit
-  diagonal of ``Hs``, box in [-1, 1]); OSQP's Ruiz scaling on top gave the same iteration
-  counts on the j-turn's closed loop, and with it every ``update_data_mat`` unscales,
+  diagonal of ``Hs``, box in [-1, 1]); OSQP's Ruiz scaling on top changes the iteration
+  counts little (j-turn 20.5 both, hybrid sine dwell 72 instead of 67, split-mu braking
+  179 both: mean per call), and with it every ``update_data_mat`` unscales,
   re-runs Ruiz and rescales (2.5 of its 2.8 us per call, OSQP's own ``update_time``);
 - ``max_iter = 4000``, ``adaptive_rho = True`` (OSQP's default), ``verbose = False``.
 
@@ -64,8 +64,8 @@ from .scaling import Scaler
 from .verify import CERTIFIED, DEFAULT_TOL, GAP_TOL, FlopModel, finish, finish_scaled, ns_of, scaled_result
 
 SETTINGS = dict(
-    eps_abs=1e-8,
-    eps_rel=1e-8,
+    eps_abs=1e-9,
+    eps_rel=1e-9,
     scaling=0,
     polishing=False,
     check_termination=1,
@@ -151,10 +151,10 @@ def triu_pattern(n: int) -> tuple[sp.csc_matrix, np.ndarray, np.ndarray]:
 
 @register("osqp")
 class Osqp(Allocator):
-    """OSQP 1.x ADMM, set up once, updated each call, eps 1e-8, certified (polished by the certificate)."""
+    """OSQP 1.x ADMM, set up once, updated each call, eps 1e-9, certified (polished by the certificate)."""
 
     finite_by_construction = True  # verify.finish returns a finite u
-    description = "OSQP 1.x ADMM (eps 1e-8, check every iteration), C API, warm start, scaled"
+    description = "OSQP 1.x ADMM (eps 1e-9, check every iteration), C API, warm start, scaled"
     exact = True
     bound_tol = 0.0
     solution_tol = 1e-7

@@ -62,3 +62,14 @@ def test_results_do_not_share_memory(seq) -> None:
     u0 = r0.u.copy()
     a.allocate(seq[1])
     assert np.array_equal(r0.u, u0)
+
+
+def test_settings_keep_the_hardest_closed_loop_certified() -> None:
+    """The hybrid car's split-mu braking, the closed loop whose answers sit closest to the
+    certificate's raw bound tolerance: no call fails (at eps 1e-8, 208 of 4001 did)."""
+    from experiments.sim.loop import RunSpec, simulate
+
+    r = simulate(RunSpec("split_mu_brake", "proposed", "osqp", driver="python",
+                         powertrain="hybrid", exact_gap=False))
+    st = r.timeseries["alloc_status"]
+    assert (st == "optimal").sum() == (st != "").sum() > 3000
