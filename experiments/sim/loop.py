@@ -19,7 +19,9 @@ One loop, two drivers (issue 14). A step is the same short sequence of compiled 
 The **Python driver** (:func:`_simulate_python`) calls them from Python, with any allocator
 (external solvers and plugins included) called through ``Allocator.allocate`` behind the
 guard (experiments/sim/alloc_guard.py), and the CAN bus of MIL runs and realtime pacing between
-them. The **compiled driver** (experiments/sim/compiled_loop.py) calls the same kernels inside one
+them; without a bus or pacing, fill_commands, the plant step and loop_log run as one compiled
+call (:func:`plant_and_log`) and an allocation call's log row as another (:func:`log_call`).
+The **compiled driver** (experiments/sim/compiled_loop.py) calls the same kernels inside one
 compiled loop, with the in-house allocators' own compiled step (allocators/kernels.py). The
 logs are the same bit for bit, except the timing columns: ``alloc_call_ns`` is the time of the
 Python ``allocate`` call (Python driver only), ``alloc_compute_ns`` the allocator's own
