@@ -5,12 +5,18 @@ n(n+1)/2 entries stored so ``update(Px=...)`` never changes the structure), ``q 
 ``A = I`` (the box), ``l = lb``, ``u = ub``.
 
 Set-up once (first call, or when ``n`` changes); every later call ``update(Px, q, l, u)``
-(``Px`` forces a refactorisation of the 8x8 KKT matrix: cheap at this size) then ``solve``.
+(``Px`` forces a refactorisation of the 8x8 KKT matrix: cheap at this size) then ``solve``,
+all in one compiled call through OSQP's C API (:mod:`allocators.osqp_capi`; the pybind11
+wrappers serve another OSQP build, with the same answers).
 
 Settings, and why:
 
 - ``eps_abs = eps_rel = 1e-9``: the defaults (1e-3) leave errors up to 2.5e-2 against a
-  bound of 0.1 and bound violations of 3e-4 (SPEC hazards);
+  bound of 0.1 and bound violations of 3e-4 (SPEC hazards). The certificate decides
+  ``optimal``, but OSQP's tolerance must keep the raw bound violation inside the
+  certificate's 1e-7 x max(1, width): at 1e-8 (20 % fewer iterations) the hybrid car's
+  split-mu braking failed 208 of 4001 calls on it (1.2e-7), at 1e-9 none
+  (``tests/test_osqp_capi.py``);
 - ``polishing = False``: OSQP's own polish (guess the active set, solve the reduced KKT
   system) is replaced by the certificate's (:mod:`allocators.verify`), which does the same
   from the unscaled answer and runs for every backend; OSQP's polish also prints (below);
@@ -19,8 +25,12 @@ Settings, and why:
   steps of 25; at n = 4 the check is cheaper than an iteration;
 - ``warm_starting = True``: the previous primal and dual solution start the next ADMM run
   (the closed-loop sequence drifts slowly); ``reset()`` forgets it;
-- ``max_iter = 4000``, ``adaptive_rho = True`` (OSQP's default), ``verbose = False``,
-  ``scaling = 10`` (default Ruiz scaling).
+- ``scaling = 0``: :mod:`allocators.scaling` has already equilibrated the problem (unit
+  diagonal of ``Hs``, box in [-1, 1]); OSQP's Ruiz scaling on top changes the iteration
+  counts little (j-turn 20.5 both, hybrid sine dwell 72 instead of 67, split-mu braking
+  179 both: mean per call), and with it every ``update_data_mat`` unscales,
+  re-runs Ruiz and rescales (2.5 of its 2.8 us per call, OSQP's own ``update_time``);
+- ``max_iter = 4000``, ``adaptive_rho = True`` (OSQP's default), ``verbose = False``.
 
 Output: OSQP's C code prints "Polishing not needed - no active set detected at optimal
 point" even with ``verbose = False`` whenever polishing is on (SPEC hazards). With polishing
@@ -45,16 +55,18 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
+from . import osqp_capi
 from .base import Allocator
 from .flops import cholesky_flops
-from .problem import AllocationProblem, AllocationResult
+from .problem import AllocationProblem, AllocationResult, Status
 from .registry import register
 from .scaling import Scaler
-from .verify import DEFAULT_TOL, FlopModel, finish, finish_scaled, ns_of
+from .verify import CERTIFIED, DEFAULT_TOL, GAP_TOL, FlopModel, finish, finish_scaled, ns_of, scaled_result
 
 SETTINGS = dict(
     eps_abs=1e-9,
     eps_rel=1e-9,
+    scaling=0,
     polishing=False,
     check_termination=1,
     warm_starting=True,
@@ -64,6 +76,9 @@ SETTINGS = dict(
 
 _SOLVED = osqp.SolverStatus.OSQP_SOLVED
 _MAX_ITER = osqp.SolverStatus.OSQP_MAX_ITER_REACHED
+_MAX_ITER_VAL = int(osqp.ext_builtin.OSQP_MAX_ITER_REACHED)
+_CERTIFIED = float(CERTIFIED)
+_NR = osqp_capi.N_RES
 
 
 _LIBC = ctypes.CDLL(None)
@@ -136,13 +151,16 @@ def triu_pattern(n: int) -> tuple[sp.csc_matrix, np.ndarray, np.ndarray]:
 
 @register("osqp")
 class Osqp(Allocator):
-    """OSQP 1.x ADMM, set up once, updated each call, eps 1e-9 + polish, residuals checked."""
+    """OSQP 1.x ADMM, set up once, updated each call, eps 1e-9, certified (polished by the certificate)."""
 
     finite_by_construction = True  # verify.finish returns a finite u
-    description = "OSQP 1.x ADMM (eps 1e-9, check every iteration), update API, warm start, scaled"
+    description = "OSQP 1.x ADMM (eps 1e-9, check every iteration), C API, warm start, scaled"
     exact = True
     bound_tol = 0.0
     solution_tol = 1e-7
+    #: call OSQP through its C API from compiled code (allocators/osqp_capi.py); False, or a
+    #: build whose layout is not OSQP 1.0's, uses the pybind11 wrappers (same answers)
+    c_api = True
 
     def __init__(self, quiet: bool = True, warm_start: bool = True, **settings: float) -> None:
         super().__init__()
@@ -150,12 +168,18 @@ class Osqp(Allocator):
         self.settings = {**SETTINGS, **settings, "warm_starting": bool(warm_start)}
         self.quiet = bool(quiet)  # nothing prints with polishing off (module docstring)
         self._solver: osqp.OSQP | None = None
+        self._cs: osqp_capi.CSolver | None = None
+        self._dshape: tuple[float, float] = (0.0, 0.0)
         self._n = -1
         self._scaler = Scaler()
 
     def reset(self) -> None:
+        if self._cs is not None:
+            self._cs.close()
+        self._cs = None
         self._solver = None
         self._n = -1
+        self._dshape = (0.0, 0.0)
 
     def _setup(self, p: AllocationProblem) -> None:
         n = p.n
@@ -163,19 +187,68 @@ class Osqp(Allocator):
         P, r, c = triu_pattern(n)
         self._r, self._c = r, c
         P.data[:] = sc.Hs[r, c]
+        self._polish_flops = cholesky_flops(2 * n)
+        self._n = n
+        self._updates = False  # the first solve uses the set-up data
+        lib = osqp_capi.load() if self.c_api else None
+        if lib is not None:
+            if not (np.array_equal(r, P.indices) and np.array_equal(c, np.repeat(
+                    np.arange(n), np.diff(P.indptr)))):  # the kernel writes P in this order
+                raise RuntimeError("osqp: the upper triangle's CSC order is not column-major")
+            self._cs = osqp_capi.CSolver(lib, P.indptr, P.indices, P.data, sc.mfs, sc.lbs,
+                                         sc.ubs, self.settings)
+            return
         s = osqp.OSQP()
         s.setup(P, sc.mfs, sp.identity(n, format="csc"), sc.lbs, sc.ubs, **self.settings)
-        self._solver, self._n = s, n
-        self._updates = False  # the first solve uses the set-up data
-        self._polish_flops = cholesky_flops(2 * n)
+        self._solver = s
+        self._inf = float(s.constant("OSQP_INFTY"))
 
     def _solve(self, p: AllocationProblem) -> AllocationResult:
+        cs = self._cs
+        data = p.data
+        if cs is None or self._dshape != (data[0], data[1]):
+            if not self.c_api or osqp_capi.load() is None:
+                return self._solve_pybind(p)
+            if not self._scaler(p):
+                return finish(p, None, False, "H has a non-positive diagonal", 0, 0)
+            self.reset()
+            self._setup(p)
+            cs = self._cs
+            self._dshape = (data[0], data[1])
+            fm = self._flops
+            fm(p.n, p.n, 0, "solve", setup="kkt")
+            self._fl0, self._fl1 = fm.base + self._polish_flops, fm.per_iter
+        # one compiled call: scale, update, solve, unscale, certify (allocators/osqp_capi.py)
+        out = np.empty(2 * self._n)
+        osqp_capi.osqp_call(data, self._scaler.buf, cs.work, cs.addrs, out, GAP_TOL)
+        code, bv, gap, width, cert_it, sv, it, t, polish, err, _ = cs.work[:_NR].tolist()
+        it = int(it)
+        fl = self._fl0 + it * self._fl1 if it > 0 else self._fl0
+        if code == _CERTIFIED and err == 0.0 and bv <= DEFAULT_TOL * (width if width > 1.0 else 1.0):
+            # the common case, in as few Python steps as possible (scaled_result's first branch)
+            r = AllocationResult(out[:self._n], Status.OPTIMAL, it, fl, False, 0,
+                                 {"polish_status": int(polish),
+                                  "solver_status": cs.status_text(int(sv)),
+                                  "raw_bound_violation": bv, "certified_gap": gap})
+        elif code == osqp_capi.BAD_H:
+            return finish(p, None, False, "H has a non-positive diagonal", 0, 0)
+        else:
+            status = cs.status_text(int(sv)) if err == 0.0 else f"C API error {int(err)}"
+            r = scaled_result(p, out, int(code), bv, gap, width, int(cert_it), status, it, fl,
+                              DEFAULT_TOL, int(sv) == _MAX_ITER_VAL,
+                              {"polish_status": int(polish)}, GAP_TOL)
+        r.compute_ns = int(t * 1e9) if 0.0 <= t < 1e6 else -1  # OSQP's own solve time (ns_of)
+        return r
+
+    def _solve_pybind(self, p: AllocationProblem) -> AllocationResult:
+        """The same call through the pybind11 wrappers (when :mod:`allocators.osqp_capi`
+        cannot be used: another OSQP build)."""
         sc = self._scaler
         if not sc(p):
             return finish(p, None, False, "H has a non-positive diagonal", 0, 0)
         if self._solver is None or self._n != p.n:
+            self.reset()
             self._setup(p)
-            self._inf = float(self._solver.constant("OSQP_INFTY"))
         # the compiled solver object itself (osqp.OSQP's update/solve wrappers rebuild a
         # namespace of every info field and a derivative cache on each call: about 40 us of
         # the 115 us a closed-loop call took); the same update and solve calls they make
