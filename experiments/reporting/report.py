@@ -82,7 +82,7 @@ EXTRA_COLUMNS = (
 ALLOC_HEADERS = ("run", "allocator", "calls", "compute median [us]", "compute p99 [us]",
                  "call median [us]", "iter median",
                  "iter max", "flops median", "bound viol max", "alloc err max",
-                 "gap median", "gap max", "fallbacks", "not optimal")
+                 "gap median", "gap max", "polished", "raw gap max", "fallbacks", "not optimal")
 
 
 # --------------------------------------------------------------------------- seed numbers
@@ -344,6 +344,10 @@ ALLOC_COLUMN_DEFS = (
      "exact optimum u*, over the calls where it is defined; '-' where it is not: an allocator "
      "of another criterion (cvxpy_l1, cvxpy_linf, cvxpy_lex) or calls whose do-nothing cost "
      "is zero (experiments/sim/gaps.py)"),
+    ("polished", "calls whose answer is the certificate's KKT point, solved on the face the "
+     "solver's answer identified (allocators/verify.py), instead of the solver's own answer"),
+    ("raw gap max", "the largest relative gap of the solver's own answers, before the "
+     "certificate polished them (the gap columns measure what the loop used)"),
     ("fallbacks", "calls where the controller used its fallback (allocator failed)"),
     ("not optimal", "calls by status other than optimal (max_iter: the iteration cap ended it)"),
 )
@@ -370,6 +374,8 @@ def _alloc_table(rows: list[dict[str, Any]]) -> tuple[list[str], list[list[str]]
                      _g(r.get("alloc_iter_median")), _g(r.get("alloc_iter_max")), flops,
                      _g(r.get("alloc_viol_max")), _g(r.get("alloc_err_max")),
                      _g(r.get("alloc_gap_median")), _g(r.get("alloc_gap_max")),
+                     str(int(_num(r.get("alloc_polished_calls")) or 0)),
+                     _g(r.get("alloc_raw_gap_max")),
                      str(int(_num(r.get("alloc_fallbacks")) or 0)), _not_optimal(r)])
     return list(ALLOC_HEADERS), body
 

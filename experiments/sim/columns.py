@@ -92,6 +92,10 @@ COLUMNS: dict[str, tuple[str, str]] = {
     "alloc_viol": ("1", "bound violation of the result as the allocator returned it"),
     "alloc_err": ("N or N m", "allocation error |B u - v| of the result used"),
     "alloc_fallback": ("bool", "the call failed a check or reported failure: fallback used"),
+    "alloc_polished": ("bool", "the answer is the certificate's KKT point from the solver's "
+                       "active set, not the solver's own (allocators/verify.py)"),
+    "alloc_raw_gap": ("1", "relative objective gap of the solver's own answer (alloc_gap unless "
+                      "alloc_polished)"),
     "alloc_status": ("text", "status of the allocation call (optimal, max_iter, infeasible, "
                      "failed; empty: no call)"),
     "ctrl_ns": ("ns", "wall time of the controller step"),

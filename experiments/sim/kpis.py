@@ -68,9 +68,12 @@ different clocks, never pooled;
 violation), ``alloc_err_max`` (max ``||Bu - v||``), ``alloc_gap_median/_max`` (objective gap to
 the exact reference, over the calls where it is defined: ``experiments/sim/gaps.py``) and
 ``alloc_gap_calls`` (how many calls have a defined gap: 0 for an allocator of another
-criterion); ``alloc_fallbacks`` (rows with ``alloc_fallback``
-true); ``alloc_status_counts`` (dict status -> count). Without any call: ``alloc_calls`` = 0,
-``alloc_fallbacks`` = 0, ``alloc_status_counts`` = {}, the rest None.
+criterion); ``alloc_polished_calls`` (calls whose answer is the certificate's polished KKT
+point, ``alloc_polished``) and ``alloc_raw_gap_max`` (the largest gap of the solver's own
+answers, ``alloc_raw_gap``: what the solver delivered before the certificate);
+``alloc_fallbacks`` (rows with ``alloc_fallback`` true); ``alloc_status_counts`` (dict
+status -> count). Without any call: ``alloc_calls`` = 0, ``alloc_fallbacks`` = 0,
+``alloc_polished_calls`` = 0, ``alloc_status_counts`` = {}, the rest None.
 
 Faults (issue 17, experiments/sim/fault_kpis.py): ``fault_fx_err_rms`` [N],
 ``fault_mz_err_rms`` [N m], ``fault_alloc_err_rms`` over the fault window; None without faults.
@@ -119,7 +122,7 @@ KPI_KEYS: tuple[str, ...] = (
     "alloc_compute_ns_median", "alloc_compute_ns_p99", "alloc_compute_ns_max", "alloc_iter_median",
     "alloc_iter_max", "alloc_flops_median", "alloc_flops_max", "alloc_flops_exact",
     "alloc_viol_max", "alloc_err_max", "alloc_gap_median", "alloc_gap_max", "alloc_gap_calls",
-    "alloc_fallbacks",
+    "alloc_fallbacks", "alloc_polished_calls", "alloc_raw_gap_max",
     "alloc_status_counts", "duration_s", "window_s", "n_steps",
     *FAULT_KPI_KEYS,
 )
@@ -245,6 +248,7 @@ def _alloc_kpis(ts: Mapping[str, np.ndarray], n: int, meta: Mapping[str, Any]) -
     out["alloc_calls"] = 0
     out["alloc_fallbacks"] = 0
     out["alloc_gap_calls"] = 0
+    out["alloc_polished_calls"] = 0
     out["alloc_status_counts"] = {}
     fe = meta.get("flops_exact")
     out["alloc_flops_exact"] = None if fe is None else bool(fe)
@@ -301,6 +305,10 @@ def _alloc_kpis(ts: Mapping[str, np.ndarray], n: int, meta: Mapping[str, Any]) -
     stats("alloc_gap", "alloc_gap_median", "alloc_gap_max")
     g = _fcol(ts, "alloc_gap", n)
     out["alloc_gap_calls"] = int(np.isfinite(g[calls]).sum()) if g is not None else 0
+    stats("alloc_raw_gap", None, "alloc_raw_gap_max")
+    pol = _col(ts, "alloc_polished", n)
+    out["alloc_polished_calls"] = (int(np.count_nonzero(np.nan_to_num(
+        np.asarray(pol, dtype=float)) > 0.5)) if pol is not None else 0)
     return out
 
 

@@ -230,17 +230,18 @@ EXTRA_COLUMNS = (
     "brake", "kpi_window", "Fx_des", "Mz_des",
 ) + tuple(f"s_des_{w}" for w in vc.W4) + tuple(f"slip_bound_{w}" for w in vc.W4) + (
     "alloc_call_ns", "alloc_compute_ns", "alloc_iter", "alloc_flops", "alloc_gap", "alloc_viol",
-    "alloc_err", "alloc_fallback",
+    "alloc_err", "alloc_fallback", "alloc_polished", "alloc_raw_gap",
 )
 _E = {n: i for i, n in enumerate(EXTRA_COLUMNS)}
 E_RDES, E_VXDES, E_BMAX, E_BMAXC, E_RDESC, E_ACTIVE, E_ACC, E_BRK, E_WIN, E_FXDES, E_MZDES = (
     _E[n] for n in ("r_des", "vx_des", "beta_max", "beta_max_ctrl", "r_des_ctrl", "vsc_active",
                     "accelerator", "brake", "kpi_window", "Fx_des", "Mz_des"))
 E_SDES, E_SB = _E["s_des_fl"], _E["slip_bound_fl"]
-E_NS, E_CNS, E_ITER, E_FLOPS, E_GAP, E_VIOL, E_ERR, E_FB = (
+E_NS, E_CNS, E_ITER, E_FLOPS, E_GAP, E_VIOL, E_ERR, E_FB, E_POL, E_RAWGAP = (
     _E[n] for n in ("alloc_call_ns", "alloc_compute_ns", "alloc_iter", "alloc_flops", "alloc_gap",
-                    "alloc_viol", "alloc_err", "alloc_fallback"))
-_BOOL_COLUMNS = ("vsc_active", "kpi_window", "alloc_fallback")
+                    "alloc_viol", "alloc_err", "alloc_fallback", "alloc_polished",
+                    "alloc_raw_gap"))
+_BOOL_COLUMNS = ("vsc_active", "kpi_window", "alloc_fallback", "alloc_polished")
 
 # loop parameter blocks (vsc/packed.py)
 (L_MISC, L_SWT, L_SWR, L_PED, L_SPT, L_SPV, L_SD, L_PDP, L_PATH, L_NIDX, L_NBIAS, L_NSTD,
@@ -410,9 +411,14 @@ def plant_and_log(k: int, dt: float, LP: np.ndarray, LO: np.ndarray, LX: np.ndar
 def log_call(k: int, data: np.ndarray, u: np.ndarray, st: int, call_ns: float, compute_ns: float,
              iterations: float, flops: float, raw_viol: float, status: np.ndarray,
              data_log: np.ndarray, u_log: np.ndarray, ex: np.ndarray,
-             raw_log: np.ndarray) -> None:
-    """One allocation call's row of the log (Python driver), in one call."""
+             raw_log: np.ndarray, polished: bool, raw_gap: float) -> None:
+    """One allocation call's row of the log (Python driver), in one call. ``polished``: the
+    answer is the certificate's KKT point, not the solver's own (allocators/verify.py), whose
+    gap ``raw_gap`` the log keeps beside the certified one."""
     status[k] = st
+    if polished:
+        ex[k, E_POL] = 1.0
+        ex[k, E_RAWGAP] = raw_gap
     data_log[k, :] = data
     u_log[k, :] = u
     ex[k, E_NS] = call_ns
@@ -437,6 +443,9 @@ def alloc_metrics(data_log: np.ndarray, u_log: np.ndarray, status: np.ndarray,
         ex[k, E_VIOL] = max(viol, raw_viol[k])
         ex[k, E_ERR] = err
         ex[k, E_GAP] = defined_gap(data_log[k], gap)
+        # the allocator's own answer's gap: the logged one, unless the certificate polished it
+        if not ex[k, E_POL] > 0.5 or not np.isfinite(ex[k, E_GAP]):
+            ex[k, E_RAWGAP] = ex[k, E_GAP]
 
 
 class MetricsPipe:
@@ -823,7 +832,8 @@ def _simulate_python(spec: RunSpec, bus: Bus | None = None) -> RunResult:
                 log_call(k, data, u, st, guard.last_call_ns if guard is not None else res.solve_ns,
                          res.compute_ns, res.iterations, res.flops,
                          guard.last_raw_viol if guard is not None else 0.0, status, data_log,
-                         u_log, ex, log.raw_viol)
+                         u_log, ex, log.raw_viol, bool(res.extras.get("polished", False)),
+                         float(res.extras.get("raw_gap", np.nan)))
                 if not res.flops_exact:
                     flops_exact = False
                 if problems is not None:
