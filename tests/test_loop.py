@@ -109,8 +109,11 @@ def test_bad_specs():
 
 def test_non_finite_state_raises_simulation_error(monkeypatch):
     """A plant state that turns NaN stops the run with SimulationError naming the time and
-    the states (replaces an assertion that SimulationError subclasses RuntimeError)."""
-    from plant.vehicle import MI, Vehicle
+    the states (replaces an assertion that SimulationError subclasses RuntimeError). Both
+    paths of the Python driver: the plant stepped through ``Vehicle.step_array`` (with a bus
+    or pacing: here pacing) and the fused compiled call ``plant_and_log`` (neither), which
+    steps the plant's kernel arrays; the compiled driver: test_drivers."""
+    from plant.vehicle import KS_X, MI, STATE_NAMES, Vehicle
 
     real = Vehicle.step_array
 
@@ -119,9 +122,20 @@ def test_non_finite_state_raises_simulation_error(monkeypatch):
         y[MI["vx"]] = math.nan
         return y
 
-    monkeypatch.setattr(Vehicle, "step_array", poisoned)
-    with pytest.raises(SimulationError, match=r"non-finite state at t = 0.001 s \(vx\)"):
-        simulate(RunSpec("lane_change_dry", "none", driver="python"))  # compiled: test_drivers
+    with monkeypatch.context() as mp:
+        mp.setattr(Vehicle, "step_array", poisoned)
+        with pytest.raises(SimulationError, match=r"non-finite state at t = 0.001 s \(vx\)"):
+            simulate(RunSpec("lane_change_dry", "none", driver="python", realtime=True))
+    real_arrays = Vehicle.kernel_arrays
+
+    def poisoned_arrays(self):
+        P, S = real_arrays(self)
+        S[KS_X + STATE_NAMES.index("vx")] = math.nan
+        return P, S
+
+    monkeypatch.setattr(Vehicle, "kernel_arrays", poisoned_arrays)
+    with pytest.raises(SimulationError, match=r"non-finite state at t = 0.001 s \(.*vx"):
+        simulate(RunSpec("lane_change_dry", "none", driver="python"))
 
 
 def test_tire_scatter_reaches_the_plant_only():
