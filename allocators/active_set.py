@@ -42,8 +42,9 @@ from .kernel_abi import (
     _stamp,
     clip_ud,
 )
-from .layout import WU_DIAG, WV_DIAG, field_offsets, unpack
+from .layout import field_offsets, unpack
 from .linalg import all_finite, form_hf_ws
+from .linalg import form_hf_at as _form_hf_at
 from .problem import AllocationError, AllocationProblem, AllocationResult, Status
 from .registry import register
 
@@ -288,79 +289,6 @@ def _rule(data, m, n, fs, is_, opts, u_out, t0):
         is_[I_COLD] = 1
     _stamp(is_, opts, t0)
     return st, it, fl + fl2
-
-
-@njit(inline="always", error_model="numpy")
-def _form_hf_at(data, m, n, out, oH, of, osc):
-    """``linalg.form_hf_ws`` (H = B'WvB + Wu, f = B'Wv v + Wu ud, seed eq 91's normal
-    equations, diagonal weights exploited) writing H row-major at ``out[oH:]``, f at
-    ``out[of:]`` with scratch ``out[osc:osc + m n + m]``, for sizes the caller gives (constant
-    ones unroll). The same operations in the same order (tested bit for bit against it);
-    returns flops."""
-    ob, ov, owv, owu, oud, olb, oub, end = field_offsets(m, n)
-    fl = 0
-    wv_diag = data[WV_DIAG] != 0.0
-    wu_diag = data[WU_DIAG] != 0.0
-    if wv_diag:  # WB = Wv B (row-major at out[osc:])
-        for i in range(m):
-            w = data[owv + i * m + i]
-            for j in range(n):
-                out[osc + i * n + j] = w * data[ob + i * n + j]
-        fl += m * n
-    else:
-        for i in range(m):
-            for j in range(n):
-                s = data[owv + i * m] * data[ob + j]
-                for k in range(1, m):
-                    s += data[owv + i * m + k] * data[ob + k * n + j]
-                out[osc + i * n + j] = s
-        fl += m * n * (2 * m - 1)
-    for i in range(n):  # H = B' (Wv B)
-        for j in range(n):
-            s = data[ob + i] * out[osc + j]
-            for k in range(1, m):
-                s += data[ob + k * n + i] * out[osc + k * n + j]
-            out[oH + i * n + j] = s
-    fl += n * n * (2 * m - 1)
-    if wu_diag:
-        for i in range(n):
-            out[oH + i * n + i] += data[owu + i * n + i]
-        fl += n
-    else:
-        for i in range(n):
-            for j in range(n):
-                out[oH + i * n + j] += data[owu + i * n + j]
-        fl += n * n
-    o2 = osc + m * n  # Wvv = Wv v; f = B' Wvv + Wu ud
-    if wv_diag:
-        for i in range(m):
-            out[o2 + i] = data[owv + i * m + i] * data[ov + i]
-        fl += m
-    else:
-        for i in range(m):
-            s = data[owv + i * m] * data[ov]
-            for k in range(1, m):
-                s += data[owv + i * m + k] * data[ov + k]
-            out[o2 + i] = s
-        fl += m * (2 * m - 1)
-    for i in range(n):
-        s = data[ob + i] * out[o2]
-        for k in range(1, m):
-            s += data[ob + k * n + i] * out[o2 + k]
-        out[of + i] = s
-    fl += n * (2 * m - 1)
-    if wu_diag:
-        for i in range(n):
-            out[of + i] += data[owu + i * n + i] * data[oud + i]
-        fl += 2 * n
-    else:
-        for i in range(n):
-            s = data[owu + i * n] * data[oud]
-            for k in range(1, n):
-                s += data[owu + i * n + k] * data[oud + k]
-            out[of + i] += s
-        fl += n * (2 * n - 1) + n
-    return fl
 
 
 _NO_CTX = np.zeros(3)

@@ -44,10 +44,26 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .fixed_point import FixedPoint, family_rule
+from .fixed_point import FixedPoint, family_rule, lambda_min_wu
+from .kernel_abi import (
+    I_BODY,
+    I_COLD,
+    I_M,
+    I_N,
+    I_NS,
+    O_MAX_ITER,
+    O_TOL,
+    O_WARM,
+    ST_BAD_STATE,
+    ST_NONFINITE,
+    ST_ZERO_DIV,
+    _readcyclecounter,
+    _stamp,
+    clip_ud,
+)
 from .layout import box as _box
 from .layout import field_offsets
-from .linalg import all_finite, chol_solve_subset, cost_packed, form_hf
+from .linalg import all_finite, chol_solve_subset, cost_at, cost_packed, form_hf, form_hf_at
 from .registry import register
 
 MEMORY = 4  # Anderson memory (n = 4 wheels: a full Krylov space)
@@ -307,67 +323,210 @@ def anderson_full(data, u, mu, tol, max_iter):
     return _done(u, 1), max_iter, fl
 
 
+def newton_ws_size(m: int, n: int) -> int:
+    """Float scratch of :func:`_newton_at`: H (n^2), f (n), form scratch (m n + m), g, x, p,
+    trial, rhs, sol (n each), the Cholesky factor (n^2)."""
+    return 2 * n * n + 7 * n + m * n + m
+
+
 @njit(cache=True)
 def newton_full(data, u, mu, tol, max_iter):
-    m, n, ud, lb, ub = _box(data)
-    H, f, L, mu, floor, c0, fl = _setup(data, mu)
-    rs = np.empty(m)
-    g = np.empty(n)
-    x = np.empty(n)
-    p = np.zeros(n)
-    trial = np.empty(n)
-    rhs = np.empty(n)
-    sol = np.empty(n)
-    Lc = np.empty((n, n))
-    idx = np.empty(n, dtype=np.int64)
+    """Projected Newton from the start ``u`` (in/out; module docstring), its scratch
+    allocated here: :func:`_newton_at` at run-time sizes. Returns (code, iterations, flops):
+    0 the stop rule fired, 1 iteration cap, 2 non-positive pivot or non-finite answer."""
+    m = int(data[0])
+    n = int(data[1])
+    return _newton_at(data, m, n, u, np.empty(2 * n * n + 7 * n + m * n + m), 0,
+                      np.empty(n, dtype=np.int64), 0, mu, tol, max_iter)
+
+
+@njit(inline="always")
+def _newton_at(data, m, n, u, ws, ow, idx, oi, mu, tol, max_iter):
+    """The projected Newton iteration on flat buffers read by offset: ``u`` at ``u[:n]``,
+    float scratch ``ws[ow:ow + newton_ws_size(m, n)]``, index scratch ``idx[oi:oi + n]``.
+    Inlined where it is called, so constant sizes (the 2 x 4 problem, :func:`newton_rule`)
+    unroll. The operations and their order are those of the array-view kernel it replaced
+    (``_setup``, ``_stop``, ``chol_solve_subset``, ``_cost_ws``; the C port
+    ``allocators/c/ab_fixed_point_newton.c`` is that kernel line for line): bit-identical,
+    tested in ``tests/test_fixed_point_newton_speed.py``. The default (Python) error model is
+    kept on purpose: a zero L, mu or diagonal of H raises ZeroDivisionError at the same point,
+    which the rule turns into its code."""
+    ob, ov, owv, owu, oud, olb, oub, end = field_offsets(m, n)
+    oH = ow
+    of = oH + n * n
+    osc = of + n
+    og = osc + m * n + m
+    ox = og + n
+    op = ox + n
+    otr = op + n
+    orhs = otr + n
+    osol = orhs + n
+    oL = osol + n
+    # _setup: H, f; L >= lambda_max (min of Frobenius and row-sum norms); mu <= lambda_min
+    fl = form_hf_at(data, m, n, ws, oH, of, osc)
+    fro = 0.0
+    row = 0.0
+    g_lo = np.inf
     for i in range(n):
-        u[i] = min(max(u[i], lb[i]), ub[i])
+        r = 0.0
+        off = 0.0
+        for j in range(n):
+            h = ws[oH + i * n + j]
+            fro += h * h
+            r += abs(h)
+            if j != i:
+                off += abs(h)
+        row = max(row, r)
+        g_lo = min(g_lo, ws[oH + i * n + i] - off)
+    L = min(np.sqrt(fro), row)
+    fl += 5 * n * n + 1
+    if mu < 0.0:  # diagonal Wu: its least diagonal entry
+        mu = data[owu]
+        for i in range(1, n):
+            mu = min(mu, data[owu + i * n + i])
+    mu = max(mu, g_lo)
+    j0 = cost_at(data, m, n, u, 0, 1)  # at clip(ud)
+    c0 = cost_at(data, m, n, u, 0, 2)  # J(0): J(u) - (1/2 u'Hu - f'u)
+    fl += 2 * (2 * m * n + 2 * m * m + 3 * n * n + 2)
+    floor = max(1e-12 * j0, 1e-300)
+    fcost = 2 * m * n + 2 * m * m + 3 * n * n + 2  # _cost_ws's count
+    for i in range(n):
+        u[i] = min(max(u[i], data[olb + i]), data[oub + i])
     for k in range(max_iter):
-        ok, fs = _stop(data, H, f, lb, ub, u, L, mu, floor, tol, g, x, c0, rs)
-        fl += fs
+        # _stop: the guaranteed-gap test at u (module docstring), x = clip(u - g/L)
+        for i in range(n):
+            t = -ws[of + i]
+            for j in range(n):
+                t += ws[oH + i * n + j] * u[j]
+            ws[og + i] = t
+        fl += 2 * n * n
+        s = 0.0
+        for i in range(n):
+            xi = min(max(u[i] - ws[og + i] / L, data[olb + i]), data[oub + i])
+            ws[ox + i] = xi
+            d = L * (u[i] - xi)
+            s += d * d
+        fl += 6 * n
+        bound = s / (2.0 * mu)
+        q = 0.0
+        for i in range(n):
+            t = 0.5 * ws[oH + i * n + i] * ws[ox + i] - ws[of + i]
+            for j in range(i + 1, n):
+                t += ws[oH + i * n + j] * ws[ox + j]
+            q += t * ws[ox + i]
+        fl += n * n + 3 * n + 4
+        ok = False
+        if not bound > tol * max(q + c0 - bound, floor) * (1.0 + 1e-6):
+            jx = cost_at(data, m, n, ws, ox, 0)
+            fl += fcost + 3
+            ok = bound <= tol * max(jx - bound, floor)
         if ok:
             for i in range(n):
-                u[i] = x[i]
-            return _done(u, 0), k, fl
+                u[i] = ws[ox + i]
+            return _done_at(u, n, 0), k, fl
         # binding set (Bertsekas): within eps of a bound with the gradient outward
         nf = 0
         for i in range(n):
-            eps = 1e-3 * (ub[i] - lb[i])  # Bertsekas' eps0, per component (chosen)
-            binding = (u[i] <= lb[i] + eps and g[i] > 0.0) or (u[i] >= ub[i] - eps and g[i] < 0.0)
-            p[i] = -g[i] / H[i, i]  # binding: a diagonally scaled gradient step (Bertsekas)
+            lbi = data[olb + i]
+            ubi = data[oub + i]
+            gi = ws[og + i]
+            eps = 1e-3 * (ubi - lbi)  # Bertsekas' eps0, per component (chosen)
+            binding = (u[i] <= lbi + eps and gi > 0.0) or (u[i] >= ubi - eps and gi < 0.0)
+            ws[op + i] = -gi / ws[oH + i * n + i]  # binding: a diagonally scaled gradient step
             if not binding:
-                idx[nf] = i
-                rhs[nf] = -g[i]
+                idx[oi + nf] = i
+                ws[orhs + nf] = -gi
                 nf += 1
         if nf == 0:  # everything held: the projected gradient step
             for i in range(n):
-                u[i] = x[i]
+                u[i] = ws[ox + i]
             continue
-        solved, cf = chol_solve_subset(H, rhs, idx, nf, Lc, sol)
-        fl += cf
+        # H_FF sol = rhs by Cholesky, factor row-major n x n (linalg.chol_solve_subset)
+        solved = True
+        for j in range(nf):
+            ij = idx[oi + j]
+            s = ws[oH + ij * n + ij]
+            for q2 in range(j):
+                s -= ws[oL + j * n + q2] * ws[oL + j * n + q2]
+            fl += 2 * j
+            if s <= 0.0:
+                solved = False
+                break
+            d = np.sqrt(s)
+            fl += 1
+            ws[oL + j * n + j] = d
+            for r2 in range(j + 1, nf):
+                t = ws[oH + idx[oi + r2] * n + ij]
+                for q2 in range(j):
+                    t -= ws[oL + r2 * n + q2] * ws[oL + j * n + q2]
+                ws[oL + r2 * n + j] = t / d
+            fl += (nf - 1 - j) * (2 * j + 1)
         if not solved:
             return 2, k + 1, fl
+        for r2 in range(nf):  # forward: L y = rhs
+            t = ws[orhs + r2]
+            for q2 in range(r2):
+                t -= ws[oL + r2 * n + q2] * ws[osol + q2]
+            ws[osol + r2] = t / ws[oL + r2 * n + r2]
+            fl += 2 * r2 + 1
+        for r2 in range(nf - 1, -1, -1):  # back: L' x = y
+            t = ws[osol + r2]
+            for q2 in range(r2 + 1, nf):
+                t -= ws[oL + q2 * n + r2] * ws[osol + q2]
+            ws[osol + r2] = t / ws[oL + r2 * n + r2]
+            fl += 2 * (nf - 1 - r2) + 1
         for a in range(nf):
-            p[idx[a]] = sol[a]
+            ws[op + idx[oi + a]] = ws[osol + a]
         # Armijo along the projection arc: J(u(a)) <= J(u) + 1e-4 g'(u(a) - u)
-        j0, fj = _cost_ws(data, u, rs)
-        fl += fj
+        ju = cost_at(data, m, n, u, 0, 0)
+        fl += fcost
         alpha = 1.0
         accepted = False
         for _ in range(20):
             dec = 0.0
             for i in range(n):
-                trial[i] = min(max(u[i] + alpha * p[i], lb[i]), ub[i])
-                dec += g[i] * (trial[i] - u[i])
-            jt, fj = _cost_ws(data, trial, rs)
-            fl += fj + 6 * n
-            if jt <= j0 + 1e-4 * dec:
+                ti = min(max(u[i] + alpha * ws[op + i], data[olb + i]), data[oub + i])
+                ws[otr + i] = ti
+                dec += ws[og + i] * (ti - u[i])
+            jt = cost_at(data, m, n, ws, otr, 0)
+            fl += fcost + 6 * n
+            if jt <= ju + 1e-4 * dec:
                 accepted = True
                 break
             alpha *= 0.5
         for i in range(n):  # no Armijo point: the projected gradient step (always descends)
-            u[i] = trial[i] if accepted else x[i]
-    return _done(u, 1), max_iter, fl
+            u[i] = ws[otr + i] if accepted else ws[ox + i]
+    return _done_at(u, n, 1), max_iter, fl
+
+
+@njit(inline="always")
+def _newton_sized(data, m, n, u, ws, ow, idx, oi, mu, tol, max_iter):
+    """:func:`_newton_at` as a call, not inlined code (its ZeroDivisionError is then caught by
+    the rule's ``try``), on the 2 x 4 problem with the sizes known to the compiler."""
+    if m == 2 and n == 4:
+        return _newton_2x4(data, u, ws, ow, idx, oi, mu, tol, max_iter)
+    return _newton_mn(data, m, n, u, ws, ow, idx, oi, mu, tol, max_iter)
+
+
+@njit(cache=True)
+def _newton_2x4(data, u, ws, ow, idx, oi, mu, tol, max_iter):
+    """:func:`_newton_at` for the seed's 2 x 4 problem (constant sizes: loops unrolled)."""
+    return _newton_at(data, 2, 4, u, ws, ow, idx, oi, mu, tol, max_iter)
+
+
+@njit(cache=True)
+def _newton_mn(data, m, n, u, ws, ow, idx, oi, mu, tol, max_iter):
+    """:func:`_newton_at` at run-time sizes."""
+    return _newton_at(data, m, n, u, ws, ow, idx, oi, mu, tol, max_iter)
+
+
+@njit(inline="always")
+def _done_at(u, n, code):
+    """:func:`_done` on ``u[:n]``."""
+    for i in range(n):
+        if not np.isfinite(u[i]):
+            return 2
+    return code
 
 
 @njit(cache=True)
@@ -390,8 +549,68 @@ def anderson_rule(data, ctx, fs, is_, opts, u_out):
 
 @njit(cache=True)
 def newton_rule(data, ctx, fs, is_, opts, u_out):
-    """``fixed_point_newton``'s call (``kernel_abi``): fixed_point's warm start and reset."""
-    return family_rule(newton_full, data, fs, is_, opts, u_out)
+    """``fixed_point_newton``'s call (``kernel_abi``): fixed_point's warm start and reset
+    (``fixed_point.family_rule``'s steps, written out here for the flat kernel). ``fs``: the warm-start
+    ``u`` (n), then the kernel's scratch (:func:`newton_ws_size`); ``is_``: the common slots,
+    then index scratch (n). State too small for the scratch (a caller that sized it for
+    ``u`` alone) is not an error: the scratch is then allocated per call. The seed's 2 x 4
+    problem runs :func:`_newton_2x4` (sizes known to the compiler). Bit-identical to
+    ``family_rule(newton_full, ...)`` on every input (``tests/test_fixed_point_newton_speed.py``)."""
+    t0 = _readcyclecounter()
+    return _newton_rule_at(data, int(data[0]), int(data[1]), fs, is_, opts, u_out, t0, False)
+
+
+@njit(cache=True)
+def newton_rule_any(data, ctx, fs, is_, opts, u_out):
+    """:func:`newton_rule` with the sizes read at run time on every problem (the 2 x 4 one
+    too): what its specialised path is tested against."""
+    t0 = _readcyclecounter()
+    return _newton_rule_at(data, int(data[0]), int(data[1]), fs, is_, opts, u_out, t0, True)
+
+
+@njit(inline="always")
+def _newton_rule_at(data, m, n, fs, is_, opts, u_out, t0, any_size):
+    """The body of :func:`newton_rule` for an (m, n) problem (``family_rule``'s steps);
+    ``any_size``: run-time sizes for the 2 x 4 problem too (:func:`newton_rule_any`)."""
+    if u_out.shape[0] != n:
+        is_[I_NS] = -1
+        return ST_BAD_STATE, 0, 0
+    if fs.shape[0] < n or is_.shape[0] < I_BODY:
+        clip_ud(data, u_out)
+        is_[I_COLD] = 1
+        _stamp(is_, opts, t0)
+        return ST_BAD_STATE, 0, 0
+    oud = field_offsets(m, n)[4]
+    if is_[I_COLD] != 0 or opts[O_WARM] == 0.0 or is_[I_M] != m or is_[I_N] != n:
+        for i in range(n):
+            fs[i] = data[oud + i]  # the kernel clips it into the box
+        is_[I_M] = m
+        is_[I_N] = n
+        is_[I_COLD] = 0
+    nws = 2 * n * n + 7 * n + m * n + m  # newton_ws_size
+    try:  # (numba catches what a called function raises, not what inlined code raises)
+        if any_size:
+            code, it, fl = _newton_mn(data, m, n, fs, fs, n, is_, I_BODY, lambda_min_wu(data),
+                                      opts[O_TOL], int(opts[O_MAX_ITER]))
+        elif fs.shape[0] >= n + nws and is_.shape[0] >= I_BODY + n:
+            code, it, fl = _newton_sized(data, m, n, fs, fs, n, is_, I_BODY, lambda_min_wu(data),
+                                         opts[O_TOL], int(opts[O_MAX_ITER]))
+        else:
+            code, it, fl = _newton_sized(data, m, n, fs, np.empty(nws), 0,
+                                         np.empty(n, dtype=np.int64), 0, lambda_min_wu(data),
+                                         opts[O_TOL], int(opts[O_MAX_ITER]))
+    except Exception:  # numba raises ZeroDivisionError (L, mu or a diagonal of H zero)
+        code, it, fl = ST_ZERO_DIV, 0, 0
+    if code < 2:
+        for i in range(n):
+            u_out[i] = fs[i]
+        st = code
+    else:
+        clip_ud(data, u_out)
+        is_[I_COLD] = 1
+        st = ST_ZERO_DIV if code == ST_ZERO_DIV else ST_NONFINITE
+    _stamp(is_, opts, t0)
+    return st, it, fl
 
 
 class _Variant(FixedPoint):
@@ -442,3 +661,7 @@ class FixedPointNewton(_Variant):
     description = "projected Newton step on the free set (Bertsekas), stop proves gap <= tol"
     kernel_code = 6
     _rule = staticmethod(newton_rule)
+
+    @staticmethod
+    def _state_size(m: int, n: int) -> tuple[int, int]:
+        return n + newton_ws_size(m, n), I_BODY + n

@@ -27,6 +27,7 @@ The kernel's own compute time (its cycle counter times ``opts[O_NS_PER_TICK]``) 
 from __future__ import annotations
 
 import time
+from time import perf_counter_ns
 from typing import Any, ClassVar
 
 import numpy as np
@@ -36,7 +37,7 @@ from numba.extending import intrinsic
 
 from .base import Allocator
 from .layout import field_offsets
-from .problem import AllocationProblem, AllocationResult, Status
+from .problem import AllocationError, AllocationProblem, AllocationResult, Status
 
 # --- status codes
 (ST_OPTIMAL, ST_MAX_ITER, ST_PIVOT, ST_NONFINITE, ST_NO_FACE, ST_BAD_STATE, ST_BAD_PROBLEM,
@@ -166,6 +167,8 @@ class KernelAllocator(Allocator):
         self._is[I_COLD] = 1
         self._is[I_NS] = -1
         self._cap = (0, 0)
+        self._call: Any = None  # the rule's entry point (rule_entry), bound on the first call
+        self._plain = type(self)._solve is KernelAllocator._solve  # allocate's short path
 
     @staticmethod
     def _state_size(m: int, n: int) -> tuple[int, int]:
@@ -204,10 +207,64 @@ class KernelAllocator(Allocator):
     def _context(self, p: AllocationProblem) -> np.ndarray:
         return NO_CONTEXT
 
+    def allocate(self, problem: AllocationProblem) -> AllocationResult:
+        """:meth:`Allocator.allocate` in fewer steps for the allocators whose ``_solve`` is
+        this class's (the others, ``exact`` and ``wheel_select``, take the base class's path):
+        the same checks, rule (through its entry point, :func:`rule_entry`), timing, reset on
+        failure and result, about 1.5 us less per call here (``active_set`` has its own)."""
+        if not self._plain:
+            return super().allocate(problem)
+        if type(problem) is not AllocationProblem and not isinstance(problem, AllocationProblem):
+            raise AllocationError("problem: expected an AllocationProblem")
+        if self.needs_context and problem.context is None:
+            raise AllocationError(f"{self.name or type(self).__name__}: needs problem.context")
+        data = problem.data
+        if data.ndim != 1:  # the entry point would read a larger array header out of bounds
+            raise AllocationError("problem.data: expected the packed 1-D buffer")
+        call = self._call
+        if call is None:
+            call = self._call = rule_entry(self._rule)
+        t0 = perf_counter_ns()
+        u = _empty(self._n)
+        try:
+            ctx = self._context(problem) if self.uses_context else NO_CONTEXT
+            st, it, fl = call(data, ctx, self._fs, self._is, self._opts, u)
+        except AllocationError:
+            raise
+        except Exception:  # as Allocator.allocate: a solver's own failure is a result
+            return super().allocate(problem)
+        if st < 2:
+            t1 = perf_counter_ns()
+            r = _new(AllocationResult)  # the dataclass's fields, without its __init__ call
+            r.u = u
+            r.status = _OPTIMAL if st == 0 else _MAX_ITER
+            r.iterations = it
+            r.flops = fl
+            r.flops_exact = True
+            r.solve_ns = t1 - t0
+            r.extras = {}
+            r.compute_ns = int(self._is[I_NS])
+            return r
+        if st == ST_BAD_STATE:  # first call, or another size: size the state, once
+            m, n = problem.B.shape
+            if n != self._n or m > self._cap[0] or n > self._cap[1]:
+                self._fit(m, n)
+                return self.allocate(problem)
+        res = self._result(u, st, it, fl)
+        res.solve_ns = perf_counter_ns() - t0
+        self.reset()
+        return res
+
     def _solve(self, p: AllocationProblem) -> AllocationResult:
+        data = p.data
+        if data.ndim != 1:  # the entry point would read a larger array header out of bounds
+            raise AllocationError("problem.data: expected the packed 1-D buffer")
         u = _empty(self._n)
         ctx = self._context(p) if self.uses_context else NO_CONTEXT
-        st, it, fl = self._rule(p.data, ctx, self._fs, self._is, self._opts, u)
+        call = self._call
+        if call is None:
+            call = self._call = rule_entry(self._rule)
+        st, it, fl = call(data, ctx, self._fs, self._is, self._opts, u)
         if st == ST_BAD_STATE:  # first call, or another size: size the state, once
             m, n = p.B.shape
             if n != self._n or m > self._cap[0] or n > self._cap[1]:
@@ -232,3 +289,28 @@ class KernelAllocator(Allocator):
 
 _new = object.__new__
 _empty = np.empty
+_OPTIMAL, _MAX_ITER = Status.OPTIMAL, Status.MAX_ITER
+
+#: the one specialisation of a rule the Python path calls: the problem's packed buffer
+#: (read-only, as ``AllocationProblem`` owns it), ctx, the instance's fs, is_, opts, and a
+#: fresh answer (all 1-D C-ordered)
+RULE_SIG = (types.Array(types.float64, 1, "C", readonly=True), types.float64[::1],
+            types.float64[::1], types.int64[::1], types.float64[::1], types.float64[::1])
+
+_ENTRIES: dict[Any, Any] = {}
+
+
+def rule_entry(rule: Any) -> Any:
+    """The compiled entry point of ``rule`` (a ``kernel_abi`` rule) for :data:`RULE_SIG`,
+    loaded (or compiled) once per process and rule: calling it skips numba's type dispatch
+    (about 0.1-0.4 us per call here, most of it typing the read-only ``data``, which misses
+    the dispatcher's fast path for writeable arrays; ``active_set.active_set_call`` does the
+    same). The entry point unboxes its arguments as :data:`RULE_SIG` says without checking
+    their types: :meth:`KernelAllocator._solve` passes the problem's 1-D float64 C-ordered
+    buffer (it checks the rank; an itemsize other than 8 is a ``TypeError``), the instance's
+    own arrays and a fresh ``np.empty(n)``; ``ctx`` is :data:`NO_CONTEXT` or a fresh
+    ``context_array``."""
+    e = _ENTRIES.get(rule)
+    if e is None:
+        e = _ENTRIES[rule] = rule.compile(RULE_SIG)
+    return e
