@@ -209,10 +209,11 @@ class KernelAllocator(Allocator):
 
     def allocate(self, problem: AllocationProblem) -> AllocationResult:
         """:meth:`Allocator.allocate` in fewer steps for the allocators whose ``_solve`` is
-        this class's (the others, ``exact`` and ``wheel_select``, take the base class's path):
+        this class's (the others, ``exact`` and ``wheel_select``, and an instance whose
+        ``_solve`` was replaced, take the base class's path):
         the same checks, rule (through its entry point, :func:`rule_entry`), timing, reset on
         failure and result, about 1.5 us less per call here (``active_set`` has its own)."""
-        if not self._plain:
+        if not self._plain or "_solve" in self.__dict__:  # (a test may replace _solve)
             return super().allocate(problem)
         if type(problem) is not AllocationProblem and not isinstance(problem, AllocationProblem):
             raise AllocationError("problem: expected an AllocationProblem")

@@ -24,6 +24,7 @@ from allocators.generators import physical_problems, robustness_problems, well_s
 from allocators.kernel_abi import I_BODY, I_NS, ST_NONFINITE, ST_PIVOT, ST_ZERO_DIV
 from allocators.layout import Layout
 from allocators.linalg import chol_solve_subset, cost_at, cost_packed
+from allocators.problem import AllocationContext
 from allocators.testing import seed_like_sequence
 
 # --- the reference: newton_full before the flat rewrite (its helpers _setup, _stop and
@@ -186,13 +187,13 @@ def test_rule_is_the_array_view_kernel_bit_for_bit(name, probs, max_iter, warm):
     assert _run(FV.newton_rule, probs, max_iter, warm, small=True) == _run(_ref_rule, probs, max_iter, warm, small=True)
 
 
-def test_the_failures_are_the_three_codes():
-    """The failure sequences do reach the three failure codes (else the tests above prove
-    nothing about them)."""
+def test_the_failures_reach_the_failure_codes():
+    """The failure sequences do reach the failure codes (else the tests above prove nothing
+    about them): a zero divisor, and a non-finite answer (the rule's code for a non-finite
+    iterate and for a non-positive pivot alike)."""
     codes = {r[1] for name, probs in SEQUENCES if name.startswith("failures")
              for r in _run(FV.newton_rule, probs, 200, True)}
-    assert {ST_NONFINITE, ST_ZERO_DIV}.issubset(codes) or ST_PIVOT in codes
-    assert ST_ZERO_DIV in codes and ST_NONFINITE in codes
+    assert ST_ZERO_DIV in codes and ST_NONFINITE in codes and ST_PIVOT not in codes
 
 
 def test_newton_full_is_the_reference():
@@ -242,8 +243,10 @@ def test_allocate_is_the_rule(name):
 
 def test_wheel_select_through_the_entry_point():
     """The one allocator that reads ``ctx``: the same answer and chosen wheels as the rule."""
-    probs = [p for p in physical_problems(60, 3) if p.context is not None and p.n == 4]
-    assert probs
+    ctxs = [AllocationContext(t, o, d) for t in (-1, 0, 1) for o in (True, False, None)
+            for d in (0.0, 0.05)]
+    probs = [AllocationProblem(p.B, p.v, p.Wv, p.Wu, p.lb, p.ub, p.ud, ctxs[k % len(ctxs)])
+             for k, p in enumerate(seed_like_sequence(72, 6))]
     alloc = A.get("wheel_select")()
     ref = A.get("wheel_select")()
     fs, is_, opts = ref.kernel_state(2, 4)
@@ -258,7 +261,8 @@ def test_wheel_select_through_the_entry_point():
 def test_a_buffer_of_another_rank_is_an_error_not_a_crash(name):
     """The entry point trusts the argument types: a ``data`` of rank 2 would be read out of
     bounds. ``allocate`` refuses it with a one-line error."""
-    p = next(q for q in physical_problems(40, 3) if q.context is not None)
+    q = seed_like_sequence(2, 0)[0]
+    p = AllocationProblem(q.B, q.v, q.Wv, q.Wu, q.lb, q.ub, q.ud, AllocationContext(1, True, 0.0))
     alloc = A.get(name)()
     assert alloc.allocate(p).status in (Status.OPTIMAL, Status.MAX_ITER)
     p.data = p.data.reshape(1, -1)
