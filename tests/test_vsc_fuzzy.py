@@ -285,3 +285,70 @@ def test_fuzzy_kernels_run_inside_a_compiled_loop() -> None:
     r1, r2 = RefFuzzy1(FP), RefFuzzy2(FP)
     want = np.array([(r1.step(e, d), r2.step(e, d, t)) for e, d, t in a])
     np.testing.assert_array_equal(_bits(got), _bits(want))
+
+
+def _mamdani_skfuzzy(table, u_row, u_col, n_out):
+    """The surface construction as it was written with scikit-fuzzy (session 5): the
+    reference of vsc.fuzzy.mamdani's restated primitives, to the bit."""
+    lev = np.array([[LEVELS.index(v) for v in row] for row in table])
+    y = np.linspace(-1.0, 1.0, n_out)
+    out_mf = np.stack([skfuzzy.trimf(y, [c - 0.25, c, c + 0.25]) for c in CENTERS])
+
+    def mem(u):
+        u = np.clip(np.atleast_1d(np.asarray(u, dtype=np.float64)), -1.0, 1.0)
+        return np.stack([skfuzzy.trimf(u, [c - 0.25, c, c + 0.25]) for c in CENTERS], axis=1)
+
+    m1, m2 = mem(u_row), mem(u_col)
+    w = np.minimum(m1[:, :, None], m2[:, None, :])
+    strength = np.zeros((m1.shape[0], 9))
+    for lv in range(9):
+        mask = lev == lv
+        if mask.any():
+            strength[:, lv] = w[:, mask].max(axis=1)
+    agg = np.minimum(strength[:, :, None], out_mf[None, :, :]).max(axis=1)
+    h = np.diff(y)[None, :]
+    y1, y2 = agg[:, :-1], agg[:, 1:]
+    area = 0.5 * h * (y1 + y2)
+    moment_area = 0.5 * h * (y[None, :-1] * (y1 + y2) + h * (y1 + 2.0 * y2) / 3.0)
+    return moment_area.sum(axis=1) / np.maximum(area.sum(axis=1), np.finfo(float).eps)
+
+
+def test_trimf_is_skfuzzy_trimf_to_the_bit():
+    from vsc.fuzzy import trimf
+
+    rng = np.random.default_rng(3)
+    x = np.concatenate([rng.uniform(-1.5, 1.5, 5000), np.linspace(-1.0, 1.0, 801), CENTERS,
+                        CENTERS + 0.25, CENTERS - 0.25])
+    for c in CENTERS:
+        np.testing.assert_array_equal(trimf(x, c - 0.25, c, c + 0.25),
+                                      skfuzzy.trimf(x, [c - 0.25, c, c + 0.25]))
+    for a, b, c in [(0.0, 0.0, 0.5), (-0.5, 0.0, 0.0), (0.2, 0.2, 0.2)]:  # shoulders, a spike
+        np.testing.assert_array_equal(trimf(x, a, b, c), skfuzzy.trimf(x, [a, b, c]))
+
+
+@pytest.mark.parametrize("table", [FUZZY1_TABLE, FUZZY2_TABLE], ids=["fuzzy1", "fuzzy2"])
+def test_surface_construction_is_the_skfuzzy_one_to_the_bit(table):
+    """mamdani's restated trimf, support-limited aggregation and in-place centroid give the
+    numbers of the scikit-fuzzy construction exactly, on a grid and at random points."""
+    g = np.linspace(-1.0, 1.0, 61)
+    ur, uc = np.meshgrid(g, g, indexing="ij")
+    rng = np.random.default_rng(11)
+    pts = rng.uniform(-1.2, 1.2, (700, 2))
+    u_row = np.concatenate([ur.ravel(), pts[:, 0]])
+    u_col = np.concatenate([uc.ravel(), pts[:, 1]])
+    for n_out in (int(FP.n_out), 57):
+        np.testing.assert_array_equal(mamdani(table, u_row, u_col, n_out, chunk=300),
+                                      _mamdani_skfuzzy(table, u_row, u_col, n_out))
+
+
+def test_building_a_fuzzy_vsc_does_not_import_scikit_fuzzy():
+    """scikit-fuzzy (and the scipy.spatial it loads) cost 0.25 s of every process that built a
+    fuzzy VSC; it is the tests' reference only."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from vsc.fuzzy import Fuzzy1, Fuzzy2; from vsc.params import FuzzyParams, "
+            "load; p = load(FuzzyParams); Fuzzy1(p); Fuzzy2(p); "
+            "print(sorted(m for m in sys.modules if m.startswith(('skfuzzy', 'scipy.spatial'))))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]", out.stdout

@@ -1,11 +1,11 @@
 """The stock fuzzy VSC of seed Section 2.3: Fuzzy1 (Fig 9 rules) and Fuzzy2 (Fig 11 rules).
 
 Mamdani inference (AND = min, implication = min, aggregation = max), centroid defuzzification,
-nine levels N4..N1, ZERO, P1..P4, as in the seed (MATLAB Fuzzy Toolbox defaults). Built with
-scikit-fuzzy's membership/defuzzification primitives (``skfuzzy.trimf``, ``skfuzzy.defuzz``) at
-construction on a grid of ``n_grid`` x ``n_grid`` normalised inputs (the centroid
-vectorised with skfuzzy's own piecewise-linear formula; tests check it against
-``skfuzzy.defuzz``), and evaluated at run time by bilinear interpolation of that control surface
+nine levels N4..N1, ZERO, P1..P4, as in the seed (MATLAB Fuzzy Toolbox defaults). Built at
+construction on a grid of ``n_grid`` x ``n_grid`` normalised inputs with scikit-fuzzy's
+primitives restated in numpy (``trimf`` as ``skfuzzy.trimf``, the centroid vectorised with
+``skfuzzy.defuzz``'s piecewise-linear formula; tests check both against scikit-fuzzy, which
+is a test dependency only), and evaluated at run time by bilinear interpolation of that control surface
 (njit; ~0.3 us per call).
 
 Universes (ours; the seed prints none). Inputs are normalised to [-1, 1] and clipped there;
@@ -102,47 +102,80 @@ def _level_index(table: tuple[tuple[str, ...], ...]) -> np.ndarray:
         raise ParameterError(f"fuzzy table: unknown level ({exc})") from None
 
 
+def trimf(x: np.ndarray, a: float, b: float, c: float) -> np.ndarray:
+    """The triangle with feet ``a``, ``c`` and peak ``b`` at ``x``: ``skfuzzy.trimf``'s
+    arithmetic, operation for operation (the surfaces are the same to the bit; tests compare).
+    Ours, so that building a surface does not import scikit-fuzzy (which loads
+    scipy.linalg and scipy.spatial: 0.25 s of every process that builds a fuzzy VSC)."""
+    y = np.zeros(x.shape[0])
+    if a != b:
+        s = (a < x) & (x < b)
+        y[s] = (x[s] - a) / float(b - a)
+    if b != c:
+        s = (b < x) & (x < c)
+        y[s] = (c - x[s]) / float(c - b)
+    y[x == b] = 1.0
+    return y
+
+
 def memberships(u: np.ndarray) -> np.ndarray:
     """Degrees of the nine triangular sets at the normalised inputs u: shape (len(u), 9)."""
-    import skfuzzy  # here, not at import: it loads scipy.linalg/.spatial (0.3 s of start-up)
-
     u = np.clip(np.atleast_1d(np.asarray(u, dtype=np.float64)), -1.0, 1.0)
-    return np.stack([skfuzzy.trimf(u, [c - _STEP, c, c + _STEP]) for c in CENTERS], axis=1)
+    return np.stack([trimf(u, c - _STEP, c, c + _STEP) for c in CENTERS], axis=1)
 
 
 def mamdani(table: tuple[tuple[str, ...], ...], u_row: np.ndarray, u_col: np.ndarray,
             n_out: int = 401, chunk: int = 512) -> np.ndarray:
-    """Direct Mamdani/centroid evaluation at normalised points (vectorised), in [-1, 1]."""
-    import skfuzzy  # lazy: see memberships
+    """Direct Mamdani/centroid evaluation at normalised points (vectorised), in [-1, 1].
 
+    The aggregation max over the nine levels of min(strength, output set) visits each level
+    only where its output set is positive (a quarter of the universe): elsewhere the term is
+    min(strength, 0) = 0 and the aggregate is at least 0, so the maximum is the same number
+    (max and min are exact), at a quarter of the work."""
     lev = _level_index(table)
     u_row = np.atleast_1d(np.asarray(u_row, dtype=np.float64))
     u_col = np.atleast_1d(np.asarray(u_col, dtype=np.float64))
     y = np.linspace(-1.0, 1.0, int(n_out))
-    out_mf = np.stack([skfuzzy.trimf(y, [c - _STEP, c, c + _STEP]) for c in CENTERS])  # (9, ny)
+    out_mf = np.stack([trimf(y, c - _STEP, c, c + _STEP) for c in CENTERS])  # (9, ny)
+    support = []  # per level: the slice of y where its output set is positive
+    for lv in range(9):
+        nz = np.flatnonzero(out_mf[lv] > 0.0)
+        support.append(slice(int(nz[0]), int(nz[-1]) + 1) if nz.size else slice(0, 0))
+    masks = [lev == lv for lv in range(9)]
     res = np.empty(u_row.size)
     for s0 in range(0, u_row.size, chunk):
         m1 = memberships(u_row[s0:s0 + chunk])  # (n, 9) rows
         m2 = memberships(u_col[s0:s0 + chunk])  # (n, 9) columns
         w = np.minimum(m1[:, :, None], m2[:, None, :])  # rule firing (AND = min)
-        strength = np.zeros((m1.shape[0], 9))
+        agg = np.zeros((m1.shape[0], y.size))
         for lv in range(9):
-            mask = lev == lv
-            if mask.any():
-                strength[:, lv] = w[:, mask].max(axis=1)  # OR of rules with the same consequent
-        agg = np.minimum(strength[:, :, None], out_mf[None, :, :]).max(axis=1)  # min-imp, max-agg
+            if masks[lv].any():
+                st = w[:, masks[lv]].max(axis=1)  # OR of rules with the same consequent
+                sl = support[lv]
+                np.maximum(agg[:, sl], np.minimum(st[:, None], out_mf[lv, sl][None, :]),
+                           out=agg[:, sl])  # min-implication, max-aggregation
         res[s0:s0 + agg.shape[0]] = _centroid(y, agg)
     return res
 
 
 def _centroid(y: np.ndarray, agg: np.ndarray) -> np.ndarray:
-    """Row-wise ``skfuzzy.defuzz(y, agg_row, "centroid")`` (same piecewise-linear exact areas)."""
+    """Row-wise ``skfuzzy.defuzz(y, agg_row, "centroid")`` (same piecewise-linear exact areas):
+    area 0.5 h (y1 + y2), moment 0.5 h (y (y1 + y2) + h (y1 + 2 y2) / 3), in place (the same
+    operations in the same order as the formula written out, without its temporaries)."""
     h = np.diff(y)[None, :]
+    hh = 0.5 * h
     y1 = agg[:, :-1]
     y2 = agg[:, 1:]
-    area = 0.5 * h * (y1 + y2)
-    moment_area = 0.5 * h * (y[None, :-1] * (y1 + y2) + h * (y1 + 2.0 * y2) / 3.0)
-    return moment_area.sum(axis=1) / np.maximum(area.sum(axis=1), np.finfo(float).eps)
+    s = y1 + y2
+    area = hh * s
+    m = np.multiply(y[None, :-1], s, out=s)
+    t = np.multiply(y2, 2.0)
+    np.add(y1, t, out=t)
+    np.multiply(h, t, out=t)
+    np.divide(t, 3.0, out=t)
+    np.add(m, t, out=m)
+    np.multiply(hh, m, out=m)
+    return m.sum(axis=1) / np.maximum(area.sum(axis=1), np.finfo(float).eps)
 
 
 @lru_cache(maxsize=8)

@@ -141,6 +141,12 @@ def preload() -> None:
     allocators' registry, the KPIs, the writers (pyarrow) and the provenance (git commit,
     library versions), so that each worker starts with them instead of importing them again.
 
+    And numba's own set-up: its typing and target contexts (the registries of every numpy and
+    Python function it can compile, and the scipy BLAS it checks for) are built at the first
+    call of any compiled function, about 0.35 s per process; one call of a trivial cached
+    kernel here builds them once, before the fork (a worker's first run went from 0.93 to
+    0.40-0.50 s).
+
     Not numba's compiled code: a dispatcher loads it from the cache at its first call, per
     process. Loading every cached overload up front was tried and is worse: it took 2.3 s of
     CPU for 240 overloads of 210 dispatchers, and the run after it was 4x slower (1.4 -> 5.2 s
@@ -159,6 +165,9 @@ def preload() -> None:
 
     available()  # the registry: builtins and entry points, once, before the fork
     outputs.provenance()  # cached per process: the git commit and library versions, once
+    from allocators.kernel_abi import ticks
+
+    ticks()  # numba's typing and target contexts, once, before the fork
 
 
 def _worker_init(parent: int) -> None:
