@@ -1,7 +1,8 @@
 """The default campaign's wall time, engine overhead and memory (issues 6 and 14):
 ``alloc-bench`` (the default comparison, every built-in maneuver) through the CLI.
 
-    python benchmarks/campaign_default.py [--jobs 2] [--solver fixed_point,fixed_point_newton,osqp] [--cold]
+    python benchmarks/campaign_default.py [--jobs 2] [--solver fixed_point,fixed_point_newton,osqp]
+        [--powertrain hybrid,conventional] [--cold]
 
 Runs, each into a fresh results folder: (``--cold`` only) once with numba's cache cold (a fresh
 cache directory, as on a clean clone); once to make sure the cache is warm (not reported);
@@ -68,11 +69,15 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
     ap.add_argument("--solver", default=None, help="default: the CLI's default solvers")
+    ap.add_argument("--powertrain", default=None,
+                    help="the CLI's --powertrain (hybrid,conventional: the 63 runs of issue 14's "
+                         "target, before proposed@hub was added)")
     ap.add_argument("--cold", action="store_true", help="also time a run with a cold numba cache")
     ap.add_argument("--no-warmup", action="store_true",
                     help="skip the warm-up run (numba's cache is known to be warm)")
     a = ap.parse_args()
     sol = ["--solver", a.solver] if a.solver else []
+    sol += ["--powertrain", a.powertrain] if a.powertrain else []
     base = [*sol, "--jobs", str(a.jobs), "-q"]
     rows: list[tuple[str, float, int, str]] = []
     with tempfile.TemporaryDirectory() as out:
