@@ -29,7 +29,8 @@ import numpy as np
 
 from experiments.sim.loop import RunSpec, simulate
 from experiments.sim.maneuvers import load_maneuver
-from plant.vehicle import N_CMD, Vehicle
+from plant.state import N_CMD
+from plant.vehicle import Vehicle
 
 TARGETS = {("compiled", "active_set"): 100.0, ("python", "osqp"): 25.0}
 

@@ -23,8 +23,8 @@ _WHERE = {
     "ParameterError": "plant.params", "VehicleParams": "plant.params",
     "load_tires": "plant.params", "load_vehicle": "plant.params",
     "CheckRow": "plant.validation", "run_checks": "plant.validation",
-    "COMMAND_NAMES": "plant.vehicle", "MEASUREMENT_NAMES": "plant.vehicle",
-    "POWERTRAINS": "plant.vehicle", "STATE_NAMES": "plant.vehicle", "Commands": "plant.vehicle",
+    "COMMAND_NAMES": "plant.state", "MEASUREMENT_NAMES": "plant.state",
+    "POWERTRAINS": "plant.state", "STATE_NAMES": "plant.state", "Commands": "plant.vehicle",
     "Measurements": "plant.vehicle", "PlantError": "plant.vehicle", "Vehicle": "plant.vehicle",
     "command_array": "plant.vehicle",
 }

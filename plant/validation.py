@@ -41,7 +41,8 @@ import numpy as np
 from plant import chassis as ch
 from plant import tire
 from plant.params import HANDLING_MODELS, VehicleParams, load_vehicle
-from plant.vehicle import MI, N_CMD, Vehicle, command_array
+from plant.state import MI, N_CMD
+from plant.vehicle import Vehicle, command_array
 
 MPH = 0.44704
 
@@ -206,7 +207,7 @@ def _energy(v: Vehicle, m: np.ndarray) -> float:
     om = np.array([m[MI[f"omega_{w}"]] for w in ("fl", "fr", "rl", "rr")])
     e += 0.5 * p.wheel.I_w * float(np.sum(om**2))
     x = v.state
-    from plant.vehicle import S_DF, S_DR
+    from plant.state import S_DF, S_DR
 
     for key, s0 in (("drive_f", S_DF), ("drive_r", S_DR)):
         if key in v.components:

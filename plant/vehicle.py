@@ -18,31 +18,11 @@ at ``KP_HEAD = 24``. ``S`` (state and workspace): ``S[KS_X:KS_X+NX]`` the state
 ``KS_AUX`` body auxiliaries, ``KS_SC`` scratch, ``KS_WK`` work rows; ``N_KS`` values in all.
 ``y`` (``N_OUT``) receives the measurements. No allocation, no Python objects.
 
-Integration (``[integration]`` of vehicle.toml; issue 14). The stiff part of the plant is
-linear: the half-shaft spring-damper (Eq 22, ``T_ihs = k_hs th_i + c_hs (w_ihs - w_i)``) between
-the differential's side gears (Eq 20, inertia matrix Eq 21) and the wheels (Eq 29's ``T_ihs``
-term). With the wheels free its fastest mode has ``lambda = -2459 +- 1466j 1/s``
-(``plant.driveline.driveline_eigenvalues``): one classical RK4 step of 1 ms amplifies it by
-``|R(lambda h)| = 1.05`` per step, which is why the plant used two 0.5 ms sub-steps. The
-exponential schemes write each driven axle's ``z = [w_lhs, w_rhs, th_l, th_r, omega_l,
-omega_r]`` as ``z' = L z + N(x)``, ``L`` that coupling (``plant.driveline.shaft_matrix``:
-Eq 20-22 and the shaft term of Eq 29, constant) and ``N`` everything else (motor/engine torque
-on the side gears, tire, brake and rolling torques on the wheels, all other states), and take
-one exponential Runge-Kutta step (Cox & Matthews 2002): ``"etd3"`` (default, ETD3RK, three
-evaluations of ``N``) or ``"etd"`` (ETDRK4, four); their matrices ``e^{Lh/2}``, ``e^{Lh}``,
-``phi_k(Lh)`` are computed once per vehicle (``plant.driveline.shaft_etd_matrices``). Both
-are exact for the linear spring-damper under constant forcing (tests/test_plant_driveline.py:
-the free damped oscillation and the steady twist under constant torque against their closed
-forms), keep steady states, and on every state outside the shafts they *are* Kutta's RK3 or
-classical RK4. The other stiff term is a wheel held by its brake in the friction's linear
-zone ``|omega| < omega_brake`` (a locked or stopped wheel: rate ``T_b / (I_w omega_brake)``
-up to 3.6e3 1/s, plus the contact damper's 1.5e3 1/s at standstill); a step in which a wheel
-braked with more than ``ETD_TB_MIN`` may reach that zone is taken by the old scheme instead
-(``ETD_FALLBACK_SUBSTEPS`` = 2 RK4 sub-steps of 0.5 ms, stable there as before;
-``S[KS_SC + SC_IMP]`` is 1 after such a step). Scheme ``"rk4"`` is classical RK4 with
-``substeps`` sub-steps on everything (the scheme before issue 14 with ``substeps = 2``). In all,
-the EHB (Eq 23-27, depends only on its requests) is advanced first by its own RK4 steps and its
-disc torques (Eq 28) interpolated in time; the battery uses the trapezoidal rule over the step.
+Integration (``[integration]`` of vehicle.toml; issue 14): schemes ``"etd3"`` (default),
+``"etd"`` and ``"rk4"``, the EHB first by its own RK4 steps, the battery by the trapezoidal
+rule over the step: :mod:`plant.integrators`. The right-hand side: :mod:`plant.deriv`; the
+array layouts (``C_*``, ``S_*``, ``O_*``, ``KP_*``, ``KS_*``, ``SC_*``, ``WK_*``):
+:mod:`plant.state`.
 
 Powertrain ``"hub"`` (issue 17, plant/hub.py): four in-wheel motors (Protean Pd18, ``[hub]`` of
 powertrain.toml), one per wheel, direct drive, on the battery; no differential and no
@@ -109,476 +89,150 @@ from plant import engine as eng
 from plant import faults as flt
 from plant import hub as hb
 from plant import motor as mot
+from plant.deriv import _deriv
+from plant.integrators import (
+    ETD_FALLBACK_SUBSTEPS,
+    _brake_torques,
+    _ehb_advance,
+    _etd,
+    _etd3,
+    _near_lock,
+    _rk4,
+)
 from plant.params import VehicleParams, load_vehicle, pack
-from plant.tables import offsets
-
-WHEELS = ("fl", "fr", "rl", "rr")
-POWERTRAINS = ("hybrid", "conventional", "ideal", "hub")
-MODE_HYBRID, MODE_CONVENTIONAL, MODE_IDEAL, MODE_HUB = 0, 1, 2, 3
-
-COMMAND_NAMES: tuple[str, ...] = (
-    ("delta_sw", "T_em_f", "T_em_r")
-    + tuple(f"T_ehb_{w}" for w in WHEELS)
-    + ("T_eng",)
-    + tuple(f"T_drive_{w}" for w in WHEELS)
+from plant.state import (
+    B_BAT,
+    B_CH,
+    B_DF,
+    B_DR,
+    B_EHB,
+    B_ENG,
+    B_MF,
+    B_MR,
+    B_WH,
+    C_DSW,
+    C_TDRV,
+    C_TEHB,
+    C_TEMF,
+    C_TEMR,
+    C_TENG,
+    COMMAND_NAMES,
+    E_PAMB,
+    KP_COEF,
+    KP_DMAX,
+    KP_DT,
+    KP_HEAD,
+    KP_MODE,
+    KP_NEHB,
+    KP_NFB,
+    KP_NSUB,
+    KP_OFFS,
+    KP_PHI,
+    KP_RATIO,
+    KP_SCHEME,
+    KS_AUX,
+    KS_FLT,
+    KS_SC,
+    KS_U,
+    KS_WK,
+    KS_X,
+    MAX_EHB_SUBSTEPS,
+    MEASUREMENT_NAMES,
+    MI,
+    MODE_CONVENTIONAL,
+    MODE_HUB,
+    MODE_HYBRID,
+    MODE_IDEAL,
+    N_CMD,
+    N_KS,
+    N_OUT,
+    N_PHI,
+    N_SC,
+    N_WK,
+    NX,
+    O_AL,
+    O_AX,
+    O_AY,
+    O_BETA,
+    O_DELTA,
+    O_DSW,
+    O_EBATT,
+    O_EBRAKE,
+    O_EFUEL,
+    O_ETIRE,
+    O_FX,
+    O_FY,
+    O_FZ,
+    O_GEAR,
+    O_IBATT,
+    O_IINV,
+    O_MU,
+    O_OM,
+    O_P,
+    O_PACC,
+    O_PBATT,
+    O_PC,
+    O_PHI,
+    O_PSI,
+    O_R,
+    O_S,
+    O_SOC,
+    O_T,
+    O_TB,
+    O_TEHB,
+    O_TEMF,
+    O_TEMFC,
+    O_TEMR,
+    O_TEMRC,
+    O_TEMW,
+    O_TEMWC,
+    O_TENG,
+    O_THS,
+    O_TW,
+    O_TWF,
+    O_TWR,
+    O_V,
+    O_VBATT,
+    O_VX,
+    O_VY,
+    O_WEMF,
+    O_WEMR,
+    O_X,
+    O_Y,
+    PARAM_BLOCKS,
+    POWERTRAINS,
+    S_DF,
+    S_DR,
+    S_EBATT,
+    S_EBRAKE,
+    S_EFUEL,
+    S_EHB,
+    S_ETIRE,
+    S_GEAR,
+    S_HUB,
+    S_SHIFT,
+    S_SOC,
+    S_TF,
+    S_TICE,
+    S_TR,
+    SC_IB,
+    SC_IMP,
+    SC_PC,
+    SC_PEL,
+    SC_TB1,
+    SC_TSH,
+    SC_VB,
+    SC_WEMF,
+    SC_WEMR,
+    SCHEME_ETD,
+    SCHEME_ETD3,
+    SCHEME_RK4,
+    SCHEMES,
+    WK_K1,
+    WK_TBN,
 )
-C_DSW, C_TEMF, C_TEMR, C_TEHB, C_TENG, C_TDRV = 0, 1, 2, 3, 7, 8
-N_CMD = len(COMMAND_NAMES)
-E_PAMB = offsets(ehb.EhbParams)["p_amb"][0]  # ambient pressure in pack(EhbParams)
-
-
-def _names(prefix: str) -> tuple[str, ...]:
-    return tuple(f"{prefix}_{w}" for w in WHEELS)
-
-
-# --------------------------------------------------------------------------- state layout
-NB = bd.N_BODY
-S_TF = NB  # front motor actual torque (Eq 18) [Nm at the motor]
-S_TR = NB + 1  # rear motor actual torque
-S_TICE = NB + 2  # engine actual torque (conventional)
-S_SOC = NB + 3  # battery state of charge
-S_DF = NB + 4  # front driveline [w_lhs, w_rhs, th_l, th_r] (Eq 19-22)
-S_DR = S_DF + 4  # rear driveline
-S_EHB = S_DR + 4  # EHB [V_fl, V_fr, V_rl, V_rr, p_acc] (Eq 23-27)
-S_EBRAKE = S_EHB + 5  # energy dissipated in the brakes [J]
-S_EBATT = S_EBRAKE + 1  # energy drawn from the battery, integral of V*I [J]
-S_EFUEL = S_EBRAKE + 2  # fuel energy (conventional) [J]
-S_ETIRE = S_EBRAKE + 3  # energy dissipated by tire slip [J]
-S_GEAR = S_EBRAKE + 4  # gear of the conventional car's automatic (1..6; 0 otherwise)
-S_SHIFT = S_EBRAKE + 5  # time since its last shift [s]
-S_HUB = S_EBRAKE + 6  # [4] hub motors' actual torques (Eq 18 per wheel; powertrain "hub")
-NX = S_HUB + 4
-
-STATE_NAMES: tuple[str, ...] = (
-    ("X", "Y", "psi", "vx", "vy", "r", "phi", "p", "ax_f", "ay_f")
-    + _names("omega") + _names("s") + _names("alpha")
-    + ("T_em_f_act", "T_em_r_act", "T_ice_act", "soc")
-    + ("w_lhs_f", "w_rhs_f", "twist_fl", "twist_fr", "w_lhs_r", "w_rhs_r", "twist_rl", "twist_rr")
-    + ("V_c_fl", "V_c_fr", "V_c_rl", "V_c_rr", "p_acc", "e_brake", "e_batt", "e_fuel", "e_tire")
-    + ("gear", "t_shift")
-    + _names("T_hub_act")
-)
-
-# packed-parameter blocks, concatenated into one flat array (order of PARAM_BLOCKS)
-PARAM_BLOCKS = ("chassis", "wheel", "battery", "motor_f", "motor_r", "drive_f", "drive_r",
-                "ehb", "engine")
-B_CH, B_WH, B_BAT, B_MF, B_MR, B_DF, B_DR, B_EHB, B_ENG = range(len(PARAM_BLOCKS))
-
-MEASUREMENT_NAMES: tuple[str, ...] = (
-    ("t", "x", "y", "psi", "vx", "vy", "r", "beta", "ax", "ay", "phi", "p", "delta_sw", "delta")
-    + _names("s") + _names("Fx") + _names("Fy") + _names("Fz") + _names("omega")
-    + _names("T_ehb") + _names("p")
-    + ("T_em_f", "T_em_r", "I_batt", "soc", "twist_f", "twist_r")
-    + _names("alpha") + _names("V") + _names("mu") + _names("T_hs") + _names("T_b")
-    + _names("twist")
-    + ("T_em_f_cmd", "T_em_r_cmd", "omega_em_f", "omega_em_r", "V_batt", "P_batt", "p_acc",
-       "T_eng", "e_brake", "e_batt", "e_fuel", "e_tire", "gear")
-    + _names("T_em") + _names("T_em_cmd") + _names("I_inv")
-)
-MI = {n: i for i, n in enumerate(MEASUREMENT_NAMES)}
-N_OUT = len(MEASUREMENT_NAMES)
-O_T, O_X, O_Y, O_PSI, O_VX, O_VY, O_R, O_BETA, O_AX, O_AY, O_PHI, O_P, O_DSW, O_DELTA = (
-    MI[n] for n in ("t", "x", "y", "psi", "vx", "vy", "r", "beta", "ax", "ay", "phi", "p",
-                    "delta_sw", "delta"))
-O_S, O_FX, O_FY, O_FZ, O_OM, O_TEHB, O_PC = (MI[f"{n}_fl"] for n in
-                                             ("s", "Fx", "Fy", "Fz", "omega", "T_ehb", "p"))
-O_TEMF, O_TEMR, O_IBATT, O_SOC, O_TWF, O_TWR = (MI[n] for n in
-                                                ("T_em_f", "T_em_r", "I_batt", "soc",
-                                                 "twist_f", "twist_r"))
-O_AL, O_V, O_MU, O_THS, O_TB, O_TW = (MI[f"{n}_fl"] for n in
-                                      ("alpha", "V", "mu", "T_hs", "T_b", "twist"))
-(O_TEMFC, O_TEMRC, O_WEMF, O_WEMR, O_VBATT, O_PBATT, O_PACC, O_TENG, O_EBRAKE, O_EBATT,
- O_EFUEL, O_ETIRE) = (MI[n] for n in ("T_em_f_cmd", "T_em_r_cmd", "omega_em_f", "omega_em_r",
-                                      "V_batt", "P_batt", "p_acc", "T_eng", "e_brake",
-                                      "e_batt", "e_fuel", "e_tire"))
-O_GEAR = MI["gear"]
-O_TEMW, O_TEMWC, O_IINV = MI["T_em_fl"], MI["T_em_cmd_fl"], MI["I_inv_fl"]
-
-# work array rows (row WK_EK holds the EHB's five RK4 stage vectors of 5 values each)
-WK_K1, WK_K2, WK_K3, WK_K4, WK_XT, WK_TBN, WK_EK, WK_XA = range(8)
-N_WK = WK_XA + 1
-MAX_EHB_SUBSTEPS = 8  # WK_TBN holds 4*(nehb+1) node torques
-# scratch (per-derivative) layout
-SC_TSH = 0  # [4] half-shaft torques on the wheels
-SC_PC = 8  # [4] caliper pressures [Pa abs]
-SC_PEL = 12  # motors' electrical power [W]
-SC_IB = 13  # battery current [A]
-SC_VB = 14  # battery terminal voltage [V]
-SC_WEMF = 15  # front motor speed
-SC_WEMR = 16  # rear motor speed
-SC_TENG = 17  # engine torque into the front differential
-SC_TB0 = 20  # [4] brake torques during a sub-step
-SC_TB1 = 24  # [4] ... at the step's end
-SC_IMP = 28  # 1.0 if the last step was integrated by RK4 (scheme "rk4" or the etd fallback)
-SC_Z = 32  # [4] zeros: "no torque" (the exponential schemes' explicit part); never written
-SC_PDES = 36  # [4] the EHB's target pressures this step [Pa abs]
-N_SC = 40
-
-SCHEMES = ("rk4", "etd", "etd3")
-SCHEME_RK4, SCHEME_ETD, SCHEME_ETD3 = 0, 1, 2
-ETD_TB_MIN = 600.0  # Nm; chosen: brake rate 600/(I_w omega_brake) = 0.5/ms, harmless explicitly
-ETD_FALLBACK_SUBSTEPS = 2  # chosen: the RK4 sub-steps that were stable near lock before issue 14
-
-# ----------------------------------------------------------------------- kernel arrays P, S
-# P: every parameter and constant of one plant, float64 (Vehicle.kernel_arrays()[0]).
-KP_MODE = 0  # powertrain: 0 hybrid, 1 conventional, 2 ideal (MODE_*)
-KP_DT = 1  # control step [s]
-KP_NSUB = 2  # mechanical sub-steps per control step
-KP_NEHB = 3  # EHB RK4 steps per control step
-KP_RATIO = 4  # steering ratio (handwheel / road wheel)
-KP_DMAX = 5  # road-wheel angle limit [rad]
-KP_SCHEME = 6  # SCHEME_RK4, SCHEME_ETD or SCHEME_ETD3
-KP_COEF = 7  # index in P of the tire coefficient rows (4 x tire.NCOEF, row-major)
-KP_PHI = 8  # index in P of the shaft ETD matrices (front N_PHI, rear N_PHI values)
-KP_OFFS = 9  # [len(PARAM_BLOCKS) + 1] index in P of each parameter block, then their end
-KP_NFB = 20  # RK4 sub-steps of the etd scheme's fallback near wheel lock
-KP_HEAD = 24  # the parameter blocks start here (pack() of each, PARAM_BLOCKS order)
-N_PHI6 = 36  # one 6x6 matrix, row-major
-N_PHI = 7 * N_PHI6  # the seven of plant.driveline.ETD_MATRICES for one axle
-# S: state and workspace of one plant, float64 (Vehicle.kernel_arrays()[1]).
-KS_X = 0  # [NX] state (STATE_NAMES; gear and t_shift stored as floats)
-KS_U = KS_X + NX  # [N_CMD] the processed (held) commands of the last step
-KS_AUX = KS_U + N_CMD  # [bd.N_AUX] body auxiliaries of the last derivative
-KS_SC = KS_AUX + bd.N_AUX  # [N_SC] scratch (SC_*)
-KS_WK = KS_SC + N_SC  # [N_WK * NX] work rows (WK_*)
-KS_FLT = KS_WK + N_WK * NX  # [flt.N_FLT] actuator faults (plant/faults.py; Vehicle.set_faults)
-N_KS = KS_FLT + flt.N_FLT
-
 
 # --------------------------------------------------------------------------- njit core
-
-@njit(cache=True)
-def _deriv(x: np.ndarray, u: np.ndarray, tbr: np.ndarray, mode: int, pc: np.ndarray,
-           pw: np.ndarray, pmf: np.ndarray, pmr: np.ndarray, pdf: np.ndarray,
-           pdr: np.ndarray, pg: np.ndarray, coef: np.ndarray, split: bool,
-           dx: np.ndarray, aux: np.ndarray, sc: np.ndarray, rates: bool = True) -> None:
-    """Derivative of the mechanical states (body, motors, drivelines, engine, energy
-    integrals); ``u`` is the processed (held) command vector (road-wheel angle in
-    ``u[C_DSW]``, motor commands clipped); ``tbr[4]`` the brake torque magnitudes acting now.
-    The EHB and the battery are integrated outside (see :func:`plant_step`): the EHB depends only on
-    its requests, the battery only on the motors' power.
-
-    ``split``: the explicit part of the split integrator only: without the half-shaft
-    coupling (Eq 22's torque on side gears and wheels, the twist rates; see
-    :func:`plant.driveline.shaft_matrix`), which :func:`_etd` integrates exponentially."""
-    delta = u[C_DSW]
-    tsh = sc[SC_TSH:SC_TSH + 4]
-    zero = sc[SC_Z:SC_Z + 4]
-    tbody = tsh
-    for j in range(S_TF, NX):
-        dx[j] = 0.0
-    if mode == MODE_IDEAL:
-        for i in range(4):
-            tsh[i] = u[C_TDRV + i]
-    elif mode == MODE_HUB:
-        # one motor per wheel, direct drive: its torque acts on the wheel (no differential,
-        # no half-shaft); the clipped requests ride in T_drive_* (plant_step)
-        for i in range(4):
-            th = x[S_HUB + i]
-            dx[S_HUB + i] = mot.motor_torque_rate(th, u[C_TDRV + i], pmf if i < 2 else pmr)  # Eq 18
-            tsh[i] = th
-    else:
-        xdf = x[S_DF:S_DF + 4]
-        om = x[bd.OM:bd.OM + 4]
-        if mode == MODE_HYBRID:
-            xdr = x[S_DR:S_DR + 4]
-            tf = x[S_TF]
-            tr = x[S_TR]
-            dx[S_TF] = mot.motor_torque_rate(tf, u[C_TEMF], pmf)  # Eq 18
-            dx[S_TR] = mot.motor_torque_rate(tr, u[C_TEMR], pmr)
-            if split:
-                dl.driveline_input_deriv(tf, pdf, dx[S_DF:S_DF + 4])  # Eq 20, input only
-                dl.driveline_input_deriv(tr, pdr, dx[S_DR:S_DR + 4])
-                tbody = zero
-            else:
-                dl.driveline_deriv(xdf, tf, om[0], om[1], pdf, dx[S_DF:S_DF + 4])  # Eq 19-22
-                dl.driveline_deriv(xdr, tr, om[2], om[3], pdr, dx[S_DR:S_DR + 4])
-                dl.driveline_shaft_torques(xdf, om[0], om[1], pdf, tsh[0:2])
-                dl.driveline_shaft_torques(xdr, om[2], om[3], pdr, tsh[2:4])
-        else:  # conventional: V6 through the 6-speed automatic into the front differential
-            tice = x[S_TICE]
-            gear = int(x[S_GEAR])
-            wc = dl.driveline_input_speed(xdf, pdf)  # cage speed (i_main = 1)
-            dx[S_TICE] = eng.engine_torque_rate(tice, u[C_TENG], wc, gear, pg)
-            t_in = eng.engine_axle_torque(tice, wc, gear, pg)
-            sc[SC_TENG] = t_in
-            if split:
-                dl.driveline_input_deriv(t_in, pdf, dx[S_DF:S_DF + 4])
-                tbody = zero
-            else:
-                dl.driveline_deriv(xdf, t_in, om[0], om[1], pdf, dx[S_DF:S_DF + 4])
-                dl.driveline_shaft_torques(xdf, om[0], om[1], pdf, tsh[0:2])
-                tsh[2] = 0.0  # rear wheels free-rolling
-                tsh[3] = 0.0
-            we = eng.engine_speed_in_gear(tice, wc, gear, pg)
-            dx[S_EFUEL] = eng.engine_fuel_power(we, tice, pg)  # Eq 8 integrand
-    bd.body_deriv(x, delta, tbody, tbr, pc, pw, coef, dx, aux, rates)
-    dx[S_EBRAKE] = aux[bd.A_PBRAKE]
-    dx[S_ETIRE] = aux[bd.A_PTIRE]
-
-
-@njit(cache=True)
-def _brake_torques(xeh: np.ndarray, pe: np.ndarray, p_out: np.ndarray,
-                   t_out: np.ndarray) -> None:
-    """Caliper pressures (Eq 27) and disc torques (Eq 28), each pressure looked up once."""
-    pa = pe[E_PAMB]
-    for i in range(4):
-        pci = ehb.caliper_pressure(i, xeh[i], pe)
-        p_out[i] = pci
-        t_out[i] = ehb.torque_gain(i, pe) * max(pci - pa, 0.0)
-
-
-@njit(cache=True)
-def _ehb_substep(xeh: np.ndarray, pdes: np.ndarray, pe: np.ndarray, h: float,
-                 ek: np.ndarray) -> None:
-    """One RK4 step of the EHB alone (its states depend only on the torque requests, here
-    their target pressures ``pdes``); ``ek``: 25 values of workspace."""
-    n = 5
-    k1 = ek[0:5]
-    k2 = ek[5:10]
-    k3 = ek[10:15]
-    k4 = ek[15:20]
-    xt = ek[20:25]
-    ehb.ehb_deriv_targets(xeh, pdes, pe, k1)
-    for j in range(n):
-        xt[j] = xeh[j] + 0.5 * h * k1[j]
-    ehb.ehb_deriv_targets(xt, pdes, pe, k2)
-    for j in range(n):
-        xt[j] = xeh[j] + 0.5 * h * k2[j]
-    ehb.ehb_deriv_targets(xt, pdes, pe, k3)
-    for j in range(n):
-        xt[j] = xeh[j] + h * k3[j]
-    ehb.ehb_deriv_targets(xt, pdes, pe, k4)
-    for j in range(n):
-        xeh[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
-
-
-@njit(cache=True)
-def _brake_at(tn: np.ndarray, ne: int, f: float, out: np.ndarray) -> None:
-    """Disc torques at fraction ``f`` in [0, 1] of the control step: linear interpolation
-    between the EHB's sub-step nodes ``tn[0..ne]`` (each 4 values)."""
-    z = f * ne
-    k = int(z)
-    if k >= ne:
-        k = ne - 1
-    w = z - k
-    for i in range(4):
-        out[i] = (1.0 - w) * tn[4 * k + i] + w * tn[4 * (k + 1) + i]
-
-
-@njit(cache=True)
-def _ehb_advance(x: np.ndarray, u: np.ndarray, mode: int, pe: np.ndarray, dt: float,
-                 nehb: int, wk: np.ndarray, sc: np.ndarray) -> int:
-    """Advance the EHB over the whole step by ``nehb`` RK4 steps of its own (Eq 23-27) and
-    store its disc torques at those nodes in row WK_TBN (Eq 27-28); returns the number of
-    intervals (1 in ``ideal`` mode, where the requests act at once)."""
-    tn = wk[WK_TBN * NX:(WK_TBN + 1) * NX]
-    ek = wk[WK_EK * NX:WK_EK * NX + 25]
-    pcal = sc[SC_PC:SC_PC + 4]
-    treq = u[C_TEHB:C_TEHB + 4]
-    if mode == MODE_IDEAL:
-        for i in range(4):
-            tn[i] = treq[i]
-            tn[4 + i] = treq[i]
-        return 1
-    xeh = x[S_EHB:S_EHB + 5]
-    pdes = sc[SC_PDES:SC_PDES + 4]
-    for i in range(4):
-        pdes[i] = ehb.target_pressure(i, treq[i], pe)  # Fig 29's first block, once a step
-    _brake_torques(xeh, pe, pcal, tn[0:4])
-    he = dt / nehb
-    for k in range(nehb):
-        _ehb_substep(xeh, pdes, pe, he, ek)  # Eq 23-27
-        _brake_torques(xeh, pe, pcal, tn[4 * (k + 1):4 * (k + 2)])  # Eq 27-28
-    return nehb
-
-
-@njit(cache=True)
-def _rk4(x: np.ndarray, u: np.ndarray, mode: int, pc: np.ndarray, pw: np.ndarray,
-         pmf: np.ndarray, pmr: np.ndarray, pdf: np.ndarray, pdr: np.ndarray, pe: np.ndarray,
-         pg: np.ndarray, coef: np.ndarray, dt: float, nsub: int, ne: int, wk: np.ndarray,
-         aux: np.ndarray, sc: np.ndarray) -> None:
-    """One control step ``dt`` in place on ``x`` by ``nsub`` classical RK4 sub-steps (scheme
-    "rk4", the one before issue 14, and the fallback of "etd" near wheel lock).
-
-    The EHB depends only on its (held) requests, so it was advanced first over the whole step
-    (:func:`_ehb_advance`, ``ne`` intervals); its disc torques at those nodes are
-    interpolated linearly for the sub-steps of everything else."""
-    n = NX
-    k1 = wk[WK_K1 * NX:(WK_K1 + 1) * NX]
-    k2 = wk[WK_K2 * NX:(WK_K2 + 1) * NX]
-    k3 = wk[WK_K3 * NX:(WK_K3 + 1) * NX]
-    k4 = wk[WK_K4 * NX:(WK_K4 + 1) * NX]
-    xt = wk[WK_XT * NX:(WK_XT + 1) * NX]
-    tn = wk[WK_TBN * NX:(WK_TBN + 1) * NX]
-    tb = sc[SC_TB0:SC_TB0 + 4]
-    h = dt / nsub
-    for m in range(nsub):
-        f0 = m / nsub
-        _brake_at(tn, ne, f0, tb)
-        _deriv(x, u, tb, mode, pc, pw, pmf, pmr, pdf, pdr, pg, coef, False, k1, aux, sc)
-        for j in range(n):
-            xt[j] = x[j] + 0.5 * h * k1[j]
-        _brake_at(tn, ne, f0 + 0.5 / nsub, tb)
-        _deriv(xt, u, tb, mode, pc, pw, pmf, pmr, pdf, pdr, pg, coef, False, k2, aux, sc)
-        for j in range(n):
-            xt[j] = x[j] + 0.5 * h * k2[j]
-        _deriv(xt, u, tb, mode, pc, pw, pmf, pmr, pdf, pdr, pg, coef, False, k3, aux, sc)
-        for j in range(n):
-            xt[j] = x[j] + h * k3[j]
-        _brake_at(tn, ne, (m + 1.0) / nsub, tb)
-        _deriv(xt, u, tb, mode, pc, pw, pmf, pmr, pdf, pdr, pg, coef, False, k4, aux, sc)
-        for j in range(S_EHB):  # the EHB states were advanced before
-            x[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
-        for j in range(S_EHB + 5, n):
-            x[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
-
-
-@njit(cache=True, inline="always")
-def _commit_shafts(x: np.ndarray, xt: np.ndarray, nax: int) -> None:
-    """The ETD steps' last line: each driven axle's shaft coordinates (side-gear speeds and
-    twists, its two wheel speeds), computed exactly into ``xt``, become the new state."""
-    for ax in range(nax):
-        sd = S_DF if ax == 0 else S_DR
-        om0 = bd.OM + 2 * ax
-        for r in range(4):
-            x[sd + r] = xt[sd + r]
-        x[om0] = xt[om0]
-        x[om0 + 1] = xt[om0 + 1]
-
-
-@njit(cache=True, inline="always")
-def _etd_half_stage(x: np.ndarray, u: np.ndarray, mode: int, pc: np.ndarray, pw: np.ndarray,
-                    pmf: np.ndarray, pmr: np.ndarray, pdf: np.ndarray, pdr: np.ndarray,
-                    pg: np.ndarray, coef: np.ndarray, mf: np.ndarray, mr: np.ndarray, m: int,
-                    nsub: int, hh: float, nax: int, ne: int, k1: np.ndarray, k2: np.ndarray,
-                    xa: np.ndarray, tn: np.ndarray, tb: np.ndarray, aux: np.ndarray,
-                    sc: np.ndarray) -> None:
-    """The first two stages both ETD schemes share (sub-step ``m`` of ``nsub``): ``k1 = N(x)``
-    at the sub-step's start, the half-step point ``a = E2 x + P2 N(x)`` (Euler on the states
-    outside the shafts) into ``xa``, and ``k2 = N(a)`` with the brakes at the half step."""
-    f0 = m / nsub
-    _brake_at(tn, ne, f0, tb)
-    _deriv(x, u, tb, mode, pc, pw, pmf, pmr, pdf, pdr, pg, coef, True, k1, aux, sc)
-    for j in range(NX):
-        xa[j] = x[j] + hh * k1[j]
-    for ax in range(nax):  # a = E2 x + P2 N(x)
-        dl.shaft_matvec2(xa, S_DF if ax == 0 else S_DR, bd.OM + 2 * ax,
-                         mf if ax == 0 else mr, 0, x, N_PHI6, k1, 1.0, k1, 0.0)
-    _brake_at(tn, ne, f0 + 0.5 / nsub, tb)
-    _deriv(xa, u, tb, mode, pc, pw, pmf, pmr, pdf, pdr, pg, coef, True, k2, aux, sc)
-
-
-@njit(cache=True)
-def _etd(x: np.ndarray, u: np.ndarray, mode: int, pc: np.ndarray, pw: np.ndarray,
-         pmf: np.ndarray, pmr: np.ndarray, pdf: np.ndarray, pdr: np.ndarray, pe: np.ndarray,
-         pg: np.ndarray, coef: np.ndarray, mf: np.ndarray, mr: np.ndarray, dt: float,
-         nsub: int, ne: int, wk: np.ndarray, aux: np.ndarray, sc: np.ndarray) -> None:
-    """One control step ``dt`` in place on ``x``, scheme "etd" (module docstring): per
-    sub-step ``h`` the exponential RK4 of Cox & Matthews on ``x' = L x + N(x)``, ``L`` the
-    half-shaft coupling of each driven axle (``mf``, ``mr``: the six matrices of
-    :func:`plant.driveline.shaft_etd_matrices`, 216 values each) and ``N`` the rest
-    (:func:`_deriv` with ``split``); on every state outside the shafts it is classical RK4.
-    The EHB as in :func:`_rk4`."""
-    n = NX
-    k1 = wk[WK_K1 * NX:(WK_K1 + 1) * NX]
-    k2 = wk[WK_K2 * NX:(WK_K2 + 1) * NX]
-    k3 = wk[WK_K3 * NX:(WK_K3 + 1) * NX]
-    k4 = wk[WK_K4 * NX:(WK_K4 + 1) * NX]
-    xt = wk[WK_XT * NX:(WK_XT + 1) * NX]
-    xa = wk[WK_XA * NX:(WK_XA + 1) * NX]
-    tn = wk[WK_TBN * NX:(WK_TBN + 1) * NX]
-    tb = sc[SC_TB0:SC_TB0 + 4]
-    nax = 2 if mode == MODE_HYBRID else (1 if mode == MODE_CONVENTIONAL else 0)
-    # offsets of E2, P2 in an axle's matrices (the final line's E, F1..F3 in shaft_etd_final)
-    E2, P2 = 0, N_PHI6
-    h = dt / nsub
-    hh = 0.5 * h
-    for m in range(nsub):
-        _etd_half_stage(x, u, mode, pc, pw, pmf, pmr, pdf, pdr, pg, coef, mf, mr, m, nsub, hh,
-                        nax, ne, k1, k2, xa, tn, tb, aux, sc)
-        for j in range(n):
-            xt[j] = x[j] + hh * k2[j]
-        for ax in range(nax):  # b = E2 x + P2 N(a)
-            dl.shaft_matvec2(xt, S_DF if ax == 0 else S_DR, bd.OM + 2 * ax,
-                             mf if ax == 0 else mr, E2, x, P2, k2, 1.0, k2, 0.0)
-        _deriv(xt, u, tb, mode, pc, pw, pmf, pmr, pdf, pdr, pg, coef, True, k3, aux, sc)
-        for j in range(n):
-            xt[j] = x[j] + h * k3[j]
-        for ax in range(nax):  # c = E2 a + P2 (2 N(b) - N(x))
-            dl.shaft_matvec2(xt, S_DF if ax == 0 else S_DR, bd.OM + 2 * ax,
-                             mf if ax == 0 else mr, E2, xa, P2, k3, 2.0, k1, -1.0)
-        _brake_at(tn, ne, (m + 1.0) / nsub, tb)
-        _deriv(xt, u, tb, mode, pc, pw, pmf, pmr, pdf, pdr, pg, coef, True, k4, aux, sc)
-        for ax in range(nax):  # the shaft coordinates of the new state, into xt
-            dl.shaft_etd_final(xt, S_DF if ax == 0 else S_DR, bd.OM + 2 * ax,
-                               mf if ax == 0 else mr, x, k1, k2, k3, k4)
-        h6 = h / 6.0
-        for j in range(S_EHB):  # the EHB states were advanced before
-            x[j] += h6 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
-        for j in range(S_EHB + 5, n):
-            x[j] += h6 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
-        _commit_shafts(x, xt, nax)
-
-
-@njit(cache=True)
-def _etd3(x: np.ndarray, u: np.ndarray, mode: int, pc: np.ndarray, pw: np.ndarray,
-          pmf: np.ndarray, pmr: np.ndarray, pdf: np.ndarray, pdr: np.ndarray, pe: np.ndarray,
-          pg: np.ndarray, coef: np.ndarray, mf: np.ndarray, mr: np.ndarray, dt: float,
-          nsub: int, ne: int, wk: np.ndarray, aux: np.ndarray, sc: np.ndarray) -> None:
-    """As :func:`_etd` with the three-stage exponential RK of Cox & Matthews (ETD3RK), which
-    is Kutta's third-order RK on every state outside the shafts."""
-    n = NX
-    k1 = wk[WK_K1 * NX:(WK_K1 + 1) * NX]
-    k2 = wk[WK_K2 * NX:(WK_K2 + 1) * NX]
-    k3 = wk[WK_K3 * NX:(WK_K3 + 1) * NX]
-    xt = wk[WK_XT * NX:(WK_XT + 1) * NX]
-    xa = wk[WK_XA * NX:(WK_XA + 1) * NX]
-    tn = wk[WK_TBN * NX:(WK_TBN + 1) * NX]
-    tb = sc[SC_TB0:SC_TB0 + 4]
-    nax = 2 if mode == MODE_HYBRID else (1 if mode == MODE_CONVENTIONAL else 0)
-    E, Q = 2 * N_PHI6, 6 * N_PHI6  # offsets in an axle's matrices (E2, P2 at 0: _etd_half_stage)
-    h = dt / nsub
-    hh = 0.5 * h
-    for m in range(nsub):
-        _etd_half_stage(x, u, mode, pc, pw, pmf, pmr, pdf, pdr, pg, coef, mf, mr, m, nsub, hh,
-                        nax, ne, k1, k2, xa, tn, tb, aux, sc)
-        for j in range(n):
-            xt[j] = x[j] + h * (2.0 * k2[j] - k1[j])
-        for ax in range(nax):  # b = E x + Q (2 N(a) - N(x))
-            dl.shaft_matvec2(xt, S_DF if ax == 0 else S_DR, bd.OM + 2 * ax,
-                             mf if ax == 0 else mr, E, x, Q, k2, 2.0, k1, -1.0)
-        _brake_at(tn, ne, (m + 1.0) / nsub, tb)
-        _deriv(xt, u, tb, mode, pc, pw, pmf, pmr, pdf, pdr, pg, coef, True, k3, aux, sc)
-        for ax in range(nax):  # E x + F1 N0 + 4 F2 Na + F3 Nb, into xt
-            dl.shaft_etd_final(xt, S_DF if ax == 0 else S_DR, bd.OM + 2 * ax,
-                               mf if ax == 0 else mr, x, k1, k2, k2, k3)
-        h6 = h / 6.0
-        for j in range(S_EHB):  # the EHB states were advanced before
-            x[j] += h6 * (k1[j] + 4.0 * k2[j] + k3[j])
-        for j in range(S_EHB + 5, n):
-            x[j] += h6 * (k1[j] + 4.0 * k2[j] + k3[j])
-        _commit_shafts(x, xt, nax)
-
-
-@njit(cache=True)
-def _near_lock(x: np.ndarray, tn: np.ndarray, ne: int, pw: np.ndarray, dt: float) -> bool:
-    """Whether a braked wheel is in, or may reach within this step, the brakes' linear zone
-    ``|omega| < omega_brake`` (a locked or stopped wheel): there the friction's rate
-    ``T_b / (I_w omega_brake)`` (up to 3.6e3 1/s, plus 1.5e3 of the contact damper at
-    standstill) is too stiff for one explicit 1 ms step. Only torques over ``ETD_TB_MIN``
-    count (below, the rate is under 0.5/ms)."""
-    iw = pw[bd.W_IW]
-    omb = pw[bd.W_OMB]
-    for i in range(4):
-        tmax = 0.0
-        for k in range(ne + 1):
-            tmax = max(tmax, tn[4 * k + i])
-        # the brake alone moves omega by dt T_b / I_w in a step; margin 3x, plus 4 zone widths
-        if tmax > ETD_TB_MIN and abs(x[bd.OM + i]) < 4.0 * omb + 3.0 * dt * tmax / iw:
-            return True
-    return False
-
 
 @njit(cache=True)
 def _electrical(x: np.ndarray, pb: np.ndarray, pmf: np.ndarray, pmr: np.ndarray,

@@ -9,7 +9,8 @@ import pytest
 
 from plant import chassis as ch
 from plant.params import ParameterError, data_path, load_vehicle, pack
-from plant.vehicle import MI, Vehicle, command_array
+from plant.state import MI
+from plant.vehicle import Vehicle, command_array
 
 P = load_vehicle()
 PC = pack(P.chassis)

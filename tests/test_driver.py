@@ -23,7 +23,8 @@ from plant.driver import (
     speed_driver_kernel,
 )
 from plant.params import ParameterError, data_path
-from plant.vehicle import MI, N_CMD, Vehicle
+from plant.state import MI, N_CMD
+from plant.vehicle import Vehicle
 
 # --------------------------------------------------------------------------- references
 # The pure-Python drivers as they were before the compiled kernels (commit 530e99d), verbatim

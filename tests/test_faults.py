@@ -9,7 +9,8 @@ import pytest
 
 from experiments.sim.maneuvers import ManeuverError, load_maneuver, parse_maneuver
 from plant import faults as pf
-from plant.vehicle import C_TEHB, C_TEMR, N_CMD, PlantError, Vehicle
+from plant.state import C_TEHB, C_TEMR, N_CMD
+from plant.vehicle import PlantError, Vehicle
 from vsc import faults as vf
 
 BASE = {"surface": "dry", "speed_kph": 60.0, "duration_s": 3.0,
@@ -64,7 +65,7 @@ def test_stuck_motor_torque_reaches_the_wheels():
     """A rear motor stuck at 100 N m with a zero request drives the rear wheels as a healthy
     motor asked 100 N m does: the stuck torque reaches the wheels' torque balance (Eq 20-22, 29:
     the half-shafts carry 0.5 i_main T each at steady state)."""
-    from plant.vehicle import MI
+    from plant.state import MI
 
     cmd0 = np.zeros(N_CMD)
     stuck = Vehicle(powertrain="hybrid")
@@ -93,7 +94,7 @@ def test_stuck_motor_torque_reaches_the_wheels():
 
 
 def test_lost_brake_gives_no_disc_torque_after_at_s():
-    from plant.vehicle import MI
+    from plant.state import MI
 
     veh = Vehicle(powertrain="hybrid")
     veh.set_faults([{"actuator": "brake_fl", "kind": "lost", "at_s": 0.2}])
@@ -110,7 +111,7 @@ def test_lost_brake_gives_no_disc_torque_after_at_s():
 
 
 def test_stuck_brake_holds_its_torque_and_recovers():
-    from plant.vehicle import MI
+    from plant.state import MI
 
     veh = Vehicle(powertrain="hybrid")
     veh.set_faults([{"actuator": "brake_rr", "kind": "stuck", "at_s": 0.15, "until_s": 0.3}])
@@ -128,7 +129,7 @@ def test_stuck_brake_holds_its_torque_and_recovers():
 
 
 def test_limited_motor_and_bad_fault():
-    from plant.vehicle import MI
+    from plant.state import MI
 
     veh = Vehicle(powertrain="hybrid")
     veh.set_faults([{"actuator": "motor_r", "kind": "limited", "at_s": 0.0, "value": 30.0}])

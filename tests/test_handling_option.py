@@ -11,8 +11,9 @@ import pytest
 
 from plant import tire
 from plant.params import HandlingParams, ParameterError, data_path, load_vehicle
+from plant.state import MI
 from plant.validation import with_handling
-from plant.vehicle import MI, Vehicle, command_array
+from plant.vehicle import Vehicle, command_array
 from vsc import params as vp
 from vsc.reference import ReferenceGenerator, plant_handling_terms
 

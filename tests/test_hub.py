@@ -14,7 +14,8 @@ import pytest
 from plant import motor as mot
 from plant.hub import hub_clip, hub_vehicle_params, load_hub
 from plant.params import load_vehicle, pack
-from plant.vehicle import C_TDRV, MI, N_CMD, Vehicle
+from plant.state import C_TDRV, MI, N_CMD
+from plant.vehicle import Vehicle
 
 WHEELS = ("fl", "fr", "rl", "rr")
 

@@ -113,7 +113,8 @@ def test_non_finite_state_raises_simulation_error(monkeypatch):
     paths of the Python driver: the plant stepped through ``Vehicle.step_array`` (with a bus
     or pacing: here pacing) and the fused compiled call ``plant_and_log`` (neither), which
     steps the plant's kernel arrays; the compiled driver: test_drivers."""
-    from plant.vehicle import KS_X, MI, STATE_NAMES, Vehicle
+    from plant.state import KS_X, MI, STATE_NAMES
+    from plant.vehicle import Vehicle
 
     real = Vehicle.step_array
 

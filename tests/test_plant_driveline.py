@@ -168,7 +168,7 @@ def test_bad_inputs(tmp_path):
 # ------------------------------------------------------------ the plant's exponential integrator
 
 def _etd_run(dp, wheel_inertia, h, n, z0, forcing, stages=4):
-    """ETDRK4 or ETD3RK (plant.vehicle._etd / _etd3's shaft part, the same kernels) on one
+    """ETDRK4 or ETD3RK (plant.integrators._etd / _etd3's shaft part, the same kernels) on one
     axle alone: ``z' = L z + N`` with a constant ``N`` (8-vector: side gears, twists, wheels,
     2 unused)."""
     from plant.driveline import shaft_etd_final, shaft_etd_matrices, shaft_matvec2

@@ -185,7 +185,8 @@ def test_bad_value_names_file_and_field(tmp_path):
 def test_conventional_plant_shifts_and_kicks_down():
     """The plant holds a gear: light pedal at 90 kph runs in 6th, a floored pedal kicks down
     to 3rd (engine ~3480 rpm); the ideal CVT ran at 3300 rpm whatever the road speed."""
-    from plant.vehicle import MI, S_GEAR, Vehicle, command_array
+    from plant.state import MI, S_GEAR
+    from plant.vehicle import Vehicle, command_array
 
     v = Vehicle(powertrain="conventional")
     v.reset(speed=25.0)

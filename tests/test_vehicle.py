@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from plant import Commands, PlantError, Vehicle, command_array
-from plant.vehicle import COMMAND_NAMES, MEASUREMENT_NAMES, MI, N_CMD
+from plant.state import COMMAND_NAMES, MEASUREMENT_NAMES, MI, N_CMD
 
 SPEC_COLUMNS = (
     "t x y psi vx vy r beta ax ay phi delta_sw delta T_em_f T_em_r I_batt soc twist_f twist_r"
@@ -153,7 +153,8 @@ def test_one_plain_rk4_step_is_unstable_where_etd_is_not() -> None:
 
 def test_kernel_arrays_are_the_live_state() -> None:
     """plant_step on kernel_arrays() advances what step_array advances; set_mu writes into P."""
-    from plant.vehicle import N_OUT, plant_step
+    from plant.state import N_OUT
+    from plant.vehicle import plant_step
 
     cmds = _maneuver(300)
     v = Vehicle(powertrain="hybrid")
@@ -238,7 +239,7 @@ def test_etd_falls_back_to_rk4_only_near_wheel_lock() -> None:
     """Stopped and held by 4000 Nm per front brake (its friction rate 3.3e3 1/s, too stiff for
     one explicit 1 ms step): the fallback (2 x 0.5 ms RK4) holds the wheels still; at speed
     with moderate braking the step is the exponential one."""
-    from plant.vehicle import SC_IMP
+    from plant.state import SC_IMP
 
     v = Vehicle(powertrain="hybrid")
     v.reset(speed=25.0)

@@ -9,7 +9,8 @@ import pytest
 
 from plant import wheel as wh
 from plant.params import load_vehicle
-from plant.vehicle import MI, N_CMD, Vehicle, command_array
+from plant.state import MI, N_CMD
+from plant.vehicle import Vehicle, command_array
 
 P = load_vehicle()
 A, B, T = P.chassis.a, P.chassis.b, P.chassis.track

@@ -26,7 +26,7 @@ import numpy as np
 from experiments.reporting import outputs
 from experiments.sim.loop import RunResult, RunSpec, simulate
 from plant.params import load_vehicle
-from plant.vehicle import C_TEHB, C_TEMF, C_TEMR
+from plant.state import C_TEHB, C_TEMF, C_TEMR
 from vsc import controllers as vc
 
 

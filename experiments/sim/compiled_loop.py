@@ -56,7 +56,8 @@ from experiments.sim.loop import (
     run_meta,
     setup,
 )
-from plant.vehicle import N_CMD, plant_step
+from plant.state import N_CMD
+from plant.vehicle import plant_step
 from vsc import controllers as vc
 
 __all__ = ["CHUNK", "simulate_compiled"]

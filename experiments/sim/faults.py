@@ -24,7 +24,7 @@ import numpy as np
 from numba import njit
 
 from plant import faults as pf
-from plant.vehicle import MI
+from plant.state import MI
 
 #: the measurement that reports each actuator's torque (-1: none on this plant)
 MEAS_OF_ACTUATOR: tuple[int, ...] = tuple(

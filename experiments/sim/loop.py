@@ -71,19 +71,8 @@ from plant import engine as eng
 from plant import motor as mot
 from plant.driver import PathDriver, SpeedDriver, load_driver, path_driver_kernel, speed_driver_kernel
 from plant.params import load_vehicle, pack
-from plant.vehicle import (
-    C_DSW,
-    C_TDRV,
-    C_TEHB,
-    C_TEMF,
-    C_TEMR,
-    C_TENG,
-    MEASUREMENT_NAMES,
-    MI,
-    N_CMD,
-    Vehicle,
-    plant_step,
-)
+from plant.state import C_DSW, C_TDRV, C_TEHB, C_TEMF, C_TEMR, C_TENG, MEASUREMENT_NAMES, MI, N_CMD
+from plant.vehicle import Vehicle, plant_step
 from vsc import controllers as vc
 from vsc import params as vp
 from vsc.allocation_step import load_allocation_params
