@@ -305,11 +305,12 @@ def test_tcs_cuts_the_spinning_wheels_own_motor():
     friction brake only for what is left), so it gets less motor torque than its axle partner;
     the rear motors are untouched."""
     from vsc import controllers as vc
+    from vsc import owners as vo
     from vsc import params as vp
 
     blocks = vp.load_all()
-    nominal = vc.nominal_from({"r_w": 0.35})
-    ctrl = vc.NoVSC(nominal, blocks, "hub")
+    nominal = vo.nominal_from({"r_w": 0.35})
+    ctrl = vo.NoVSC(nominal, blocks, "hub")
     inp = np.zeros(vc.N_IN)
     inp[vc.I_VX] = 20.0
     for i in range(4):

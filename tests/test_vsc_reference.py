@@ -241,11 +241,11 @@ def test_reference_without_adaptation_keeps_the_nominal_k_us():
 
 def test_only_the_proposed_vsc_adapts_its_reference():
     from allocators import get
-    from vsc import controllers as vc
+    from vsc import owners as vo
     from vsc import params as vp
 
     b = vp.load_all()
     nom = vp.load(vp.NominalVehicle)
-    assert not vc.NoVSC(nom, b, "hybrid").ref.adapt
-    assert not vc.StockVSC("fuzzy1", get("wheel_select")(), nom, b, "hybrid").ref.adapt
-    assert vc.ProposedVSC(get("active_set")(), nom, b).ref.adapt
+    assert not vo.NoVSC(nom, b, "hybrid").ref.adapt
+    assert not vo.StockVSC("fuzzy1", get("wheel_select")(), nom, b, "hybrid").ref.adapt
+    assert vo.ProposedVSC(get("active_set")(), nom, b).ref.adapt

@@ -80,12 +80,12 @@ def _hybrid_inputs(brake: float, t_em_min: float = -200.0):
 def _none(blend: str = "envelope"):
     import dataclasses
 
-    from vsc import controllers as vc
+    from vsc import owners as vo
     from vsc import params as vp
 
     blocks = vp.load_all()
     blocks["stock"] = dataclasses.replace(blocks["stock"], brake_blend=blend)
-    return vc.NoVSC(load(NominalVehicle), blocks, "hybrid")
+    return vo.NoVSC(load(NominalVehicle), blocks, "hybrid")
 
 
 def test_hybrid_brake_pedal_is_blended_not_doubled():

@@ -7,17 +7,17 @@ plus the motors' torque envelope at their present speed and the driver's pedals 
 steering), filled by the closed loop from the plant's measurements. Controllers never see
 the plant itself.
 
-- :class:`ProposedVSC` (Chapter 5): reference generator (Eq 4, 5, 7, 63) -> high-level SMC
-  (Eq 64-84) -> allocation of wheel slips by any registered allocator (Eq 85-95) -> slip
-  SMC with force compensation (Eq 111, observer Eq 58-59) -> torque distributor (Eq 112-114).
-- :class:`StockVSC` (Sections 2.3, 2.4, 4.2): Fuzzy1 or Fuzzy2 gives a corrective yaw
+- :class:`~vsc.owners.ProposedVSC` (Chapter 5): reference generator (Eq 4, 5, 7, 63) ->
+  high-level SMC (Eq 64-84) -> allocation of wheel slips by any registered allocator (Eq 85-95)
+  -> slip SMC with force compensation (Eq 111, observer Eq 58-59) -> torque distributor (Eq 112-114).
+- :class:`~vsc.owners.StockVSC` (Sections 2.3, 2.4, 4.2): Fuzzy1 or Fuzzy2 gives a corrective yaw
   moment; the ``wheel_select`` allocator turns it into a brake torque on the chosen wheel
   (allocation in brake-torque space: ``B`` maps wheel torques to net force and yaw moment);
   the driver's pedals drive the engine (conventional) or, by Eq 60, the motors (hybrid, the
   brake pedal blended: motors up to their regenerative envelope, friction the rest), with the
   torque intervention of Section 2.4 cutting tractive torque while |beta| > Eq 7; the
   production ABS and TCS (vsc/abs_tcs.py) limit the wheel slips.
-- :class:`NoVSC`: the driver's pedals straight to the powertrain and the brakes (with the same
+- :class:`~vsc.owners.NoVSC`: the driver's pedals straight to the powertrain and the brakes (with the same
   blending, ABS and TCS).
 
 Powertrain ``hub`` (four in-wheel motors, issue 17; ``M_HUB`` in ``P_MISC``): the proposed VSC
@@ -33,11 +33,11 @@ a spinning wheel comes off that wheel's own motor first. The four motor torques 
 One step, two halves (issue 14). A control step is the compiled :func:`control_pre` (every
 block up to the allocation problem, which it writes into a packed problem buffer), the
 allocation call, and the compiled :func:`control_post` (fallback rule, observer, slip SMC,
-distributor, ABS). The Python classes are thin owners of the arrays those kernels work on:
-every block's parameter and state arrays are views into one parameter buffer ``P`` and one
-state buffer ``X`` (``vsc/packed.py``), so the Python ``step`` (any allocator, called from
-Python) and the closed loop's compiled driver (in-house allocators called from numba) run the
-same kernels on the same memory. :func:`control_reset` is the reset of every block.
+distributor, ABS). The Python classes (``vsc/owners.py``) are thin owners of the arrays
+those kernels work on: every block's parameter and state arrays are views into one parameter
+buffer ``P`` and one state buffer ``X`` (``vsc/packed.py``), so the Python ``step`` (any
+allocator, called from Python) and the closed loop's compiled driver (in-house allocators
+called from numba) run the same kernels on the same memory. :func:`control_reset` is the reset of every block.
 
 Reference: every controller computes the nominal Eq 4/5 target; only the proposed VSC raises
 its understeer coefficient while |beta| > Eq 7 (Section 5.3.2), and only in its own internal
@@ -58,39 +58,32 @@ decided by the loop from the maneuver, identical for every controller (see exper
 
 from __future__ import annotations
 
-import dataclasses
 import math
-from dataclasses import dataclass, field
 
 import numpy as np
 from numba import njit
 
-from allocators import AllocationContext, AllocationError, AllocationProblem, Allocator, Status
+from allocators import Status
 from allocators.layout import unpack
 from plant import tire
-from vsc import params as vp
 from vsc.abs_tcs import (
-    AbsTcs,
     abs_kernel,
     tcs_wheel_brakes,
 )
 from vsc.allocation_step import (
-    AllocationParams,
-    AllocationStep,
     allocation_terms,
     bounds_kernel,
-    load_allocation_params,
     roll_row_kernel,
     split_rows_kernel,
 )
-from vsc.distributor import TorqueDistributor, distributor_kernel, hub_distributor_kernel
+from vsc.distributor import distributor_kernel, hub_distributor_kernel
 from vsc.faults import (
     any_fault,
     fault_bounds_kernel,
     fault_distribute_kernel,
     hub_fault_distribute_kernel,
 )
-from vsc.fuzzy import Fuzzy1, Fuzzy2, fuzzy1_kernel, fuzzy2_kernel
+from vsc.fuzzy import fuzzy1_kernel, fuzzy2_kernel
 from vsc.inputs import (  # noqa: F401 - the input layout, public as vsc.controllers.* too
     I_ACC,
     I_AL,
@@ -132,24 +125,20 @@ from vsc.observer import (
     MX_MU_HAT,
     MX_T_UNCONFIDENT,
     MX_WIDTH,
-    ForceObserver,
     mu_estimator_kernel,
     observer_kernel,
 )
-from vsc.packed import Packed, host_view, view, view2
-from vsc.pedals import BrakePedal, driver_kernel
+from vsc.packed import view, view2
+from vsc.pedals import driver_kernel
 from vsc.reference import (
-    ReferenceGenerator,
     beta_max_kernel,
     desired_speed_kernel,
     understeer_kernel,
     yaw_reference_kernel,
 )
-from vsc.sliding_mode import SpeedSMC, YawSMC, smc_kernel
-from vsc.slip_control import SlipController, slip_kernel
+from vsc.sliding_mode import smc_kernel
+from vsc.slip_control import slip_kernel
 from vsc.stock import (
-    BLEND_MODES,
-    TorqueIntervention,
     intervention_kernel,
 )
 
@@ -217,36 +206,6 @@ def reference_kernel(p_yaw: np.ndarray, x_yaw: np.ndarray, p_us: np.ndarray, x_u
         x_ds[0] = v_t
         vx_des = v_t
     return r_des, rdot, vx_des, bmax
-
-
-@dataclass
-class ControlOutput:
-    """Commands for the plant and what the loop logs about this step."""
-
-    T_em_f: float = 0.0
-    T_em_r: float = 0.0
-    T_ehb: np.ndarray = field(default_factory=lambda: np.zeros(4))
-    T_eng: float = 0.0
-    # the hub car's four wheel motors [N m] (powertrain "hub"; zeros otherwise)
-    T_hub: np.ndarray = field(default_factory=lambda: np.zeros(4))
-    r_des: float = 0.0
-    vx_des: float = 0.0
-    beta_max: float = 0.0
-    vsc_active: bool = False
-    s_des: np.ndarray = field(default_factory=lambda: np.full(4, np.nan))
-    slip_bound: np.ndarray = field(default_factory=lambda: np.full(4, np.nan))
-    Fx_des: float = math.nan
-    Mz_des: float = math.nan
-    # the allocation call of this step (None when the controller made none)
-    problem: AllocationProblem | None = None
-    alloc_u: np.ndarray | None = None
-    alloc_status: str = ""
-    alloc_call_ns: int = 0
-    alloc_compute_ns: int = -1
-    alloc_iter: int = 0
-    alloc_flops: int = 0
-    alloc_flops_exact: bool = True
-    alloc_fallback: bool = False
 
 
 # --------------------------------------------------------------------------- compiled step
@@ -545,302 +504,3 @@ def control_post(kind: int, P: np.ndarray, PO: np.ndarray, X: np.ndarray, XO: np
     # the ABS over the whole friction torque of each wheel (driver and VSC)
     abs_kernel(view(P, PO, P_AT), view(X, XO, X_ABS), t_ehb, inp[I_S:I_S + 4],
                inp[I_TB:I_TB + 4], inp[I_V:I_V + 4], t_ehb)
-
-
-# --------------------------------------------------------------------------- Python owners
-
-_DUMMY = np.zeros(1)
-
-
-class _Controller:
-    """What the three controllers share: the packed arrays, the allocation buffers, and the
-    Python step (pre kernel, ``allocator.allocate``, post kernel)."""
-
-    name = ""
-    kind = K_NONE
-    allocator: Allocator | None = None
-
-    def _pack(self, params: dict[int, np.ndarray], states: dict[int, np.ndarray],
-              owners: dict[int, tuple[object, str]], state_owners: dict[int, tuple[object, str]]
-              ) -> None:
-        """Pack the blocks' arrays (missing blocks: one zero) and make each owner's array
-        attribute a view into the packed buffer."""
-        pk = Packed()
-        for i in range(P_LAST + 1):
-            pk.add(params.get(i, _DUMMY))
-        self.P, self.PO = pk.build()
-        xk = Packed()
-        for i in range(X_LAST + 1):
-            xk.add(states.get(i, _DUMMY))
-        self.X, self.XO = xk.build()
-        for i, (obj, attr) in owners.items():
-            setattr(obj, attr, host_view(self.P, self.PO, i))
-        for i, (obj, attr) in state_owners.items():
-            setattr(obj, attr, host_view(self.X, self.XO, i))
-        self.out = np.zeros(N_OUT)
-        self.ctx = np.zeros(3)
-        self._u0 = np.zeros(4)
-
-    @staticmethod
-    def _misc(slots: dict[int, float]) -> np.ndarray:
-        """The P_MISC block from its slots (``M_*``; the others zero)."""
-        m = np.zeros(N_MISC)
-        for i, v in slots.items():
-            m[i] = v
-        return m
-
-    def problem(self) -> AllocationProblem:
-        """The allocation problem ``control_pre`` wrote, as an AllocationProblem (a copy)."""
-        ctx = None
-        if self.kind != K_PROPOSED:
-            ov = self.ctx[1]
-            ctx = AllocationContext(turn=int(self.ctx[0]), oversteer=bool(ov != 0.0),
-                                    delta=float(self.ctx[2]))
-        m, n = int(self.data[0]), int(self.data[1])
-        return AllocationProblem.from_packed(self.data, m, n, ctx)
-
-    def reset(self, inp: np.ndarray) -> None:
-        inp = np.ascontiguousarray(inp, dtype=np.float64)
-        control_reset(self.kind, self.P, self.PO, self.X, self.XO, inp)
-        if self.allocator is not None:
-            self._warm_up(inp)
-            self.allocator.reset()
-
-    def _warm_up(self, inp: np.ndarray) -> None:
-        """One untimed solve of the first step's problem (the states are restored after it),
-        so that a run's first logged solve time measures the solver, not numba's cache
-        loading or a solver's first set-up, and is no deadline miss."""
-        x0 = self.X.copy()
-        d0 = self.data.copy()
-        try:  # a first problem nothing can solve (bad inputs) is the loop's to count
-            self._warm_up_call(inp)
-        except AllocationError:
-            pass
-        finally:
-            self.X[:] = x0
-            self.data[:] = d0
-
-    def _warm_up_call(self, inp: np.ndarray) -> None:
-        if self.kind != K_PROPOSED:  # a problem the stock VSC would build
-            self.ctx[:] = (1.0, 1.0, 0.0)
-            _m, _n, _B, v, _Wv, _Wu, _ud, lb, ub = unpack(self.data)
-            v[:] = (0.0, 1.0)
-            lb[:] = -1.0
-            ub[:] = 0.0
-            self.allocator.allocate(self.problem())
-        elif control_pre(self.kind, self.P, self.PO, self.X, self.XO, inp, self.data,
-                         self.ctx, self.out) == 1:
-            self.allocator.allocate(self.problem())
-
-    def step(self, inp: np.ndarray) -> ControlOutput:
-        inp = np.ascontiguousarray(inp, dtype=np.float64)
-        out = self.out
-        call = control_pre(self.kind, self.P, self.PO, self.X, self.XO, inp, self.data,
-                           self.ctx, out)
-        if call == ERR_MU:
-            raise ValueError("tire: mu must be finite and > 0, got "
-                             f"{[float(v) for v in inp[I_MU:I_MU + 4]]}")
-        res = None
-        p = None
-        if call == 1:
-            p = self.problem()
-            res = self.allocator.allocate(p)
-            control_post(self.kind, self.P, self.PO, self.X, self.XO, inp, True,
-                         np.ascontiguousarray(res.u, dtype=np.float64),
-                         STATUS_CODE.get(str(res.status), ST_FAILED), out)
-        else:
-            control_post(self.kind, self.P, self.PO, self.X, self.XO, inp, False, self._u0,
-                         -1, out)
-        o = ControlOutput(
-            T_em_f=float(out[OUT_TEMF]), T_em_r=float(out[OUT_TEMR]),
-            T_ehb=out[OUT_TEHB:OUT_TEHB + 4].copy(), T_eng=float(out[OUT_TENG]),
-            T_hub=out[OUT_THUB:OUT_THUB + 4].copy(), r_des=float(out[OUT_RDES]), vx_des=float(out[OUT_VXDES]),
-            beta_max=float(out[OUT_BMAX]), vsc_active=bool(out[OUT_ACTIVE] != 0.0),
-            s_des=out[OUT_SDES:OUT_SDES + 4].copy(), slip_bound=out[OUT_SB:OUT_SB + 4].copy(),
-            Fx_des=float(out[OUT_FXDES]), Mz_des=float(out[OUT_MZDES]),
-            alloc_fallback=bool(out[OUT_FALLBACK] != 0.0))
-        if res is not None:
-            o.problem, o.alloc_u = p, res.u
-            o.alloc_status, o.alloc_call_ns = str(res.status), res.solve_ns
-            o.alloc_compute_ns = int(res.compute_ns)
-            o.alloc_iter, o.alloc_flops = res.iterations, res.flops
-            o.alloc_flops_exact = res.flops_exact
-        return o
-
-
-def _ref_blocks(ref: ReferenceGenerator) -> tuple[dict, dict, dict, dict]:
-    params = {P_YAW: ref.yaw._p, P_US: ref.understeer._p, P_DS: ref.speed._p}
-    states = {X_YAW: ref.yaw.state, X_US: ref.understeer.state, X_DS: ref.speed.state}
-    owners = {P_YAW: (ref.yaw, "_p"), P_US: (ref.understeer, "_p"), P_DS: (ref.speed, "_p")}
-    sowners = {X_YAW: (ref.yaw, "state"), X_US: (ref.understeer, "state"),
-               X_DS: (ref.speed, "state")}
-    return params, states, owners, sowners
-
-
-class ProposedVSC(_Controller):
-    """The seed's Chapter 5 controller with any allocator."""
-
-    name = "proposed"
-    kind = K_PROPOSED
-
-    def __init__(self, allocator: Allocator, nominal: vp.NominalVehicle, blocks: dict,
-                 alloc_params: AllocationParams | None = None, dt: float = 1e-3,
-                 mu_source: str = "true", powertrain: str = "hybrid") -> None:
-        if mu_source not in ("true", "estimated"):
-            raise ValueError(f"mu_source: must be 'true' or 'estimated', got {mu_source!r}")
-        self.powertrain = powertrain
-        self.allocator = allocator
-        self.nominal = nominal
-        self.dt = dt
-        self.mu_source = mu_source
-        self.ref = ReferenceGenerator(blocks["reference"], blocks["desired_speed"], nominal, dt=dt)
-        self.speed = SpeedSMC(blocks["speed_smc"], nominal, dt)
-        self.yaw = YawSMC(blocks["yaw_smc"], nominal, dt)
-        self.slip = SlipController(blocks["slip_smc"], nominal, dt)
-        self.observer = ForceObserver(blocks["observer"], nominal, dt)
-        self.dist = TorqueDistributor(blocks["distributor"], dt)
-        self.ap = alloc_params or load_allocation_params()
-        self.step_alloc = sa = AllocationStep(self.ap, nominal.a, nominal.b, nominal.track)
-        # Section 3.2.5: friction per wheel from the observed force (Fig 40), every
-        # ``mu_period`` steps (the inversion costs ~0.1 ms; chosen: 20 ms)
-        self.mu_period = 20
-        self.mu_est = None
-        params, states, owners, sowners = _ref_blocks(self.ref)
-        if mu_source == "estimated":
-            from vsc.observer import FrictionEstimator, tire_force_fn
-
-            self.mu_est = est = FrictionEstimator(blocks["mu_estimator"], tire_force_fn())
-            params.update({P_MUE: est.p, P_MUEG: est.mu_grid, P_MUET: est.tire_table})
-            states[X_MUE] = est.x
-            owners[P_MUE] = (est, "p")
-            sowners[X_MUE] = (est, "x")
-        params.update({
-            P_MISC: self._misc({M_DT: dt, M_ADAPT: 1.0, M_SFLOOR: float(self.ap.s_floor),
-                                M_RW: float(nominal.r_w),
-                                M_KLTR: 2.0 * nominal.h_cg / (nominal.track * nominal.m0
-                                                              * nominal.g),
-                                M_LTRMAX: float(self.ap.ltr_max),
-                                M_WROLL: float(self.ap.w_roll),
-                                M_WSPLIT: float(self.ap.w_split),
-                                M_MUPER: float(self.mu_period),
-                                M_MUEST: 1.0 if mu_source == "estimated" else 0.0,
-                                M_HUB: 1.0 if powertrain == "hub" else 0.0}),
-            P_SPD: self.speed._p, P_YWS: self.yaw._p, P_SLIP: self.slip._p,
-            P_OBS: self.observer._p, P_DIST: self.dist._p, P_XW: sa.xw, P_YW: sa.yw,
-            P_MUG: sa.mu_grid, P_ALG: sa.alpha_grid, P_SBT: sa.table,
-            P_TIRE: tire.surface_table()})
-        states.update({X_SPD: self.speed.state, X_YWS: self.yaw.state, X_SLIP: self.slip.state,
-                       X_OBS: self.observer.state, X_DIST: self.dist.state,
-                       X_COEF: np.zeros((4, tire.NCOEF)), X_MUC: np.full(4, -1.0),
-                       X_UPREV: np.zeros(4), X_FLAGS: np.zeros(4), X_FXHAT: np.zeros(4),
-                       X_MUHAT: np.ones(4), X_INP: np.zeros(N_IN), X_SCR: np.zeros(N_SCR)})
-        owners.update({P_SPD: (self.speed, "_p"), P_YWS: (self.yaw, "_p"),
-                       P_SLIP: (self.slip, "_p"), P_OBS: (self.observer, "_p"),
-                       P_DIST: (self.dist, "_p")})
-        sowners.update({X_SPD: (self.speed, "state"), X_YWS: (self.yaw, "state"),
-                        X_SLIP: (self.slip, "state"), X_OBS: (self.observer, "state"),
-                        X_DIST: (self.dist, "state")})
-        self._pack(params, states, owners, sowners)
-        # the packed problem: weights and ud = 0 preset (B, v and the bounds written per step)
-        m = 4 if self.ap.w_split > 0.0 else (3 if self.ap.roll_row else 2)
-        wv = sa.Wv_split if m == 4 else sa.Wv
-        if m == 3:  # the roll row's weight is written per step (0 while under ltr_max)
-            wv = np.zeros((3, 3))
-            wv[:2, :2] = sa.Wv
-        ub = np.ones(4)
-        self.data = AllocationProblem(np.ones((m, 4)), np.zeros(m), wv, sa.Wu, -ub,
-                                      ub).data.copy()
-
-
-class NoVSC(_Controller):
-    """No stability control: pedals to powertrain (Eq 60 for hybrid, blended with the friction
-    brakes) and brakes, with the production ABS and TCS (:mod:`vsc.abs_tcs`)."""
-
-    name = "none"
-    kind = K_NONE
-
-    @property
-    def _bp(self) -> np.ndarray:
-        """The packed brake pedal (:meth:`BrakePedal.packed`), live in ``P``."""
-        return host_view(self.P, self.PO, P_BP)
-
-    def __init__(self, nominal: vp.NominalVehicle, blocks: dict, powertrain: str,
-                 brake_pedal: BrakePedal | None = None, dt: float = 1e-3) -> None:
-        self._setup_pedals(nominal, blocks, powertrain, brake_pedal, dt)
-        self._pack(*self._pedal_blocks(self._misc({M_DT: dt, M_HYBRID: self._hybrid,
-                                                   M_HUB: self._hub})))
-        self.data = np.zeros(4)
-
-    def _setup_pedals(self, nominal: vp.NominalVehicle, blocks: dict, powertrain: str,
-                      brake_pedal: BrakePedal | None, dt: float) -> None:
-        self.powertrain = powertrain
-        # the hub car's pedals work as the hybrid's, on an "axle motor" that is the axle's two
-        # wheel motors alike (ratio 2 from its torque to the axle's wheels)
-        self._hybrid = 1.0 if powertrain in ("hybrid", "hub") else 0.0
-        self._hub = 1.0 if powertrain == "hub" else 0.0
-        ds = blocks["desired_speed"]
-        dist = blocks["distributor"]
-        i_f, i_r = (2.0, 2.0) if powertrain == "hub" else (dist.i_f, dist.i_r)
-        self.bp = brake_pedal or BrakePedal(
-            ds.f_brake_max, ds.brake_linear, nominal.r_w,
-            blend=BLEND_MODES[blocks["stock"].brake_blend], i_f=i_f, i_r=i_r)
-        self.slip_limits = AbsTcs(blocks["abs_tcs"], dt)
-        # the reference is computed for logging only: the nominal Eq 4-5 target (the
-        # Section 5.3.2 understeer adaptation belongs to the proposed VSC)
-        self.ref = ReferenceGenerator(blocks["reference"], blocks["desired_speed"], nominal, dt=dt,
-                                      adapt=False)
-
-    def _pedal_blocks(self, misc: np.ndarray) -> tuple[dict, dict, dict, dict]:
-        params, states, owners, sowners = _ref_blocks(self.ref)
-        sl = self.slip_limits
-        params.update({P_MISC: misc, P_BP: self.bp.packed(), P_AT: sl.p})
-        states.update({X_ABS: sl.x_abs, X_TCS: sl.x_tcs, X_OUT3: np.zeros(3),
-                       X_SCR: np.zeros(N_SCR),  # (hub: the TCS's wheel brakes, _driver_pedals)
-                       X_FLAGS: np.zeros(4), X_INT: np.ones(1)})
-        owners[P_AT] = (sl, "p")
-        sowners.update({X_ABS: (sl, "x_abs"), X_TCS: (sl, "x_tcs")})
-        return params, states, owners, sowners
-
-
-class StockVSC(NoVSC):
-    """Brake-only fuzzy VSC (Fuzzy1 or Fuzzy2) with the wheel-selection allocator."""
-
-    def __init__(self, kind: str, allocator: Allocator, nominal: vp.NominalVehicle, blocks: dict,
-                 powertrain: str, brake_pedal: BrakePedal | None = None, dt: float = 1e-3,
-                 active_moment: float = 50.0, t_brake_max: float = 3500.0) -> None:
-        if kind not in ("fuzzy1", "fuzzy2"):
-            raise ValueError(f"StockVSC: kind must be fuzzy1 or fuzzy2, got {kind!r}")
-        self._setup_pedals(nominal, blocks, powertrain, brake_pedal, dt)
-        self.name = kind
-        self.kind = K_FUZZY1 if kind == "fuzzy1" else K_FUZZY2
-        self.fuzzy = Fuzzy1(blocks["fuzzy"]) if kind == "fuzzy1" else Fuzzy2(blocks["fuzzy"])
-        self.allocator = allocator
-        self.intervention = TorqueIntervention(blocks["stock"], dt)
-        self.nominal = nominal
-        self.dt = dt
-        self.active_moment = active_moment
-        self.t_brake_max = t_brake_max  # N m per wheel, chosen (the distributor's ceiling)
-        misc = self._misc({M_DT: dt, M_HYBRID: self._hybrid, M_ACTM: active_moment,
-                           M_TBMAX: t_brake_max, M_RW: nominal.r_w, M_HUB: self._hub})
-        params, states, owners, sowners = self._pedal_blocks(misc)
-        params.update({P_FZ: self.fuzzy.p, P_FZS: self.fuzzy.z, P_INT: self.intervention._p})
-        states[X_INT] = self.intervention.state
-        owners[P_INT] = (self.intervention, "_p")
-        sowners[X_INT] = (self.intervention, "state")
-        self._pack(params, states, owners, sowners)
-        rw, h = nominal.r_w, nominal.track / 2
-        # wheel torques u (drive positive) -> net force and yaw moment (ISO: -y_i Fx_i)
-        self.B = np.array([[1 / rw] * 4, [-h / rw, h / rw, -h / rw, h / rw]])
-        self.Wv = np.diag([1e-8, 1e-4])  # yaw moment far above force (Eq 94 spirit); chosen
-        self.Wu = np.eye(4) * 1e-9  # tiny effort weight: brake exactly what the moment needs
-        # brake only; the lower bound is the ABS capacity of each step
-        self.data = AllocationProblem(self.B, np.zeros(2), self.Wv, self.Wu, -np.ones(4),
-                                      np.zeros(4)).data.copy()
-
-
-def nominal_from(vehicle: dict) -> vp.NominalVehicle:
-    """The controller's vehicle model from a plain dict of the plant's numbers (the loop
-    passes them: vsc does not read the plant's parameters itself)."""
-    base = vp.load(vp.NominalVehicle)
-    return dataclasses.replace(base, **{k: v for k, v in vehicle.items()
-                                        if k in {f.name for f in dataclasses.fields(base)}})

@@ -74,6 +74,7 @@ from plant.params import load_vehicle, pack
 from plant.state import C_DSW, C_TDRV, C_TEHB, C_TEMF, C_TEMR, C_TENG, MEASUREMENT_NAMES, MI, N_CMD
 from plant.vehicle import Vehicle, plant_step
 from vsc import controllers as vc
+from vsc import owners as vo
 from vsc import params as vp
 from vsc.allocation_step import load_allocation_params
 from vsc.packed import Packed, view, view2
@@ -176,7 +177,7 @@ def stock_choice(m: Maneuver) -> str:
 
 def _controller(spec: RunSpec, m: Maneuver, veh: Vehicle, nominal_params):
     p = nominal_params
-    nominal = vc.nominal_from({
+    nominal = vo.nominal_from({
         "m0": p.chassis.mass, "izz0": p.chassis.Izz, "a": p.chassis.a,
         "b": p.chassis.wheelbase - p.chassis.a, "track": p.chassis.track, "r_w": p.wheel.r_w,
         "i_w": p.wheel.I_w, "h_cg": p.chassis.h_cg,
@@ -196,13 +197,13 @@ def _controller(spec: RunSpec, m: Maneuver, veh: Vehicle, nominal_params):
     if kind == "proposed":
         alloc = get_allocator(spec.solver or "active_set")()
         ap = load_allocation_params(spec.vsc_file) if spec.vsc_file else None
-        return vc.ProposedVSC(alloc, nominal, blocks, alloc_params=ap, dt=spec.dt,
+        return vo.ProposedVSC(alloc, nominal, blocks, alloc_params=ap, dt=spec.dt,
                               mu_source=spec.mu_source, powertrain=spec.powertrain)
     if kind in ("fuzzy1", "fuzzy2"):
-        return vc.StockVSC(kind, get_allocator("wheel_select")(), nominal, blocks,
+        return vo.StockVSC(kind, get_allocator("wheel_select")(), nominal, blocks,
                            spec.powertrain, dt=spec.dt)
     if kind == "none":
-        return vc.NoVSC(nominal, blocks, spec.powertrain, dt=spec.dt)
+        return vo.NoVSC(nominal, blocks, spec.powertrain, dt=spec.dt)
     raise ValueError(f"unknown controller {spec.controller!r}; known: {', '.join(CONTROLLERS)}")
 
 
