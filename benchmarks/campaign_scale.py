@@ -81,7 +81,8 @@ def bench_local(d: Path, runs: int, jobs: int, solver: str) -> dict:
 
 def _warm(client) -> None:
     def warm() -> int:
-        from experiments.sim.loop import RunSpec, simulate
+        from experiments.sim.loop import simulate
+        from experiments.sim.spec import RunSpec
 
         simulate(RunSpec("split_mu_brake", "proposed", "active_set", exact_gap=False))
         return os.getpid()

@@ -27,8 +27,9 @@ import time
 
 import numpy as np
 
-from experiments.sim.loop import RunSpec, simulate
+from experiments.sim.loop import simulate
 from experiments.sim.maneuvers import load_maneuver
+from experiments.sim.spec import RunSpec
 from plant.state import N_CMD
 from plant.vehicle import Vehicle
 

@@ -26,7 +26,8 @@ from experiments import numba_cache
 numba_cache.configure()
 
 from experiments.sim.kpis import compute_kpis  # noqa: E402
-from experiments.sim.loop import RunSpec, simulate  # noqa: E402
+from experiments.sim.loop import simulate  # noqa: E402
+from experiments.sim.spec import RunSpec  # noqa: E402
 
 FAULTS = (("lane_change_dry_motor_r_lost", "lane_change_dry", "hybrid"),
           ("j_turn_wet_brake_fl_stuck", "j_turn_wet", "hybrid"),

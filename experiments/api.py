@@ -7,7 +7,7 @@
 >>> res.kpis["vx_err_max_kph"]
 >>> df = ab.load_results("results/reference")   # one row per run, tidy
 
-``simulate`` takes every :class:`experiments.sim.loop.RunSpec` field as a keyword (``powertrain``,
+``simulate`` takes every :class:`experiments.sim.spec.RunSpec` field as a keyword (``powertrain``,
 ``mu_source``, ``dt``, ``exact_gap``, ``alloc_deadline_s``, ``variation``) and ``fast=True``
 for the compiled loop where it covers the run (bit-identical results). A result draws with
 the public functions of :mod:`experiments.reporting.figures` (``result.run`` is what they take).
@@ -86,11 +86,11 @@ def simulate(maneuver: str | Path, controller: str = "proposed", solver: str | N
              *, fast: bool = True, **options: Any) -> Result:
     """Run one maneuver (a built-in name or a ``.toml`` path) closed loop and compute its KPIs.
     ``solver`` is the proposed VSC's allocator (ignored by the other controllers); ``options``
-    are :class:`~experiments.sim.loop.RunSpec` fields. Bad arguments raise ``ValueError``."""
+    are :class:`~experiments.sim.spec.RunSpec` fields. Bad arguments raise ``ValueError``."""
     from experiments.harness import impossible
     from experiments.sim.kpis import compute_kpis
-    from experiments.sim.loop import RunSpec
     from experiments.sim.loop import simulate as _simulate
+    from experiments.sim.spec import RunSpec
 
     names = {f.name for f in dataclasses.fields(RunSpec)} - {"maneuver", "controller", "solver"}
     bad = sorted(set(options) - names)

@@ -28,7 +28,7 @@ from experiments.campaign.spec import CampaignError
 from experiments.campaign.store import run_hash, run_inputs, stored_state  # noqa: F401 - public names
 from experiments.errors import UsageError
 from experiments.reporting import outputs
-from experiments.sim.loop import CONTROLLERS, RunSpec
+from experiments.sim.spec import CONTROLLERS, RunSpec
 
 log = logging.getLogger(__name__)
 

@@ -479,7 +479,7 @@ def test_choose_driver_is_the_one_decision(monkeypatch):
     """fast + supported -> compiled; not fast, or not supported -> python; the decision is
     the loop's own test, behind worker.compiled_supported (patched here)."""
     from experiments.campaign import worker
-    from experiments.sim.loop import RunSpec
+    from experiments.sim.spec import RunSpec
 
     sp = RunSpec("lane_change_dry", "proposed", "active_set")
     assert worker.choose_driver(sp, fast=False) == "python"

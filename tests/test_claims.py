@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from experiments.harness import run_campaign
-from experiments.sim.loop import RunSpec
+from experiments.sim.spec import RunSpec
 
 ASPHALT = ["lane_change_dry", "lane_change_wet", "j_turn_dry", "j_turn_wet"]
 SNOW = ["lane_change_snow", "j_turn_snow"]

@@ -420,7 +420,7 @@ def test_longest_runs_start_first(tmp_path, short):
     """The comparison's executor order: the costliest cases first (an external solver before
     an in-house one before a stock VSC), ties in plan order."""
     from experiments.campaign.plan import comparison_plan, longest_first
-    from experiments.sim.loop import RunSpec
+    from experiments.sim.spec import RunSpec
 
     specs = [RunSpec(str(short), "none"), RunSpec(str(short), "proposed", "active_set"),
              RunSpec(str(short), "fuzzy1", None, "conventional"),
@@ -435,7 +435,7 @@ def test_comparison_driver_choice_is_in_the_run_hash(tmp_path, short, monkeypatc
     moves (their timing columns differ), and only theirs: Python-driver runs keep theirs."""
     from experiments.campaign import worker
     from experiments.campaign.plan import comparison_plan
-    from experiments.sim.loop import RunSpec
+    from experiments.sim.spec import RunSpec
 
     monkeypatch.setattr(worker, "compiled_supported", lambda sp: sp.solver != "osqp")
     specs = [RunSpec(str(short), "proposed", "active_set"), RunSpec(str(short), "proposed", "osqp")]

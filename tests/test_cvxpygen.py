@@ -139,7 +139,8 @@ def test_code_is_generated_once_per_size_and_cached(cache, monkeypatch):
 @pytest.mark.slow
 def test_closed_loop_equals_active_set(cache, tmp_path):
     """In the closed loop the certified generated solver gives active_set's slips."""
-    from experiments.sim.loop import RunSpec, simulate
+    from experiments.sim.loop import simulate
+    from experiments.sim.spec import RunSpec
 
     man = tmp_path / "tiny.toml"
     man.write_text('name = "tiny"\nsurface = "wet"\nspeed_kph = 60.0\nduration_s = 0.3\n'

@@ -17,7 +17,8 @@ import pytest
 
 from allocators.kernels import KERNEL_CODES
 from experiments.sim.kpis import compute_kpis
-from experiments.sim.loop import RunSpec, SimulationError, Variation, compiled_supported, simulate
+from experiments.sim.loop import SimulationError, compiled_supported, simulate
+from experiments.sim.spec import RunSpec, Variation
 
 TIMING = ("alloc_call_ns", "alloc_compute_ns", "ctrl_ns")
 

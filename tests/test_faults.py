@@ -185,7 +185,8 @@ def test_lost_motor_matches_the_exact_reduced_problem(tmp_path, solver):
     or not) the bounds and that no answer beats the optimum."""
     from allocators import AllocationProblem, get
     from allocators.layout import unpack
-    from experiments.sim.loop import RunSpec, simulate
+    from experiments.sim.loop import simulate
+    from experiments.sim.spec import RunSpec
 
     f = tmp_path / "lost.toml"
     f.write_text(SHORT_LOST)
@@ -282,7 +283,8 @@ def test_hub_motor_faults_change_their_own_wheel_only(tmp_path):
     returns to the Eq 92 box's, and its own brake takes the excess over the demand. The other wheels keep their
     box, and the car tracks its yaw rate where the uncontrolled one spins."""
     from allocators.layout import unpack
-    from experiments.sim.loop import RunSpec, simulate
+    from experiments.sim.loop import simulate
+    from experiments.sim.spec import RunSpec
 
     f = tmp_path / "hub.toml"
     f.write_text(SHORT_HUB_STUCK)
@@ -332,7 +334,8 @@ def test_every_allocator_under_a_lost_motor_with_the_roll_row(tmp_path, solver):
 
     import vsc
     from experiments.sim.kpis import compute_kpis
-    from experiments.sim.loop import RunSpec, simulate
+    from experiments.sim.loop import simulate
+    from experiments.sim.spec import RunSpec
 
     src = (Path(vsc.__file__).parent / "data" / "vsc.toml").read_text()
     vf_ = tmp_path / "vsc.toml"
@@ -360,7 +363,8 @@ def test_fallback_keeps_the_box_a_fault_collapsed(tmp_path):
     from allocators import AllocationError, AllocationResult, Allocator, Status, register
     from allocators.layout import unpack
     from allocators.registry import REGISTRY
-    from experiments.sim.loop import RunSpec, simulate
+    from experiments.sim.loop import simulate
+    from experiments.sim.spec import RunSpec
 
     class TopThenFail(Allocator):
         description = "test: the box's top until the box collapses, then failures"

@@ -142,7 +142,8 @@ rise_s = 0.2
 @needs_cc
 def test_closed_loop_kpis_equal(tmp_path):
     from experiments.sim.kpis import compute_kpis
-    from experiments.sim.loop import RunSpec, simulate
+    from experiments.sim.loop import simulate
+    from experiments.sim.spec import RunSpec
 
     f = tmp_path / "short_c.toml"
     f.write_text(SHORT)

@@ -203,7 +203,7 @@ def test_pure_yaw_moment_demand_gives_opposite_motor_torques():
 
 def test_default_comparison_has_proposed_at_hub_beside_hybrid():
     from experiments.harness import default_specs, impossible
-    from experiments.sim.loop import RunSpec
+    from experiments.sim.spec import RunSpec
 
     specs = default_specs(["lane_change_dry"], ["active_set", "fixed_point"], None, None)
     hub = [s for s in specs if s.powertrain == "hub"]
@@ -226,7 +226,8 @@ def _kernel_allocators() -> list[str]:
 @pytest.mark.parametrize("solver", _kernel_allocators())
 def test_every_in_house_allocator_drives_the_hub_car_through_the_dry_lane_change(solver):
     from experiments.sim.kpis import compute_kpis
-    from experiments.sim.loop import RunSpec, simulate
+    from experiments.sim.loop import simulate
+    from experiments.sim.spec import RunSpec
 
     r = simulate(RunSpec("lane_change_dry", "proposed", solver, powertrain="hub"))
     ts = r.timeseries
@@ -268,7 +269,8 @@ def test_every_other_allocator_drives_the_hub_car(tmp_path, solver):
     """The allocators outside the compiled kernels (external solvers, C builds) on the hub car,
     Python driver, the first steer of a dry lane change: the allocation problem is the
     hybrid's (the powertrain changes only what the distributor does with the slips)."""
-    from experiments.sim.loop import RunSpec, simulate
+    from experiments.sim.loop import simulate
+    from experiments.sim.spec import RunSpec
 
     f = tmp_path / "short_dry.toml"
     f.write_text(SHORT_DRY)

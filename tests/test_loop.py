@@ -6,8 +6,9 @@ import math
 import numpy as np
 import pytest
 
-from experiments.sim.loop import CONTROLLERS, RunSpec, SimulationError, Variation, simulate
+from experiments.sim.loop import SimulationError, simulate
 from experiments.sim.maneuvers import builtin_maneuvers
+from experiments.sim.spec import CONTROLLERS, RunSpec, Variation
 
 SPEC_COLUMNS = (
     "t x y psi vx vy r beta ax ay phi delta_sw delta r_des vx_des beta_max vsc_active "

@@ -67,7 +67,8 @@ def test_results_do_not_share_memory(seq) -> None:
 def test_settings_keep_the_hardest_closed_loop_certified() -> None:
     """The hybrid car's split-mu braking, the closed loop whose answers sit closest to the
     certificate's raw bound tolerance: no call fails (at eps 1e-8, 208 of 4001 did)."""
-    from experiments.sim.loop import RunSpec, simulate
+    from experiments.sim.loop import simulate
+    from experiments.sim.spec import RunSpec
 
     r = simulate(RunSpec("split_mu_brake", "proposed", "osqp", driver="python",
                          powertrain="hybrid", exact_gap=False))

@@ -11,7 +11,8 @@ from allocators import AllocationResult, Allocator, Status, get, register
 from allocators.registry import REGISTRY
 from experiments.reporting import report
 from experiments.sim.kpis import compute_kpis
-from experiments.sim.loop import RunSpec, simulate
+from experiments.sim.loop import simulate
+from experiments.sim.spec import RunSpec
 
 SHORT = """
 name = "short_polish"

@@ -14,8 +14,8 @@ import pytest
 from allocators import get
 from experiments.cli import main
 from experiments.harness import run_inputs, run_one
-from experiments.sim.loop import RunSpec
 from experiments.sim.problem_log import PROBLEMS_NAME, read_problems
+from experiments.sim.spec import RunSpec
 
 TINY = """
 name = "tiny_step"

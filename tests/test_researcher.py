@@ -137,7 +137,7 @@ def test_library_logs_instead_of_printing(tiny, tmp_path, capsys, caplog):
     import logging
 
     from experiments.harness import run_campaign
-    from experiments.sim.loop import RunSpec
+    from experiments.sim.spec import RunSpec
 
     out = tmp_path / "o"
     sp = RunSpec(str(tiny), "none")
@@ -436,7 +436,7 @@ def test_cold_numba_cache_is_announced(tiny, tmp_path, monkeypatch, caplog):
     from numba.core import config
 
     from experiments import harness
-    from experiments.sim.loop import RunSpec
+    from experiments.sim.spec import RunSpec
 
     monkeypatch.setattr(config, "CACHE_DIR", str(tmp_path / "empty_cache"))
     assert harness.numba_cache_cold()

@@ -17,7 +17,7 @@ from experiments.reporting import outputs, report
 from experiments.reporting.figures import _parse_dir, scan_runs
 from experiments.reporting.variant_report import variant_findings, variant_table
 from experiments.sim import variants
-from experiments.sim.loop import RunSpec
+from experiments.sim.spec import RunSpec
 from plant.params import ParameterError, read_toml, toml_digest
 from vsc.allocation_step import load_allocation_params
 from vsc.params import load_all

@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from experiments.sim.loop import RunSpec, simulate
+from experiments.sim.loop import simulate
+from experiments.sim.spec import RunSpec
 from vsc.abs_tcs import AbsTcs, abs_kernel, tcs_kernel
 from vsc.params import AbsTcsParams, ParameterError, load
 

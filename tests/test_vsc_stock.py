@@ -174,7 +174,8 @@ def test_stock_first_call_is_warmed_up_not_a_deadline_miss(tmp_path, monkeypatch
     import time
 
     from allocators.wheel_select import WheelSelect
-    from experiments.sim.loop import RunSpec, simulate
+    from experiments.sim.loop import simulate
+    from experiments.sim.spec import RunSpec
 
     inner = WheelSelect.allocate
     seen: set[int] = set()

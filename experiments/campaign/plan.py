@@ -6,10 +6,10 @@ A case is a small picklable dict (what a worker needs, nothing more): ``run_id``
 ``plugins``, ``fault`` (test hook, normally None), and either
 
 - Monte Carlo (:func:`plan`): ``sample``, ``variation`` (keyword arguments of
-  :class:`experiments.sim.loop.Variation`, SI), ``params`` (the sampled values as report
+  :class:`experiments.sim.spec.Variation`, SI), ``params`` (the sampled values as report
   columns), ``timeseries_path`` (or None); or
 - the default comparison (:func:`comparison_plan`): one case per cell, no variation:
-  ``spec`` (the :class:`~experiments.sim.loop.RunSpec` itself), ``run_dir``, ``run_inputs`` and
+  ``spec`` (the :class:`~experiments.sim.spec.RunSpec` itself), ``run_dir``, ``run_inputs`` and
   ``run_hash`` (what the per-run folder store resumes by).
 """
 
@@ -76,7 +76,7 @@ def _case_for(c: Campaign, samples: Mapping[str, np.ndarray], i: int, mi: int,
         for s in signals:
             noise.append((s, max(std, 0.0) * f, bias * f))
     tire = {}
-    for key in ("tire_bx_scale", "tire_by_scale"):  # the plant's tires only (loop.Variation)
+    for key in ("tire_bx_scale", "tire_by_scale"):  # the plant's tires only (spec.Variation)
         if f"friction.{key}_fl" in samples:
             tire[key] = tuple(g(f"friction.{key}_{w}", 1.0) for w in WHEELS)
     params = {_param_column(k): (v[i] if isinstance(v[i], str) else float(v[i]))
@@ -101,7 +101,7 @@ def plan(c: Campaign, out: str | Path | None = None,
 
     A case is a small picklable dict: ``run_id``, ``sample``, ``maneuver`` (name or path),
     ``maneuver_name``, ``controller``, ``solver``, ``powertrain``, ``variation`` (keyword
-    arguments of :class:`experiments.sim.loop.Variation`, SI), ``params`` (the sampled values as
+    arguments of :class:`experiments.sim.spec.Variation`, SI), ``params`` (the sampled values as
     report columns), ``exact_gap``, ``mu_source``, ``timeseries_path`` (or None), ``plugins``,
     ``fault`` (test hook, normally None)."""
     from experiments.sim.maneuvers import load_maneuver
@@ -160,7 +160,7 @@ COMPARISON_FAST = True
 
 def comparison_plan(specs: Sequence[Any], out: Path, plugins: tuple[str, ...] = (),
                     fast: bool | None = None) -> list[dict[str, Any]]:
-    """One case per distinct :class:`~experiments.sim.loop.RunSpec`, in the order given, with its
+    """One case per distinct :class:`~experiments.sim.spec.RunSpec`, in the order given, with its
     run directory (the SPEC's ``<maneuver>/<controller>[-<solver>][@<powertrain>]/``), inputs
     and run hash. Refuses (CampaignError) two maneuver files with the same name and any
     directory that would leave ``out``: before anything runs. ``fast``: ask for the compiled

@@ -325,8 +325,8 @@ def parse_campaign(data: Mapping[str, Any], base_dir: str | Path = ".",
                    source: str = "<campaign>") -> Campaign:
     """A :class:`Campaign` from a parsed TOML table (maneuver files relative to ``base_dir``)."""
     from allocators import available
-    from experiments.sim.loop import CONTROLLERS, POWERTRAINS
     from experiments.sim.maneuvers import ManeuverError, load_maneuver
+    from experiments.sim.spec import CONTROLLERS, POWERTRAINS
 
     extra = sorted(set(data) - _TOP)
     if extra:

@@ -1,4 +1,4 @@
-"""The worker: one case -> :class:`~experiments.sim.loop.RunSpec` -> ``experiments.sim.loop.simulate``
+"""The worker: one case -> :class:`~experiments.sim.spec.RunSpec` -> ``experiments.sim.loop.simulate``
 -> one KPI row. The only place of the campaign engine that calls the simulation.
 
 :func:`run_case` never raises for a failed run: the row says ``status = "failed"`` and
@@ -39,7 +39,7 @@ def choose_driver(spec: Any, fast: bool) -> str:
 def spec_of(case: Mapping[str, Any]) -> Any:
     """The RunSpec of a case (the comparison's own, or built from a Monte Carlo variation),
     with its driver chosen by :func:`choose_driver`."""
-    from experiments.sim.loop import RunSpec, Variation
+    from experiments.sim.spec import RunSpec, Variation
 
     sp = case.get("spec")
     if sp is None:

@@ -24,7 +24,8 @@ from typing import Any
 import numpy as np
 
 from experiments.reporting import outputs
-from experiments.sim.loop import RunResult, RunSpec, simulate
+from experiments.sim.loop import RunResult, simulate
+from experiments.sim.spec import RunSpec
 from plant.params import load_vehicle
 from plant.state import C_TEHB, C_TEMF, C_TEMR
 from vsc import controllers as vc

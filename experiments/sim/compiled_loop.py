@@ -46,7 +46,6 @@ from experiments.sim.loop import (
     MetricsPipe,
     RunLog,
     RunResult,
-    RunSpec,
     SimulationError,
     _fail_nonfinite,
     _mu_error,
@@ -56,6 +55,7 @@ from experiments.sim.loop import (
     run_meta,
     setup,
 )
+from experiments.sim.spec import RunSpec
 from plant.state import N_CMD
 from plant.vehicle import plant_step
 from vsc import controllers as vc

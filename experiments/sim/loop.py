@@ -59,7 +59,6 @@ from allocators import get as get_allocator
 from allocators.checks import problem_metrics
 from allocators.kernel_abi import clip_ud
 from experiments.sim.alloc_guard import (
-    DEFAULT_DEADLINE_S,
     AllocatorGuard,
     AllocatorTooSlow,
     watch_user_interrupt,
@@ -67,6 +66,7 @@ from experiments.sim.alloc_guard import (
 from experiments.sim.faults import diagnosis_kernel, fault_block
 from experiments.sim.gaps import defined_gap, gap_applies
 from experiments.sim.maneuvers import Maneuver, load_maneuver
+from experiments.sim.spec import CONTROLLERS, DRIVERS, POWERTRAINS, RunSpec, Variation
 from plant import engine as eng
 from plant import motor as mot
 from plant.driver import PathDriver, SpeedDriver, load_driver, path_driver_kernel, speed_driver_kernel
@@ -80,82 +80,9 @@ from vsc.allocation_step import load_allocation_params
 from vsc.packed import Packed, view, view2
 from vsc.reference import ReferenceGenerator, beta_max_kernel
 
-CONTROLLERS = ("proposed", "fuzzy1", "fuzzy2", "stock", "none")
-POWERTRAINS = ("hybrid", "conventional", "hub")
-DRIVERS = ("auto", "python", "compiled")
-
 
 class SimulationError(RuntimeError):
     """A run that could not complete (NaN state, a controller error)."""
-
-
-@dataclass(frozen=True)
-class Variation:
-    """What a robustness campaign changes in one run (defaults change nothing).
-
-    The plant gets the varied vehicle; the controller keeps its nominal model (it does not know
-    the true mass or friction). Noise is added to the controller's inputs (the measured
-    signals named as in ``vsc.controllers.INPUTS``: ``r``, ``ax``, ``ay``, ``omega_fl``...,
-    ``delta_sw``, ``beta``, ``vx``, ``vy``), white with ``std`` plus a constant ``bias``, in SI
-    units, drawn from ``numpy.random.default_rng(seed)``.
-    """
-
-    mass_scale: float = 1.0
-    cg_shift: float = 0.0  # [m], + moves the CG forward (a shrinks)
-    izz_scale: float = 1.0  # on top of mass_scale: Izz = Izz0 * mass_scale * izz_scale
-    tire_bx_scale: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)  # App. B Bx scatter
-    tire_by_scale: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)  # App. B By scatter
-    mu: tuple[float, float, float, float] | None = None  # per-wheel friction override
-    mu_scale: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
-    speed_kph: float | None = None  # initial speed override
-    steer_scale: float = 1.0  # multiplies the handwheel profile
-    noise: tuple[tuple[str, float, float], ...] = ()  # (signal, std, bias)
-    seed: int = 0
-
-    def check(self) -> None:
-        if not self.mass_scale > 0 or not self.izz_scale > 0:
-            raise ValueError("variation: mass_scale and izz_scale must be > 0")
-        for name, std, _bias in self.noise:
-            if name not in vc.IX:
-                raise ValueError(f"variation.noise: unknown signal {name!r}; known: "
-                                 f"{', '.join(vc.INPUTS[:30])}")
-            if std < 0:
-                raise ValueError(f"variation.noise: std of {name!r} must be >= 0")
-
-
-@dataclass(frozen=True)
-class RunSpec:
-    maneuver: str  # built-in name or path to a .toml
-    controller: str  # proposed | fuzzy1 | fuzzy2 | stock | none
-    solver: str | None = None  # allocator for "proposed" (default active_set)
-    powertrain: str = "hybrid"
-    mu_source: str = "true"  # true | estimated (proposed VSC)
-    exact_gap: bool = True  # log the gap to `exact` on every allocation call
-    dt: float = 1e-3
-    variation: Variation | None = None
-    mil: bool = False  # model in the loop: every plant<->controller signal crosses the CAN bus
-    realtime: bool = False  # pace each 1 ms step to the wall clock
-    alloc_deadline_s: float = DEFAULT_DEADLINE_S  # per allocation call (experiments/sim/alloc_guard.py)
-    record_problems: bool = False  # keep every call's packed problem (experiments/sim/problem_log.py)
-    vehicle_file: str | None = None  # another car: a vehicle.toml (default plant/data/vehicle.toml)
-    vsc_file: str | None = None  # other gains: a vsc.toml (default vsc/data/vsc.toml)
-    # which driver runs the loop: "python" (any allocator, per-call timing of allocate),
-    # "compiled" (in-house allocators, the whole run in one compiled call) or "auto"
-    driver: str = "auto"
-
-    @property
-    def variant(self) -> str | None:
-        """The label of its non-default parameter files (experiments/sim/variants.py), or None."""
-        from experiments.sim.variants import label
-
-        return label(self.vehicle_file, self.vsc_file)
-
-    def label(self) -> str:
-        s = f"{self.maneuver}/{self.controller}"
-        if self.solver:
-            s += f"-{self.solver}"
-        s += f"@{self.powertrain}"
-        return s + (f"+{self.variant}" if self.variant else "")
 
 
 @dataclass

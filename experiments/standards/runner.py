@@ -251,7 +251,7 @@ def _label(cfg: Mapping[str, str]) -> str:
 
 
 def _specs(cfg: Config, paths: Mapping[str, Path], keys: Sequence[str], options: Mapping[str, Any]) -> list[Any]:
-    from experiments.sim.loop import RunSpec
+    from experiments.sim.spec import RunSpec
 
     return [RunSpec(str(paths[k]), cfg.controller, cfg.solver, cfg.powertrain, **options)
             for k in keys]
@@ -262,7 +262,7 @@ def check_configs(configs: Sequence[Config]) -> None:
     allocator that cannot serve the proposed VSC, the proposed VSC without the hybrid."""
     from allocators import RegistryError, get
     from experiments.harness import impossible
-    from experiments.sim.loop import RunSpec
+    from experiments.sim.spec import RunSpec
 
     for c in configs:
         if c.solver:
