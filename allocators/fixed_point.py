@@ -203,34 +203,36 @@ def lambda_min_wu(data):
 
 
 @njit(inline="always")
-def family_rule(kernel, data, fs, is_, opts, u_out):  # noqa: ANN001, ANN201
-    """The fixed-point family's call (``kernel_abi``): warm start from the previous answer
-    (``fs[:n]``; ``ud`` when cold, when warm starts are off, or for another shape), the
-    ``kernel(data, u, mu, tol, max_iter)`` solve, and on a failure (its code 2, a non-finite
-    iterate) ``clip(ud)`` and a cold restart next call."""
-    t0 = _readcyclecounter()
-    m = int(data[0])
-    n = int(data[1])
+def rule_start(data, m, n, fs, is_, opts, u_out, t0):  # noqa: ANN001, ANN201
+    """The fixed-point family's opening (:func:`family_rule`, ``fixed_point_variants.newton_rule``):
+    ``-1`` when the solve may go on, the start in ``fs[:n]`` (the previous answer; ``ud`` when
+    cold, when warm starts are off, or for another shape); else the status to return,
+    ``ST_BAD_STATE`` (``u_out`` of another size; or state too small: then ``clip(ud)``, a cold
+    restart next call, the time stamped)."""
     if u_out.shape[0] != n:
         is_[I_NS] = -1
-        return ST_BAD_STATE, 0, 0
+        return ST_BAD_STATE
     if fs.shape[0] < n or is_.shape[0] < I_BODY:
         clip_ud(data, u_out)
         is_[I_COLD] = 1
         _stamp(is_, opts, t0)
-        return ST_BAD_STATE, 0, 0
-    ob, ov, owv, owu, oud, olb, oub, end = field_offsets(m, n)
-    u = fs[:n]
+        return ST_BAD_STATE
+    oud = field_offsets(m, n)[4]
     if is_[I_COLD] != 0 or opts[O_WARM] == 0.0 or is_[I_M] != m or is_[I_N] != n:
         for i in range(n):
-            u[i] = data[oud + i]  # the kernel clips it into the box
+            fs[i] = data[oud + i]  # the kernel clips it into the box
         is_[I_M] = m
         is_[I_N] = n
         is_[I_COLD] = 0
-    try:
-        code, it, fl = kernel(data, u, lambda_min_wu(data), opts[O_TOL], int(opts[O_MAX_ITER]))
-    except Exception:  # numba raises ZeroDivisionError (L, mu or a diagonal of H zero)
-        code, it, fl = ST_ZERO_DIV, 0, 0
+    return -1
+
+
+@njit(inline="always")
+def rule_finish(data, n, u, code, it, fl, is_, opts, u_out, t0):  # noqa: ANN001, ANN201
+    """The fixed-point family's close after the solve's ``(code, it, fl)``: the stop rule or
+    the cap (code 0, 1) returns ``u[:n]``; a failure (2, a non-finite iterate; ``ST_ZERO_DIV``,
+    a zero divisor) returns ``clip(ud)`` and restarts cold next call. Stamps the time; returns
+    ``(status, iterations, flops)``. (Raises nothing: it may stand outside the caller's ``try``.)"""
     if code < 2:
         for i in range(n):
             u_out[i] = u[i]
@@ -241,6 +243,27 @@ def family_rule(kernel, data, fs, is_, opts, u_out):  # noqa: ANN001, ANN201
         st = ST_ZERO_DIV if code == ST_ZERO_DIV else ST_NONFINITE
     _stamp(is_, opts, t0)
     return st, it, fl
+
+
+@njit(inline="always")
+def family_rule(kernel, data, fs, is_, opts, u_out):  # noqa: ANN001, ANN201
+    """The fixed-point family's call (``kernel_abi``): warm start from the previous answer
+    (``fs[:n]``; ``ud`` when cold, when warm starts are off, or for another shape), the
+    ``kernel(data, u, mu, tol, max_iter)`` solve, and on a failure (its code 2, a non-finite
+    iterate) ``clip(ud)`` and a cold restart next call (:func:`rule_start`,
+    :func:`rule_finish`)."""
+    t0 = _readcyclecounter()
+    m = int(data[0])
+    n = int(data[1])
+    st = rule_start(data, m, n, fs, is_, opts, u_out, t0)
+    if st >= 0:
+        return st, 0, 0
+    u = fs[:n]
+    try:
+        code, it, fl = kernel(data, u, lambda_min_wu(data), opts[O_TOL], int(opts[O_MAX_ITER]))
+    except Exception:  # numba raises ZeroDivisionError (L, mu or a diagonal of H zero)
+        code, it, fl = ST_ZERO_DIV, 0, 0
+    return rule_finish(data, n, u, code, it, fl, is_, opts, u_out, t0)
 
 
 @njit(cache=True)

@@ -44,22 +44,13 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .fixed_point import FixedPoint, family_rule, lambda_min_wu
+from .fixed_point import FixedPoint, family_rule, lambda_min_wu, rule_finish, rule_start
 from .kernel_abi import (
     I_BODY,
-    I_COLD,
-    I_M,
-    I_N,
-    I_NS,
     O_MAX_ITER,
     O_TOL,
-    O_WARM,
-    ST_BAD_STATE,
-    ST_NONFINITE,
     ST_ZERO_DIV,
     _readcyclecounter,
-    _stamp,
-    clip_ud,
 )
 from .layout import box as _box
 from .layout import field_offsets
@@ -550,10 +541,11 @@ def anderson_rule(data, ctx, fs, is_, opts, u_out):
 @njit(cache=True)
 def newton_rule(data, ctx, fs, is_, opts, u_out):
     """``fixed_point_newton``'s call (``kernel_abi``): fixed_point's warm start and reset
-    (``fixed_point.family_rule``'s steps, written out here for the flat kernel). ``fs``: the warm-start
-    ``u`` (n), then the kernel's scratch (:func:`newton_ws_size`); ``is_``: the common slots,
-    then index scratch (n). State too small for the scratch (a caller that sized it for
-    ``u`` alone) is not an error: the scratch is then allocated per call. The seed's 2 x 4
+    (``fixed_point.rule_start`` and ``rule_finish``, as in ``family_rule``, around the flat
+    kernel). ``fs``: the warm-start ``u`` (n), then the kernel's scratch
+    (:func:`newton_ws_size`); ``is_``: the common slots, then index scratch (n). State too
+    small for the scratch (a caller that sized it for ``u`` alone) is not an error: the
+    scratch is then allocated per call. The seed's 2 x 4
     problem runs :func:`_newton_2x4` (sizes known to the compiler). Bit-identical to
     ``family_rule(newton_full, ...)`` on every input (``tests/test_fixed_point_newton_speed.py``)."""
     t0 = _readcyclecounter()
@@ -570,23 +562,12 @@ def newton_rule_any(data, ctx, fs, is_, opts, u_out):
 
 @njit(inline="always")
 def _newton_rule_at(data, m, n, fs, is_, opts, u_out, t0, any_size):
-    """The body of :func:`newton_rule` for an (m, n) problem (``family_rule``'s steps);
-    ``any_size``: run-time sizes for the 2 x 4 problem too (:func:`newton_rule_any`)."""
-    if u_out.shape[0] != n:
-        is_[I_NS] = -1
-        return ST_BAD_STATE, 0, 0
-    if fs.shape[0] < n or is_.shape[0] < I_BODY:
-        clip_ud(data, u_out)
-        is_[I_COLD] = 1
-        _stamp(is_, opts, t0)
-        return ST_BAD_STATE, 0, 0
-    oud = field_offsets(m, n)[4]
-    if is_[I_COLD] != 0 or opts[O_WARM] == 0.0 or is_[I_M] != m or is_[I_N] != n:
-        for i in range(n):
-            fs[i] = data[oud + i]  # the kernel clips it into the box
-        is_[I_M] = m
-        is_[I_N] = n
-        is_[I_COLD] = 0
+    """The body of :func:`newton_rule` for an (m, n) problem (``family_rule``'s opening and
+    close, ``fixed_point.rule_start``/``rule_finish``); ``any_size``: run-time sizes for the
+    2 x 4 problem too (:func:`newton_rule_any`)."""
+    st = rule_start(data, m, n, fs, is_, opts, u_out, t0)
+    if st >= 0:
+        return st, 0, 0
     nws = 2 * n * n + 7 * n + m * n + m  # newton_ws_size
     try:  # (numba catches what a called function raises, not what inlined code raises)
         if any_size:
@@ -601,16 +582,7 @@ def _newton_rule_at(data, m, n, fs, is_, opts, u_out, t0, any_size):
                                          opts[O_TOL], int(opts[O_MAX_ITER]))
     except Exception:  # numba raises ZeroDivisionError (L, mu or a diagonal of H zero)
         code, it, fl = ST_ZERO_DIV, 0, 0
-    if code < 2:
-        for i in range(n):
-            u_out[i] = fs[i]
-        st = code
-    else:
-        clip_ud(data, u_out)
-        is_[I_COLD] = 1
-        st = ST_ZERO_DIV if code == ST_ZERO_DIV else ST_NONFINITE
-    _stamp(is_, opts, t0)
-    return st, it, fl
+    return rule_finish(data, n, fs, code, it, fl, is_, opts, u_out, t0)
 
 
 class _Variant(FixedPoint):

@@ -23,79 +23,15 @@ def form_hf(data, H, f):
 
 @njit(cache=True, error_model="numpy")
 def form_hf_ws(data, H, f, scratch):
-    """:func:`form_hf` with caller-supplied scratch of at least m*n + m (no allocation).
+    """:func:`form_hf` with caller-supplied scratch of at least m*n + m (no allocation); ``H``
+    a C-contiguous n x n array.
 
     Reads the packed buffer by offset (``layout.py``) instead of through array views: on
-    these 2x4 problems creating the views cost more than the arithmetic."""
+    these 2x4 problems creating the views cost more than the arithmetic. The arithmetic is
+    :func:`form_hf_at`'s (one source, :func:`_form_hf_into`)."""
     m = int(data[0])
     n = int(data[1])
-    ob, ov, owv, owu, oud, olb, oub, end = field_offsets(m, n)
-    fl = 0
-    wv_diag = data[WV_DIAG] != 0.0
-    wu_diag = data[WU_DIAG] != 0.0
-    # WB = Wv B (row-major in scratch[:m*n])
-    if wv_diag:
-        for i in range(m):
-            w = data[owv + i * m + i]
-            for j in range(n):
-                scratch[i * n + j] = w * data[ob + i * n + j]
-        fl += m * n
-    else:
-        for i in range(m):
-            for j in range(n):
-                s = data[owv + i * m] * data[ob + j]
-                for k in range(1, m):
-                    s += data[owv + i * m + k] * data[ob + k * n + j]
-                scratch[i * n + j] = s
-        fl += m * n * (2 * m - 1)
-    # H = B' (Wv B)
-    for i in range(n):
-        for j in range(n):
-            s = data[ob + i] * scratch[j]
-            for k in range(1, m):
-                s += data[ob + k * n + i] * scratch[k * n + j]
-            H[i, j] = s
-    fl += n * n * (2 * m - 1)
-    if wu_diag:
-        for i in range(n):
-            H[i, i] += data[owu + i * n + i]
-        fl += n
-    else:
-        for i in range(n):
-            for j in range(n):
-                H[i, j] += data[owu + i * n + j]
-        fl += n * n
-    # Wvv = Wv v (in scratch[m*n:m*n+m]); f = B' Wvv + Wu ud
-    o2 = m * n
-    if wv_diag:
-        for i in range(m):
-            scratch[o2 + i] = data[owv + i * m + i] * data[ov + i]
-        fl += m
-    else:
-        for i in range(m):
-            s = data[owv + i * m] * data[ov]
-            for k in range(1, m):
-                s += data[owv + i * m + k] * data[ov + k]
-            scratch[o2 + i] = s
-        fl += m * (2 * m - 1)
-    for i in range(n):
-        s = data[ob + i] * scratch[o2]
-        for k in range(1, m):
-            s += data[ob + k * n + i] * scratch[o2 + k]
-        f[i] = s
-    fl += n * (2 * m - 1)
-    if wu_diag:
-        for i in range(n):
-            f[i] += data[owu + i * n + i] * data[oud + i]
-        fl += 2 * n
-    else:
-        for i in range(n):
-            s = data[owu + i * n] * data[oud]
-            for k in range(1, n):
-                s += data[owu + i * n + k] * data[oud + k]
-            f[i] += s
-        fl += n * (2 * n - 1) + n
-    return fl
+    return _form_hf_into(data, m, n, H.reshape(n * n), 0, f, 0, scratch, 0)
 
 
 @njit(inline="always", error_model="numpy")
@@ -103,17 +39,25 @@ def form_hf_at(data, m, n, out, oH, of, osc):
     """:func:`form_hf_ws` (H = B'WvB + Wu, f = B'Wv v + Wu ud, seed eq 91's normal
     equations, diagonal weights exploited) writing H row-major at ``out[oH:]``, f at
     ``out[of:]`` with scratch ``out[osc:osc + m n + m]``, for sizes the caller gives (constant
-    ones unroll). The same operations in the same order (tested bit for bit against it);
-    returns flops."""
+    ones unroll). The same operations in the same order (one source, :func:`_form_hf_into`;
+    tested bit for bit against it); returns flops."""
+    return _form_hf_into(data, m, n, out, oH, out, of, out, osc)
+
+
+@njit(inline="always", error_model="numpy")
+def _form_hf_into(data, m, n, Hb, oH, fb, of, sb, osc):
+    """The arithmetic of :func:`form_hf_ws` and :func:`form_hf_at`: H row-major at
+    ``Hb[oH:oH + n n]``, f at ``fb[of:of + n]``, scratch ``sb[osc:osc + m n + m]`` (flat
+    buffers, possibly the same one). Returns flops."""
     ob, ov, owv, owu, oud, olb, oub, end = field_offsets(m, n)
     fl = 0
     wv_diag = data[WV_DIAG] != 0.0
     wu_diag = data[WU_DIAG] != 0.0
-    if wv_diag:  # WB = Wv B (row-major at out[osc:])
+    if wv_diag:  # WB = Wv B (row-major at sb[osc:])
         for i in range(m):
             w = data[owv + i * m + i]
             for j in range(n):
-                out[osc + i * n + j] = w * data[ob + i * n + j]
+                sb[osc + i * n + j] = w * data[ob + i * n + j]
         fl += m * n
     else:
         for i in range(m):
@@ -121,52 +65,52 @@ def form_hf_at(data, m, n, out, oH, of, osc):
                 s = data[owv + i * m] * data[ob + j]
                 for k in range(1, m):
                     s += data[owv + i * m + k] * data[ob + k * n + j]
-                out[osc + i * n + j] = s
+                sb[osc + i * n + j] = s
         fl += m * n * (2 * m - 1)
     for i in range(n):  # H = B' (Wv B)
         for j in range(n):
-            s = data[ob + i] * out[osc + j]
+            s = data[ob + i] * sb[osc + j]
             for k in range(1, m):
-                s += data[ob + k * n + i] * out[osc + k * n + j]
-            out[oH + i * n + j] = s
+                s += data[ob + k * n + i] * sb[osc + k * n + j]
+            Hb[oH + i * n + j] = s
     fl += n * n * (2 * m - 1)
     if wu_diag:
         for i in range(n):
-            out[oH + i * n + i] += data[owu + i * n + i]
+            Hb[oH + i * n + i] += data[owu + i * n + i]
         fl += n
     else:
         for i in range(n):
             for j in range(n):
-                out[oH + i * n + j] += data[owu + i * n + j]
+                Hb[oH + i * n + j] += data[owu + i * n + j]
         fl += n * n
     o2 = osc + m * n  # Wvv = Wv v; f = B' Wvv + Wu ud
     if wv_diag:
         for i in range(m):
-            out[o2 + i] = data[owv + i * m + i] * data[ov + i]
+            sb[o2 + i] = data[owv + i * m + i] * data[ov + i]
         fl += m
     else:
         for i in range(m):
             s = data[owv + i * m] * data[ov]
             for k in range(1, m):
                 s += data[owv + i * m + k] * data[ov + k]
-            out[o2 + i] = s
+            sb[o2 + i] = s
         fl += m * (2 * m - 1)
     for i in range(n):
-        s = data[ob + i] * out[o2]
+        s = data[ob + i] * sb[o2]
         for k in range(1, m):
-            s += data[ob + k * n + i] * out[o2 + k]
-        out[of + i] = s
+            s += data[ob + k * n + i] * sb[o2 + k]
+        fb[of + i] = s
     fl += n * (2 * m - 1)
     if wu_diag:
         for i in range(n):
-            out[of + i] += data[owu + i * n + i] * data[oud + i]
+            fb[of + i] += data[owu + i * n + i] * data[oud + i]
         fl += 2 * n
     else:
         for i in range(n):
             s = data[owu + i * n] * data[oud]
             for k in range(1, n):
                 s += data[owu + i * n + k] * data[oud + k]
-            out[of + i] += s
+            fb[of + i] += s
         fl += n * (2 * n - 1) + n
     return fl
 
