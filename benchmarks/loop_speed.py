@@ -27,9 +27,11 @@ import time
 
 import numpy as np
 
-from experiments.sim.loop import RunSpec, simulate
+from experiments.sim.loop import simulate
 from experiments.sim.maneuvers import load_maneuver
-from plant.vehicle import N_CMD, Vehicle
+from experiments.sim.spec import RunSpec
+from plant.state import N_CMD
+from plant.vehicle import Vehicle
 
 TARGETS = {("compiled", "active_set"): 100.0, ("python", "osqp"): 25.0}
 

@@ -9,7 +9,8 @@ import pytest
 
 from experiments.sim.maneuvers import ManeuverError, load_maneuver, parse_maneuver
 from plant import faults as pf
-from plant.vehicle import C_TEHB, C_TEMR, N_CMD, PlantError, Vehicle
+from plant.state import C_TEHB, C_TEMR, N_CMD
+from plant.vehicle import PlantError, Vehicle
 from vsc import faults as vf
 
 BASE = {"surface": "dry", "speed_kph": 60.0, "duration_s": 3.0,
@@ -64,7 +65,7 @@ def test_stuck_motor_torque_reaches_the_wheels():
     """A rear motor stuck at 100 N m with a zero request drives the rear wheels as a healthy
     motor asked 100 N m does: the stuck torque reaches the wheels' torque balance (Eq 20-22, 29:
     the half-shafts carry 0.5 i_main T each at steady state)."""
-    from plant.vehicle import MI
+    from plant.state import MI
 
     cmd0 = np.zeros(N_CMD)
     stuck = Vehicle(powertrain="hybrid")
@@ -93,7 +94,7 @@ def test_stuck_motor_torque_reaches_the_wheels():
 
 
 def test_lost_brake_gives_no_disc_torque_after_at_s():
-    from plant.vehicle import MI
+    from plant.state import MI
 
     veh = Vehicle(powertrain="hybrid")
     veh.set_faults([{"actuator": "brake_fl", "kind": "lost", "at_s": 0.2}])
@@ -110,7 +111,7 @@ def test_lost_brake_gives_no_disc_torque_after_at_s():
 
 
 def test_stuck_brake_holds_its_torque_and_recovers():
-    from plant.vehicle import MI
+    from plant.state import MI
 
     veh = Vehicle(powertrain="hybrid")
     veh.set_faults([{"actuator": "brake_rr", "kind": "stuck", "at_s": 0.15, "until_s": 0.3}])
@@ -128,7 +129,7 @@ def test_stuck_brake_holds_its_torque_and_recovers():
 
 
 def test_limited_motor_and_bad_fault():
-    from plant.vehicle import MI
+    from plant.state import MI
 
     veh = Vehicle(powertrain="hybrid")
     veh.set_faults([{"actuator": "motor_r", "kind": "limited", "at_s": 0.0, "value": 30.0}])
@@ -184,7 +185,8 @@ def test_lost_motor_matches_the_exact_reduced_problem(tmp_path, solver):
     or not) the bounds and that no answer beats the optimum."""
     from allocators import AllocationProblem, get
     from allocators.layout import unpack
-    from experiments.sim.loop import RunSpec, simulate
+    from experiments.sim.loop import simulate
+    from experiments.sim.spec import RunSpec
 
     f = tmp_path / "lost.toml"
     f.write_text(SHORT_LOST)
@@ -281,7 +283,8 @@ def test_hub_motor_faults_change_their_own_wheel_only(tmp_path):
     returns to the Eq 92 box's, and its own brake takes the excess over the demand. The other wheels keep their
     box, and the car tracks its yaw rate where the uncontrolled one spins."""
     from allocators.layout import unpack
-    from experiments.sim.loop import RunSpec, simulate
+    from experiments.sim.loop import simulate
+    from experiments.sim.spec import RunSpec
 
     f = tmp_path / "hub.toml"
     f.write_text(SHORT_HUB_STUCK)
@@ -331,7 +334,8 @@ def test_every_allocator_under_a_lost_motor_with_the_roll_row(tmp_path, solver):
 
     import vsc
     from experiments.sim.kpis import compute_kpis
-    from experiments.sim.loop import RunSpec, simulate
+    from experiments.sim.loop import simulate
+    from experiments.sim.spec import RunSpec
 
     src = (Path(vsc.__file__).parent / "data" / "vsc.toml").read_text()
     vf_ = tmp_path / "vsc.toml"
@@ -359,7 +363,8 @@ def test_fallback_keeps_the_box_a_fault_collapsed(tmp_path):
     from allocators import AllocationError, AllocationResult, Allocator, Status, register
     from allocators.layout import unpack
     from allocators.registry import REGISTRY
-    from experiments.sim.loop import RunSpec, simulate
+    from experiments.sim.loop import simulate
+    from experiments.sim.spec import RunSpec
 
     class TopThenFail(Allocator):
         description = "test: the box's top until the box collapses, then failures"

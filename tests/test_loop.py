@@ -6,8 +6,9 @@ import math
 import numpy as np
 import pytest
 
-from experiments.sim.loop import CONTROLLERS, RunSpec, SimulationError, Variation, simulate
+from experiments.sim.loop import SimulationError, simulate
 from experiments.sim.maneuvers import builtin_maneuvers
+from experiments.sim.spec import CONTROLLERS, RunSpec, Variation
 
 SPEC_COLUMNS = (
     "t x y psi vx vy r beta ax ay phi delta_sw delta r_des vx_des beta_max vsc_active "
@@ -113,7 +114,8 @@ def test_non_finite_state_raises_simulation_error(monkeypatch):
     paths of the Python driver: the plant stepped through ``Vehicle.step_array`` (with a bus
     or pacing: here pacing) and the fused compiled call ``plant_and_log`` (neither), which
     steps the plant's kernel arrays; the compiled driver: test_drivers."""
-    from plant.vehicle import KS_X, MI, STATE_NAMES, Vehicle
+    from plant.state import KS_X, MI, STATE_NAMES
+    from plant.vehicle import Vehicle
 
     real = Vehicle.step_array
 

@@ -80,12 +80,12 @@ def _hybrid_inputs(brake: float, t_em_min: float = -200.0):
 def _none(blend: str = "envelope"):
     import dataclasses
 
-    from vsc import controllers as vc
+    from vsc import owners as vo
     from vsc import params as vp
 
     blocks = vp.load_all()
     blocks["stock"] = dataclasses.replace(blocks["stock"], brake_blend=blend)
-    return vc.NoVSC(load(NominalVehicle), blocks, "hybrid")
+    return vo.NoVSC(load(NominalVehicle), blocks, "hybrid")
 
 
 def test_hybrid_brake_pedal_is_blended_not_doubled():
@@ -174,7 +174,8 @@ def test_stock_first_call_is_warmed_up_not_a_deadline_miss(tmp_path, monkeypatch
     import time
 
     from allocators.wheel_select import WheelSelect
-    from experiments.sim.loop import RunSpec, simulate
+    from experiments.sim.loop import simulate
+    from experiments.sim.spec import RunSpec
 
     inner = WheelSelect.allocate
     seen: set[int] = set()

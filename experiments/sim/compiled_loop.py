@@ -46,7 +46,6 @@ from experiments.sim.loop import (
     MetricsPipe,
     RunLog,
     RunResult,
-    RunSpec,
     SimulationError,
     _fail_nonfinite,
     _mu_error,
@@ -56,7 +55,9 @@ from experiments.sim.loop import (
     run_meta,
     setup,
 )
-from plant.vehicle import N_CMD, plant_step
+from experiments.sim.spec import RunSpec
+from plant.state import N_CMD
+from plant.vehicle import plant_step
 from vsc import controllers as vc
 
 __all__ = ["CHUNK", "simulate_compiled"]
