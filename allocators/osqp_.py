@@ -204,6 +204,27 @@ class Osqp(Allocator):
         self._inf = float(s.constant("OSQP_INFTY"))
 
     def _solve(self, p: AllocationProblem) -> AllocationResult:
+        """One call; a warm-started solve that is not certified is solved again, once, from a
+        fresh set-up (OSQP keeps its iterates and its adapted rho between solves: after
+        unrelated problems they can stall it at its iteration cap where a fresh solver
+        converges; tests/test_osqp_cold_retry.py). Both solves' iterations, flops and solve
+        times are counted; ``extras["cold_retry"]`` is the warm solve's status."""
+        warm = (self._cs is not None and self._dshape == (p.data[0], p.data[1])) or \
+            (self._solver is not None and self._n == p.n)  # C API path, or pybind11's
+        r = self._solve_once(p)
+        if not warm or r.status is Status.OPTIMAL or not self.settings.get("warm_starting"):
+            return r
+        first = r
+        self.reset()
+        r = self._solve_once(p)
+        r.iterations += first.iterations
+        r.flops += first.flops
+        if r.compute_ns >= 0 and first.compute_ns >= 0:
+            r.compute_ns += first.compute_ns
+        r.extras["cold_retry"] = first.status.value
+        return r
+
+    def _solve_once(self, p: AllocationProblem) -> AllocationResult:
         cs = self._cs
         data = p.data
         if cs is None or self._dshape != (data[0], data[1]):
