@@ -9,6 +9,7 @@ warm and cold, at the iteration cap, on failures, for every size and both kinds 
 
 import numpy as np
 import pytest
+from kernel_problems import general_problems, poisoned
 from numba import njit
 
 import allocators as A
@@ -28,7 +29,7 @@ from allocators.kernel_abi import (
     ST_NONFINITE,
     clip_ud,
 )
-from allocators.layout import Layout, field_offsets
+from allocators.layout import field_offsets
 from allocators.linalg import all_finite, chol_solve_subset, form_hf_ws, reduced_rhs
 from allocators.testing import seed_like_sequence
 
@@ -166,46 +167,13 @@ def _ref_rule(data, ctx, fs, is_, opts, u_out):  # noqa: ANN001, ANN202
 # --- problems
 
 
-def _poisoned(p: AllocationProblem, how: str) -> AllocationProblem:
-    """``p`` with a buffer the constructor would refuse (a NaN ud, or a negative weight: a
-    non-positive pivot), so the failure paths run."""
-    q = AllocationProblem(p.B, p.v, p.Wv, p.Wu, p.lb, p.ub, p.ud, p.context)
-    q.data.flags.writeable = True
-    lay = Layout(p.m, p.n)
-    if how == "ud":
-        q.data[lay.offsets["ud"][0] + 1] = np.nan
-    else:
-        q.data[lay.offsets["Wu"][0]] = -1e9
-    q.data.flags.writeable = False
-    return q
-
-
-def _general(count: int, seed: int) -> list[AllocationProblem]:
-    """Other sizes, full (non-diagonal) weights, a preferred control, equal bounds."""
-    rng = np.random.default_rng(seed)
-    out = []
-    for k in range(count):
-        m, n = [(2, 4), (3, 6), (1, 3), (2, 2), (4, 8), (1, 1)][k % 6]
-        a = rng.normal(size=(m, m))
-        Wv = a @ a.T + 0.1 * np.eye(m) if k % 2 else np.diag(rng.uniform(0.5, 3.0, m))
-        b = rng.normal(size=(n, n)) * 0.1
-        Wu = b @ b.T + 0.05 * np.eye(n) if k % 3 else np.diag(rng.uniform(0.01, 0.2, n))
-        lb = -rng.uniform(0.05, 0.4, n)
-        ub = rng.uniform(0.05, 0.4, n)
-        if k % 5 == 0:
-            ub[0] = lb[0]
-        out.append(AllocationProblem(rng.normal(size=(m, n)) * 5, rng.normal(size=m) * 4, Wv, Wu,
-                                     lb, ub, rng.normal(size=n) * 0.05))
-    return out
-
-
 def _sequences() -> list[tuple[str, list[AllocationProblem]]]:
     seed = seed_like_sequence(400, 0)
-    bad = [seed[0], _poisoned(seed[1], "ud"), seed[2], _poisoned(seed[3], "pivot"), seed[4],
+    bad = [seed[0], poisoned(seed[1], "ud"), seed[2], poisoned(seed[3], "pivot"), seed[4],
            *seed[5:40]]
     return [("seed_like", seed), ("physical", physical_problems(120, 1)),
             ("well_scaled", well_scaled_problems(120, 2)), ("robustness", robustness_problems(120, 3)),
-            ("general", _general(240, 4)), ("failures", bad)]
+            ("general", general_problems(240, 4)), ("failures", bad)]
 
 
 SEQUENCES = _sequences()
@@ -259,7 +227,7 @@ def test_form_is_linalg_form_bit_for_bit():
         m, n = int(data[0]), int(data[1])
         return AS._form_hf_at(data, m, n, out, 0, n * n, n * n + n)
 
-    for p in _general(60, 9) + seed_like_sequence(20, 1):
+    for p in general_problems(60, 9) + seed_like_sequence(20, 1):
         m, n = p.m, p.n
         H, f, sc = np.empty((n, n)), np.empty(n), np.empty(m * n + m)
         out = np.empty(n * n + n + m * n + m)
@@ -269,7 +237,7 @@ def test_form_is_linalg_form_bit_for_bit():
 
 def test_active_set_ws_is_the_reference():
     """The standalone kernel (the certificate's, ``verify.py``) on the same flat code."""
-    for p in _general(60, 5):
+    for p in general_problems(60, 5):
         n = p.n
         H = np.ascontiguousarray(p.H)
         f = np.ascontiguousarray(p.f)

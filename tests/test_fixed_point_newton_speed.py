@@ -13,6 +13,7 @@ too small for the scratch (allocated per call then).
 
 import numpy as np
 import pytest
+from kernel_problems import general_problems, poisoned
 from numba import njit
 
 import allocators as A
@@ -22,7 +23,6 @@ from allocators import kernels as K
 from allocators.fixed_point import family_rule
 from allocators.generators import physical_problems, robustness_problems, well_scaled_problems
 from allocators.kernel_abi import I_BODY, I_NS, ST_NONFINITE, ST_PIVOT, ST_ZERO_DIV
-from allocators.layout import Layout
 from allocators.linalg import chol_solve_subset, cost_at, cost_packed
 from allocators.problem import AllocationContext
 from allocators.testing import seed_like_sequence
@@ -100,50 +100,12 @@ def _ref_rule(data, ctx, fs, is_, opts, u_out):  # noqa: ANN001, ANN202
 # --- problems
 
 
-def _poisoned(p: AllocationProblem, how: str) -> AllocationProblem:
-    """``p`` with a buffer the constructor would refuse, so the failure paths run: a NaN ud
-    (non-finite answer), a negative weight (non-positive pivot), zero weights (H = 0: a zero
-    divisor, ZeroDivisionError inside the kernel)."""
-    q = AllocationProblem(p.B, p.v, p.Wv, p.Wu, p.lb, p.ub, p.ud, p.context)
-    q.data.flags.writeable = True
-    lay = Layout(p.m, p.n)
-    if how == "ud":
-        q.data[lay.offsets["ud"][0] + 1] = np.nan
-    elif how == "pivot":
-        q.data[lay.offsets["Wu"][0]] = -1e9
-    else:
-        for f in ("Wv", "Wu"):
-            a, b = lay.offsets[f]
-            q.data[a:b] = 0.0
-    q.data.flags.writeable = False
-    return q
-
-
-def _general(count: int, seed: int) -> list[AllocationProblem]:
-    """Other sizes, full (non-diagonal) weights, a preferred control, equal bounds."""
-    rng = np.random.default_rng(seed)
-    out = []
-    for k in range(count):
-        m, n = [(2, 4), (3, 6), (1, 3), (2, 2), (4, 8), (1, 1)][k % 6]
-        a = rng.normal(size=(m, m))
-        Wv = a @ a.T + 0.1 * np.eye(m) if k % 2 else np.diag(rng.uniform(0.5, 3.0, m))
-        b = rng.normal(size=(n, n)) * 0.1
-        Wu = b @ b.T + 0.05 * np.eye(n) if k % 3 else np.diag(rng.uniform(0.01, 0.2, n))
-        lb = -rng.uniform(0.05, 0.4, n)
-        ub = rng.uniform(0.05, 0.4, n)
-        if k % 5 == 0:
-            ub[0] = lb[0]
-        out.append(AllocationProblem(rng.normal(size=(m, n)) * 5, rng.normal(size=m) * 4, Wv, Wu,
-                                     lb, ub, rng.normal(size=n) * 0.05))
-    return out
-
-
 def _sequences() -> list[tuple[str, list[AllocationProblem]]]:
     seed = seed_like_sequence(400, 0)
-    bad = [seed[0], _poisoned(seed[1], "ud"), seed[2], _poisoned(seed[3], "pivot"), seed[4],
-           _poisoned(seed[5], "zero"), *seed[6:40]]
-    gen = _general(240, 4)
-    bad_gen = [gen[1], _poisoned(gen[2], "zero"), gen[7], _poisoned(gen[8], "pivot"), *gen[9:30]]
+    bad = [seed[0], poisoned(seed[1], "ud"), seed[2], poisoned(seed[3], "pivot"), seed[4],
+           poisoned(seed[5], "zero"), *seed[6:40]]
+    gen = general_problems(240, 4)
+    bad_gen = [gen[1], poisoned(gen[2], "zero"), gen[7], poisoned(gen[8], "pivot"), *gen[9:30]]
     return [("seed_like", seed), ("physical", physical_problems(120, 1)),
             ("well_scaled", well_scaled_problems(120, 2)), ("robustness", robustness_problems(120, 3)),
             ("general", gen), ("failures", bad), ("failures_general", bad_gen)]
@@ -199,7 +161,7 @@ def test_the_failures_reach_the_failure_codes():
 def test_newton_full_is_the_reference():
     """``newton_full`` (allocating its scratch: the function the C port mirrors) is the
     reference kernel, from clipped and from arbitrary starts."""
-    for p in _general(60, 5) + seed_like_sequence(40, 2):
+    for p in general_problems(60, 5) + seed_like_sequence(40, 2):
         for u0 in (p.ud.copy(), np.full(p.n, 0.3)):
             a, b = u0.copy(), u0.copy()
             ra = FV.newton_full(p.data, a, -1.0, 1e-7, 200)
@@ -214,7 +176,7 @@ def test_cost_at_is_cost_packed():
     def sized(data, u, at):  # noqa: ANN001, ANN202
         return cost_at(data, int(data[0]), int(data[1]), u, 0, at)
 
-    for p in _general(30, 7):
+    for p in general_problems(30, 7):
         u = np.clip(p.ud + 0.1, p.lb, p.ub)
         for at in (0, 1, 2):
             assert sized(p.data, u, at) == cost_packed(p.data, u, at)
