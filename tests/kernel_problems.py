@@ -1,5 +1,5 @@
-"""Problems shared by the bit-identity tests of the in-house kernels
-(tests/test_active_set_speed.py, tests/test_fixed_point_newton_speed.py)."""
+"""Problems shared by the tests of the in-house kernels (tests/test_kernels.py,
+tests/test_active_set_speed.py, tests/test_fixed_point_newton_speed.py)."""
 
 import numpy as np
 

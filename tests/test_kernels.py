@@ -3,6 +3,7 @@ packed layout once (``Layout``), and ``AllocationProblem.from_packed`` checks wi
 
 import numpy as np
 import pytest
+from kernel_problems import poisoned
 from numba import njit
 
 import allocators as A
@@ -22,23 +23,9 @@ from allocators.testing import seed_like_sequence
 from allocators.wheel_select import context_array
 
 
-def _poisoned(p: AllocationProblem, how: str) -> AllocationProblem:
-    """A copy of ``p`` whose buffer is bad in a way the constructor would refuse: the rules'
-    failure paths (and the reset) are what is tested, so the check is bypassed on purpose."""
-    q = AllocationProblem(p.B, p.v, p.Wv, p.Wu, p.lb, p.ub, p.ud, p.context)
-    q.data.flags.writeable = True  # the views stay read-only: write the buffer by offset
-    lay = Layout(2, 4)
-    if how == "ud":  # a NaN preferred control: f and every answer non-finite
-        q.data[lay.offsets["ud"][0] + 1] = np.nan
-    else:  # a negative effort weight: H has a non-positive pivot
-        q.data[lay.offsets["Wu"][0]] = -1e9
-    q.data.flags.writeable = False
-    return q
-
-
 def _sequence() -> list[AllocationProblem]:
     seq = seed_like_sequence(40, 3)
-    return seq[:15] + [_poisoned(seq[15], "ud")] + seq[16:27] + [_poisoned(seq[27], "Wu")] + seq[28:]
+    return seq[:15] + [poisoned(seq[15], "ud")] + seq[16:27] + [poisoned(seq[27], "pivot")] + seq[28:]
 
 
 @njit(cache=True)
