@@ -171,6 +171,7 @@ class Osqp(Allocator):
         self._cs: osqp_capi.CSolver | None = None
         self._dshape: tuple[float, float] = (0.0, 0.0)
         self._n = -1
+        self._setups = 0  # set-ups so far (_solve: was a call solved warm?)
         self._scaler = Scaler()
 
     def reset(self) -> None:
@@ -189,6 +190,7 @@ class Osqp(Allocator):
         P.data[:] = sc.Hs[r, c]
         self._polish_flops = cholesky_flops(2 * n)
         self._n = n
+        self._setups += 1
         self._updates = False  # the first solve uses the set-up data
         lib = osqp_capi.load() if self.c_api else None
         if lib is not None:
@@ -209,11 +211,12 @@ class Osqp(Allocator):
         unrelated problems they can stall it at its iteration cap where a fresh solver
         converges; tests/test_osqp_cold_retry.py). Both solves' iterations, flops and solve
         times are counted; ``extras["cold_retry"]`` is the warm solve's status."""
-        warm = (self._cs is not None and self._dshape == (p.data[0], p.data[1])) or \
-            (self._solver is not None and self._n == p.n)  # C API path, or pybind11's
+        setups = self._setups
+        existed = self._cs is not None or self._solver is not None
         r = self._solve_once(p)
-        if not warm or r.status is Status.OPTIMAL or not self.settings.get("warm_starting"):
-            return r
+        if r.status is Status.OPTIMAL or not existed or self._setups != setups or \
+                not self.settings.get("warm_starting"):
+            return r  # certified, or this call was already solved from a fresh set-up
         first = r
         self.reset()
         r = self._solve_once(p)

@@ -171,7 +171,7 @@ class AllocationProblem:
     compiled allocators take whole; ``B``, ``v``, ... are read-only views into it.
     """
 
-    __slots__ = ("data", "B", "v", "Wv", "Wu", "lb", "ub", "ud", "context", "_H", "_f")
+    __slots__ = ("data", "context", "_lay", "_views", "_H", "_f")
 
     def __init__(
         self,
@@ -218,7 +218,36 @@ class AllocationProblem:
     def _own(self, data: np.ndarray, lay: layout.Layout) -> None:
         data.flags.writeable = False
         self.data = data
-        self.B, self.v, self.Wv, self.Wu, self.ud, self.lb, self.ub = lay.views(data)
+        self._lay = lay
+        self._views: layout.Views | None = None  # made on first use (_fields)
+
+    def _fields(self) -> layout.Views:
+        """The field views, made on first use: a caller that takes the packed buffer whole
+        (the compiled kernels, OSQP's C API path, the guard) never pays for the seven views
+        (about 2 us, a tenth of a closed-loop step of the Python driver)."""
+        v = self._views
+        if v is None:
+            v = self._views = self._lay.views(self.data)
+        return v
+
+    B = property(lambda self: self._fields().B, doc="(m, n) matrix (read-only view)")
+    v = property(lambda self: self._fields().v, doc="(m,) demand (read-only view)")
+    Wv = property(lambda self: self._fields().Wv, doc="(m, m) demand weight (read-only view)")
+    Wu = property(lambda self: self._fields().Wu, doc="(n, n) control weight (read-only view)")
+    ud = property(lambda self: self._fields().ud, doc="(n,) preferred control (read-only view)")
+    lb = property(lambda self: self._fields().lb, doc="(n,) lower bounds (read-only view)")
+    ub = property(lambda self: self._fields().ub, doc="(n,) upper bounds (read-only view)")
+
+    def __getstate__(self) -> tuple[np.ndarray, AllocationContext | None]:
+        return self.data, self.context
+
+    def __setstate__(self, state: tuple[np.ndarray, AllocationContext | None]) -> None:
+        data, context = state
+        data = np.array(data, dtype=np.float64)
+        self._own(data, layout.layout(int(data[0]), int(data[1])))
+        self.context = context
+        self._H = None
+        self._f = None
 
     @classmethod
     def from_packed(cls, data: Any, m: int, n: int,
@@ -254,16 +283,16 @@ class AllocationProblem:
 
     @property
     def m(self) -> int:
-        return self.B.shape[0]
+        return self._lay.m
 
     @property
     def n(self) -> int:
-        return self.B.shape[1]
+        return self._lay.n
 
     def _form(self) -> None:
         # the compiled kernel the in-house allocators use (about 10x cheaper than numpy's
         # three products here); exactly symmetric for a diagonal Wv, symmetrised otherwise
-        n = self.B.shape[1]
+        n = self._lay.n
         H = np.empty((n, n))
         f = np.empty(n)
         form_hf(self.data, H, f)

@@ -310,3 +310,19 @@ def test_provenance_fields():
     assert p["libraries"]["numpy"] == np.__version__
     line = outputs.provenance_line(p)
     assert line.startswith("Provenance: alloc-bench") and "run hash 0123" in line
+
+
+def test_parquet_float_columns_byte_stream_split_and_bit_exact(tmp_path):
+    """Float columns are written BYTE_STREAM_SPLIT (smaller, faster to write) and come back
+    to the bit (-0.0, NaN, subnormals, extremes); the others keep their dictionary."""
+    import pyarrow.parquet as pq
+
+    rng = np.random.default_rng(0)
+    x = np.concatenate([rng.standard_normal(1000), [-0.0, np.nan, 5e-324, 1.7e308, -np.inf]])
+    cols = {"x": x, "k": np.arange(x.size), "s": np.array(["a", "b"] * (x.size // 2) + ["a"])}
+    p = write_parquet(tmp_path / "t.parquet", cols)
+    assert read_parquet(p)["x"].tobytes() == x.tobytes()
+    meta = pq.ParquetFile(p).metadata.row_group(0)
+    enc = {meta.column(i).path_in_schema: meta.column(i).encodings for i in range(3)}
+    assert "BYTE_STREAM_SPLIT" in enc["x"]
+    assert "BYTE_STREAM_SPLIT" not in enc["k"] and "RLE_DICTIONARY" in enc["s"]

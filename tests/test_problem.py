@@ -78,3 +78,41 @@ def test_status_strings():
     assert {s.value for s in Status} == {"optimal", "max_iter", "infeasible", "failed"}
     r = AllocationResult(np.zeros(4), Status.MAX_ITER)
     assert not r.ok and r.status == "max_iter"
+
+
+def test_field_views_made_on_first_use_read_only_and_pickled():
+    """The fields are read-only views of the packed buffer, made when first read (a caller
+    that takes the buffer whole never pays for them); a pickled problem is the same problem."""
+    import pickle
+
+    p = make(ud=np.full(4, 0.01))
+    q = AllocationProblem.from_packed(p.data, 2, 4)
+    assert q._views is None and (q.m, q.n) == (2, 4)
+    for name, want in (("B", B), ("v", V), ("Wv", WV), ("Wu", WU), ("lb", LB), ("ub", UB),
+                       ("ud", np.full(4, 0.01))):
+        got = getattr(q, name)
+        assert np.array_equal(got, want) and got.base is not None
+        assert not got.flags.writeable
+        with pytest.raises(ValueError):
+            got[...] = 0.0
+    assert np.shares_memory(q.B, q.data)
+    r = pickle.loads(pickle.dumps(q))
+    assert np.array_equal(r.data, q.data) and np.array_equal(r.H, q.H)
+    assert np.array_equal(r.Wu, WU) and not r.data.flags.writeable
+
+
+def test_guard_and_osqp_take_the_buffer_whole():
+    """The Python driver's call with OSQP's C API path: neither the guard nor the backend
+    makes the field views (2 us of a 30 us step)."""
+    pytest.importorskip("osqp")
+    from allocators import get
+    from experiments.sim.alloc_guard import AllocatorGuard
+
+    g = AllocatorGuard(get("osqp")())
+    for _ in range(2):  # the set-up call, then a warm one
+        q = AllocationProblem.from_packed(make().data, 2, 4)
+        res = g.allocate(q)
+        assert res.status is Status.OPTIMAL
+    if g.inner._cs is None:
+        pytest.skip("OSQP's C API path is not available with this build")
+    assert q._views is None

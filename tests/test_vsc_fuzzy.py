@@ -352,3 +352,38 @@ def test_building_a_fuzzy_vsc_does_not_import_scikit_fuzzy():
             "print(sorted(m for m in sys.modules if m.startswith(('skfuzzy', 'scipy.spatial'))))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]", out.stdout
+
+
+def test_surface_is_stored_beside_numbas_cache_and_read_back_to_the_bit(tmp_path, monkeypatch):
+    """A surface is built once per version of the sources: stored under NUMBA_CACHE_DIR,
+    read back (the same bits, no inference run), rebuilt when its file is damaged, and not
+    stored at all when no cache folder is set."""
+    import vsc.fuzzy as fz
+
+    table, n_grid, n_out = FUZZY1_TABLE, 21, 101
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))
+    fz._surface.cache_clear()
+    built = fz._surface(table, n_grid, n_out)
+    path = fz._stored_surface_path(table, n_grid, n_out)
+    assert path is not None and path.is_file() and path.parent.parent == tmp_path
+    assert not list(path.parent.glob("*.tmp.npy"))
+
+    def no_inference(*a, **k):
+        raise AssertionError("the stored surface should have been read")
+
+    fz._surface.cache_clear()
+    monkeypatch.setattr(fz, "mamdani", no_inference)
+    read = fz._surface(table, n_grid, n_out)
+    assert read.tobytes() == built.tobytes() and not read.flags.writeable
+    monkeypatch.undo()
+
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))
+    path.write_bytes(b"not an npy file")
+    fz._surface.cache_clear()
+    again = fz._surface(table, n_grid, n_out)
+    assert again.tobytes() == built.tobytes()
+    assert np.load(path).tobytes() == built.tobytes()  # rewritten
+
+    monkeypatch.delenv("NUMBA_CACHE_DIR")
+    assert fz._stored_surface_path(table, n_grid, n_out) is None
+    fz._surface.cache_clear()

@@ -40,7 +40,10 @@ and its mirror image get mirrored corrections in either reading.
 
 from __future__ import annotations
 
+import hashlib
+import os
 from functools import lru_cache
+from pathlib import Path
 
 import numpy as np
 from numba import njit
@@ -178,11 +181,58 @@ def _centroid(y: np.ndarray, agg: np.ndarray) -> np.ndarray:
     return m.sum(axis=1) / np.maximum(area.sum(axis=1), np.finfo(float).eps)
 
 
+#: what a stored surface is keyed on besides its arguments: this module's own source (the
+#: inference code), so an edit of it never reads a surface built by the old code
+_SOURCE_DIGEST = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()
+
+
+def _stored_surface_path(table: tuple[tuple[str, ...], ...], n_grid: int,
+                         n_out: int) -> Path | None:
+    """Where a surface is kept between processes: beside numba's compiled code (the entry
+    points point ``NUMBA_CACHE_DIR`` at a folder keyed by our sources,
+    experiments/numba_cache.py), named by a hash of the rule table, the grid, the output
+    universe and this module's source. None when ``NUMBA_CACHE_DIR`` is not set."""
+    root = os.environ.get("NUMBA_CACHE_DIR")
+    if not root:
+        return None
+    key = hashlib.sha256(repr((table, n_grid, n_out, _SOURCE_DIGEST)).encode()).hexdigest()[:24]
+    return Path(root) / "fuzzy_surfaces" / f"{key}.npy"
+
+
+def _load_stored(path: Path, n_grid: int) -> np.ndarray | None:
+    try:
+        z = np.load(path, allow_pickle=False)
+    except (OSError, ValueError):  # absent, or a damaged file: build it again
+        return None
+    ok = z.shape == (n_grid, n_grid) and z.dtype == np.float64 and bool(np.isfinite(z).all())
+    return z if ok else None
+
+
+def _store(path: Path, z: np.ndarray) -> None:
+    """Write atomically (a temporary file renamed over the name); a read-only or full disk
+    only costs the next process the build."""
+    tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp.npy")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        np.save(tmp, z, allow_pickle=False)
+        os.replace(tmp, path)
+    except OSError:
+        tmp.unlink(missing_ok=True)
+
+
 @lru_cache(maxsize=8)
 def _surface(table: tuple[tuple[str, ...], ...], n_grid: int, n_out: int) -> np.ndarray:
-    g = np.linspace(-1.0, 1.0, n_grid)
-    ur, uc = np.meshgrid(g, g, indexing="ij")
-    z = mamdani(table, ur.ravel(), uc.ravel(), n_out).reshape(n_grid, n_grid)
+    """The surface on the grid: built once per process (0.2-0.3 s for 81 x 81 points), and
+    once per version of the sources when numba's cache folder is set (read back: 0.1 ms;
+    the same numbers, saved in binary)."""
+    path = _stored_surface_path(table, n_grid, n_out)
+    z = _load_stored(path, n_grid) if path is not None else None
+    if z is None:
+        g = np.linspace(-1.0, 1.0, n_grid)
+        ur, uc = np.meshgrid(g, g, indexing="ij")
+        z = mamdani(table, ur.ravel(), uc.ravel(), n_out).reshape(n_grid, n_grid)
+        if path is not None:
+            _store(path, z)
     z.setflags(write=False)
     return z
 

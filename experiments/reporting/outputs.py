@@ -217,8 +217,14 @@ def write_parquet(path: str | Path, columns: Mapping[str, Any],
     # dictionary encoding only for the text and flag columns: on the float columns of a time
     # series it costs 40% of the write time and makes the file larger (campaign engine, issue 14)
     dict_cols = [f.name for f in table.schema if not pa.types.is_floating(f.type)]
+    # the float columns byte-stream-split (Parquet's BYTE_STREAM_SPLIT: the bytes of each
+    # value's place together, which zstd compresses better): on a 10 s time series of 128
+    # columns the file is 22% smaller and the write 15% faster (session 7); lossless, read
+    # by pyarrow, pandas and polars alike
+    floats = [f.name for f in table.schema if pa.types.is_floating(f.type)]
     with atomic_path(path) as tmp:
-        pq.write_table(table, tmp, compression="zstd", use_dictionary=dict_cols)
+        pq.write_table(table, tmp, compression="zstd", use_dictionary=dict_cols,
+                       use_byte_stream_split=floats or False)
     return Path(path)
 
 

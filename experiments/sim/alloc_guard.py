@@ -47,6 +47,7 @@ import numpy as np
 from numba import njit
 
 from allocators import AllocationProblem, AllocationResult, Status
+from allocators.layout import box
 
 __all__ = [
     "BOUND_TOL",
@@ -121,8 +122,10 @@ def watch_user_interrupt() -> Iterator[bool]:
 
 
 @njit(cache=True)
-def _finite_and_violation(u: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> tuple[bool, float]:
-    """(every entry finite, largest bound violation) in one pass (no temporaries)."""
+def _finite_and_violation(u: np.ndarray, data: np.ndarray) -> tuple[bool, float]:
+    """(every entry finite, largest bound violation against the bounds of the packed problem
+    ``data``) in one pass (no temporaries, no views made on the Python side)."""
+    _, _, _, lb, ub = box(data)
     viol = 0.0
     for i in range(u.shape[0]):
         x = u[i]
@@ -267,10 +270,10 @@ class AllocatorGuard:
             u = np.asarray(res.u, dtype=np.float64)
         except (TypeError, ValueError) as exc:
             return self._fail(p, f"u is not an array of numbers ({type(exc).__name__}: {exc})")
-        n = p.lb.shape[0]
+        n = p.n
         if u.shape != (n,):
             return self._fail(p, f"u has shape {u.shape}, expected ({n},)")
-        finite, viol = _finite_and_violation(u, p.lb, p.ub)
+        finite, viol = _finite_and_violation(u, p.data)
         if not finite:
             return self._fail(p, f"non-finite u (status {status.value!r})")
         self.last_raw_viol = viol
