@@ -58,9 +58,15 @@ class Allocator:
             raise AllocationError("problem: expected an AllocationProblem")
         if self.needs_context and problem.context is None:
             raise AllocationError(f"{self.name or type(self).__name__}: needs problem.context")
+        return self._allocate_with(problem, ())
+
+    def _allocate_with(self, problem: AllocationProblem, args: tuple) -> AllocationResult:
+        """:meth:`allocate`'s body after the argument checks: ``self._solve(problem, *args)``
+        timed, a solver's exception made a ``failed`` result, a non-finite ``u`` refused,
+        and a reset after a failure (a backend's variant of the call passes ``args``)."""
         t0 = time.perf_counter_ns()
         try:
-            res = self._solve(problem)
+            res = self._solve(problem, *args)
         except AllocationError:
             raise
         except Exception as exc:  # a solver's own failure is a result, not a crash

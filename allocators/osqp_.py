@@ -61,7 +61,7 @@ from .flops import cholesky_flops
 from .problem import AllocationProblem, AllocationResult, Status
 from .registry import register
 from .scaling import Scaler
-from .verify import CERTIFIED, DEFAULT_TOL, GAP_TOL, FlopModel, finish, finish_scaled, ns_of, scaled_result
+from .verify import DEFAULT_TOL, GAP_TOL, FlopModel, finish, finish_scaled, ns_of, scaled_result
 
 SETTINGS = dict(
     eps_abs=1e-9,
@@ -77,7 +77,6 @@ SETTINGS = dict(
 _SOLVED = osqp.SolverStatus.OSQP_SOLVED
 _MAX_ITER = osqp.SolverStatus.OSQP_MAX_ITER_REACHED
 _MAX_ITER_VAL = int(osqp.ext_builtin.OSQP_MAX_ITER_REACHED)
-_CERTIFIED = float(CERTIFIED)
 _NR = osqp_capi.N_RES
 
 
@@ -205,15 +204,17 @@ class Osqp(Allocator):
         self._solver = s
         self._inf = float(s.constant("OSQP_INFTY"))
 
-    def _solve(self, p: AllocationProblem) -> AllocationResult:
+    def _solve(self, p: AllocationProblem, called: np.ndarray | None = None) -> AllocationResult:
         """One call; a warm-started solve that is not certified is solved again, once, from a
         fresh set-up (OSQP keeps its iterates and its adapted rho between solves: after
         unrelated problems they can stall it at its iteration cap where a fresh solver
         converges; tests/test_osqp_cold_retry.py). Both solves' iterations, flops and solve
-        times are counted; ``extras["cold_retry"]`` is the warm solve's status."""
+        times are counted; ``extras["cold_retry"]`` is the warm solve's status.
+        ``called``: the answer of an ``osqp_call`` a compiled caller already made on this
+        instance's arrays for ``p`` (:meth:`allocate_after_call`)."""
         setups = self._setups
         existed = self._cs is not None or self._solver is not None
-        r = self._solve_once(p)
+        r = self._solve_once(p, called)
         if r.status is Status.OPTIMAL or not existed or self._setups != setups or \
                 not self.settings.get("warm_starting"):
             return r  # certified, or this call was already solved from a fresh set-up
@@ -227,9 +228,30 @@ class Osqp(Allocator):
         r.extras["cold_retry"] = first.status.value
         return r
 
-    def _solve_once(self, p: AllocationProblem) -> AllocationResult:
+    def allocate_after_call(self, p: AllocationProblem, out: np.ndarray) -> AllocationResult:
+        """What :meth:`allocate` returns for ``p`` when a compiled caller (the closed loop's
+        compiled driver, experiments/sim/compiled_loop.py) has already made this call's
+        ``osqp_call`` on :meth:`compiled_state`'s arrays, into ``out``: the answer read and
+        judged, the cold retry and the reset after a failure exactly as :meth:`allocate`
+        would have done them (the same C calls in the same order: the same numbers)."""
+        return self._allocate_with(p, (out,))
+
+    def compiled_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+        """``(scaler buffer, work, addrs, figures)`` for a compiled caller of ``osqp_call``,
+        with figures = [m, n, base flops, flops per iteration] of the set-up; None before a
+        set-up through the C API (after a reset, or on the pybind11 path). The arrays are
+        this set-up's: a new set-up makes new ones."""
+        cs = self._cs
+        if cs is None:
+            return None
+        figs = np.array([self._dshape[0], self._dshape[1], float(self._fl0), float(self._fl1)])
+        return self._scaler.buf, cs.work, cs.addrs, figs
+
+    def _solve_once(self, p: AllocationProblem, called: np.ndarray | None = None) -> AllocationResult:
         cs = self._cs
         data = p.data
+        if called is not None:  # the compiled caller made the call on our arrays
+            return self._read(p, called)
         if cs is None or self._dshape != (data[0], data[1]):
             if not self.c_api or osqp_capi.load() is None:
                 return self._solve_pybind(p)
@@ -245,10 +267,16 @@ class Osqp(Allocator):
         # one compiled call: scale, update, solve, unscale, certify (allocators/osqp_capi.py)
         out = np.empty(2 * self._n)
         osqp_capi.osqp_call(data, self._scaler.buf, cs.work, cs.addrs, out, GAP_TOL)
+        return self._read(p, out)
+
+    def _read(self, p: AllocationProblem, out: np.ndarray) -> AllocationResult:
+        """The result of the ``osqp_call`` that wrote ``out`` and the work figures
+        (:func:`allocators.osqp_capi.certified_fast` is the common case's test)."""
+        cs = self._cs
         code, bv, gap, width, cert_it, sv, it, t, polish, err, _ = cs.work[:_NR].tolist()
         it = int(it)
         fl = self._fl0 + it * self._fl1 if it > 0 else self._fl0
-        if code == _CERTIFIED and err == 0.0 and bv <= DEFAULT_TOL * (width if width > 1.0 else 1.0):
+        if osqp_capi.certified_fast(cs.work, DEFAULT_TOL):
             # the common case, in as few Python steps as possible (scaled_result's first branch)
             r = AllocationResult(out[:self._n], Status.OPTIMAL, it, fl, False, 0,
                                  {"polish_status": int(polish),

@@ -29,7 +29,7 @@ from numba import njit, types
 from numba.extending import intrinsic
 
 from .scaling import scale_packed
-from .verify import certify_scaled
+from .verify import CERTIFIED, certify_scaled
 
 # ----------------------------------------------------------------------------------------------
 # OSQP 1.0 structs (include/public/osqp_api_types.h)
@@ -177,6 +177,16 @@ _SOLVE_TIME = Info.solve_time.offset
 
 def work_size(n: int) -> int:
     return N_RES + n * (n + 1) // 2 + 4 * n
+
+
+@njit(cache=True)
+def certified_fast(work, tol):
+    """Whether the last :func:`osqp_call` ended in the common case: certified, no C error,
+    and OSQP's own answer inside the bounds to ``tol`` x max(1, width) (``verify.scaled_result``'s
+    first branch). The one statement of the test, for the Python reader and the compiled driver."""
+    w = work[R_WIDTH]
+    return (work[R_CODE] == CERTIFIED and work[R_ERR] == 0.0
+            and work[R_BV] <= tol * (w if w > 1.0 else 1.0))
 
 
 @njit(cache=True, error_model="numpy")

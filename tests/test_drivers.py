@@ -187,24 +187,49 @@ def test_variation_noise_and_no_gap(short_wet):
     assert np.isnan(b.timeseries["alloc_gap"]).all()
 
 
-def test_allocator_failure_and_fallback(short_wet):
+@pytest.mark.parametrize("solver", ["active_set", "osqp"])
+def test_allocator_failure_and_fallback(short_wet, solver):
     """A wildly noisy wheel-load signal makes some steps' problems overflow double precision:
     the Python driver's AllocationProblem refuses them, the compiled driver's kernel fails on
     them; both count a failed call, the fallback acts, and the logs agree."""
     var = Variation(noise=(("Fz_fl", 1e156, 0.0),), seed=1)  # 275 of 2000 steps overflow
-    a, b = _pair(RunSpec(short_wet, "proposed", variation=var))
+    a, b = _pair(RunSpec(short_wet, "proposed", solver, variation=var))
     assert_same_run(a, b)
     fb = a.timeseries["alloc_fallback"]
     assert fb.any() and not fb.all()
     assert (a.timeseries["alloc_status"][fb] == "failed").all()
 
 
-def test_external_solvers_are_python_only(short_wet):
-    spec = RunSpec(short_wet, "proposed", "osqp")
+def test_external_solvers_but_osqp_are_python_only(short_wet):
+    spec = RunSpec(short_wet, "proposed", "clarabel")
     assert not compiled_supported(spec)
     assert not compiled_supported(RunSpec(short_wet, "proposed", mil=True))
     with pytest.raises(ValueError, match="not an in-house compiled kernel"):
-        simulate(RunSpec(short_wet, "proposed", "osqp", driver="compiled"))
+        simulate(RunSpec(short_wet, "proposed", "clarabel", driver="compiled"))
+
+
+def test_osqp_on_both_drivers(short_wet):
+    """OSQP through its C API on the compiled driver: the same logs and guard counts as the
+    Python driver's calls, every step's call logged, OSQP's own solve time kept."""
+    spec = RunSpec(short_wet, "proposed", "osqp")
+    assert compiled_supported(spec)
+    a, b = _pair(spec)
+    assert_same_run(a, b)
+    assert (b.timeseries["alloc_status"] == "optimal").all()
+    assert (b.timeseries["alloc_compute_ns"] > 0).all()
+
+
+def test_osqp_uncommon_answers_finish_in_python(short_wet, monkeypatch):
+    """With an iteration cap OSQP cannot meet, answers are refused by the certificate,
+    retried cold, polished or failed: each such step stops the compiled loop and is finished
+    by the Python driver's calls; the logs still agree to the bit."""
+    from allocators import osqp_
+
+    monkeypatch.setitem(osqp_.SETTINGS, "max_iter", 12)
+    a, b = _pair(RunSpec(short_wet, "proposed", "osqp"))
+    assert_same_run(a, b)
+    st = a.timeseries["alloc_status"]
+    assert (st == "optimal").any() and (st != "optimal").any()
 
 
 def test_bad_friction_from_noise_is_the_same_error():

@@ -122,7 +122,7 @@ def watch_user_interrupt() -> Iterator[bool]:
 
 
 @njit(cache=True)
-def _finite_and_violation(u: np.ndarray, data: np.ndarray) -> tuple[bool, float]:
+def finite_and_violation(u: np.ndarray, data: np.ndarray) -> tuple[bool, float]:
     """(every entry finite, largest bound violation against the bounds of the packed problem
     ``data``) in one pass (no temporaries, no views made on the Python side)."""
     _, _, _, lb, ub = box(data)
@@ -217,10 +217,19 @@ class AllocatorGuard:
             self._reason(f"reset() raised {type(exc).__name__}: {exc}")
 
     def allocate(self, p: AllocationProblem) -> AllocationResult:
+        return self._guarded(p, self.inner.allocate, p)
+
+    def allocate_after_call(self, p: AllocationProblem, out: np.ndarray) -> AllocationResult:
+        """The guarded result of a call a compiled caller has already made (the inner
+        allocator's ``allocate_after_call``; experiments/sim/compiled_loop.py): checked and
+        counted as :meth:`allocate` checks and counts a call."""
+        return self._guarded(p, self.inner.allocate_after_call, p, out)
+
+    def _guarded(self, p: AllocationProblem, call: Any, *args: Any) -> AllocationResult:
         self.calls += 1
         t0 = time.perf_counter_ns()
         try:
-            res = self.inner.allocate(p)
+            res = call(*args)
         except KeyboardInterrupt as exc:
             if user_interrupted():
                 raise
@@ -273,7 +282,7 @@ class AllocatorGuard:
         n = p.n
         if u.shape != (n,):
             return self._fail(p, f"u has shape {u.shape}, expected ({n},)")
-        finite, viol = _finite_and_violation(u, p.data)
+        finite, viol = finite_and_violation(u, p.data)
         if not finite:
             return self._fail(p, f"non-finite u (status {status.value!r})")
         self.last_raw_viol = viol

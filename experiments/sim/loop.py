@@ -591,10 +591,10 @@ def simulate(spec: RunSpec, bus: Bus | None = None) -> RunResult:
         if not compiled_supported(spec):
             raise ValueError(f"{spec.label()}: {compiled_unsupported_reason(spec)}; use "
                              "driver='python'")
-        return simulate_compiled(spec)
-    with watch_user_interrupt():
+    with watch_user_interrupt():  # the guard's calls from Python (OSQP's, compiled too)
         try:
-            return _simulate_python(spec, bus)
+            return simulate_compiled(spec) if driver == "compiled" else \
+                _simulate_python(spec, bus)
         except AllocatorTooSlow as exc:
             raise SimulationError(f"{spec.label()}: {exc}") from None
 
@@ -611,14 +611,22 @@ def compiled_unsupported_reason(spec: RunSpec) -> str | None:
         from allocators.kernels import KERNEL_CODES
 
         name = spec.solver or "active_set"
-        if name not in KERNEL_CODES:
-            return f"allocator {name!r} is not an in-house compiled kernel"
+        if name == "osqp":  # external, but called from compiled code through its C API
+            from allocators.osqp_ import Osqp
+            from allocators.osqp_capi import load
+
+            if not (Osqp.c_api and load() is not None):
+                return "allocator 'osqp' without its C API (allocators/osqp_capi.py)"
+        elif name not in KERNEL_CODES:
+            return (f"allocator {name!r} is not an in-house compiled kernel (nor osqp "
+                    "through its C API)")
     return None
 
 
 def compiled_supported(spec: RunSpec) -> bool:
     """Whether the compiled driver runs ``spec``: every controller, both friction sources,
-    every maneuver kind, variations, with the in-house allocators; not MIL or realtime."""
+    every maneuver kind, variations, with the in-house allocators and ``osqp`` (its C API);
+    not MIL or realtime."""
     return compiled_unsupported_reason(spec) is None
 
 
@@ -692,6 +700,37 @@ def _refused(data: np.ndarray, guard: AllocatorGuard | None, reason: str) -> All
     return AllocationResult(u=u, status=Status.FAILED, extras={"reason": reason})
 
 
+def call_allocator(ctrl: Any, guard: AllocatorGuard | None,
+                   called: np.ndarray | None = None) -> AllocationResult:
+    """The allocation call of a step whose ``control_pre`` posed a problem, from Python: the
+    controller's allocator (behind the guard) on ``ctrl.problem()``; a problem that
+    ``AllocationProblem`` refuses is a failed call. ``called``: the answer of a call a
+    compiled caller already made (``allocate_after_call``; the compiled driver's OSQP)."""
+    data = ctrl.data
+    try:
+        p = ctrl.problem()
+        alloc = ctrl.allocator
+        return alloc.allocate(p) if called is None else alloc.allocate_after_call(p, called)
+    except AllocationError as exc:  # bad inputs made a problem nothing can solve:
+        return _refused(data, guard, str(exc))  # a failed call, as compiled
+
+
+def post_call(k: int, ctrl: Any, guard: AllocatorGuard | None, inp: np.ndarray,
+              res: AllocationResult, log: RunLog, clock: Any, t0: int, call_ns: float) -> None:
+    """The rest of a step's controller after a call made from Python: ``control_post`` on the
+    answer, the controller's time (``clock() - t0``) and the call's row of the log."""
+    u = res.u
+    if u.dtype != np.float64 or not u.flags.c_contiguous:
+        u = np.ascontiguousarray(u, dtype=np.float64)
+    st = vc.STATUS_CODE.get(res.status, vc.ST_FAILED)
+    vc.control_post(ctrl.kind, ctrl.P, ctrl.PO, ctrl.X, ctrl.XO, inp, True, u, st, ctrl.out)
+    log.ctrl_ns[k] = clock() - t0
+    log_call(k, ctrl.data, u, st, call_ns, res.compute_ns, res.iterations, res.flops,
+             guard.last_raw_viol if guard is not None else 0.0, log.status, log.data_log,
+             log.u_log, log.ex, log.raw_viol, bool(res.extras.get("polished", False)),
+             float(res.extras.get("raw_gap", np.nan)))
+
+
 def _simulate_python(spec: RunSpec, bus: Bus | None = None) -> RunResult:
     """The Python driver: the compiled kernels of the loop and the controller, the allocator
     called from Python (behind the guard) on every step that needs it."""
@@ -705,7 +744,7 @@ def _simulate_python(spec: RunSpec, bus: Bus | None = None) -> RunResult:
     alloc = ctrl.allocator
     n = su.n
     log = RunLog(n, data.shape[0])
-    ts, ex, status, data_log, u_log = log.ts, log.ex, log.status, log.data_log, log.u_log
+    ts, ex = log.ts, log.ex
     problems: list[tuple[int, np.ndarray]] | None = [] if spec.record_problems else None
     bus_ns = np.zeros(n, dtype=np.int64)
     late = np.zeros(n, dtype=bool)
@@ -715,7 +754,7 @@ def _simulate_python(spec: RunSpec, bus: Bus | None = None) -> RunResult:
     flops_exact = True
     metrics = MetricsPipe(log, bool(spec.exact_gap and gap_applies(spec.solver)))
     perf = time.perf_counter_ns
-    control_pre, control_post, status_code = vc.control_pre, vc.control_post, vc.STATUS_CODE
+    control_pre, control_post = vc.control_pre, vc.control_post
     fused = bus is None and not spec.realtime
     if fused:  # the plant stepped by plant_and_log into a vector of the loop's own
         PP, PS = veh.kernel_arrays()
@@ -736,21 +775,9 @@ def _simulate_python(spec: RunSpec, bus: Bus | None = None) -> RunResult:
             tc0 = perf()
             call = control_pre(kind, P, PO, X, XO, inp, data, ctx, out)
             if call == 1:
-                try:
-                    res = alloc.allocate(ctrl.problem())
-                except AllocationError as exc:  # bad inputs made a problem nothing can solve:
-                    res = _refused(data, guard, str(exc))  # a failed call, as compiled
-                u = res.u
-                if u.dtype != np.float64 or not u.flags.c_contiguous:
-                    u = np.ascontiguousarray(u, dtype=np.float64)
-                st = status_code.get(res.status, vc.ST_FAILED)
-                control_post(kind, P, PO, X, XO, inp, True, u, st, out)
-                log.ctrl_ns[k] = perf() - tc0
-                log_call(k, data, u, st, guard.last_call_ns if guard is not None else res.solve_ns,
-                         res.compute_ns, res.iterations, res.flops,
-                         guard.last_raw_viol if guard is not None else 0.0, status, data_log,
-                         u_log, ex, log.raw_viol, bool(res.extras.get("polished", False)),
-                         float(res.extras.get("raw_gap", np.nan)))
+                res = call_allocator(ctrl, guard)
+                post_call(k, ctrl, guard, inp, res, log, perf, tc0,
+                          guard.last_call_ns if guard is not None else res.solve_ns)
                 if not res.flops_exact:
                     flops_exact = False
                 if problems is not None:
