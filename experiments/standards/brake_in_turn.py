@@ -40,7 +40,6 @@ import numpy as np
 
 from experiments.standards import signals_iso as sg
 from experiments.standards.procedure import (
-    DESCRIPTIVE,
     Evaluation,
     Measured,
     Procedure,
@@ -50,7 +49,7 @@ from experiments.standards.procedure import (
     increasing_numbers,
     number,
     register,
-    unknown_fields,
+    surface,
 )
 
 RAD2DEG = 180.0 / math.pi
@@ -65,8 +64,7 @@ class BrakeInTurn(Procedure):
 
     def __init__(self, doc: Mapping[str, Any], name: str) -> None:
         super().__init__(doc, name)
-        d, w = self.doc, f"{name} (brake_in_turn)"
-        unknown_fields(d, _FIELDS | DESCRIPTIVE, w)
+        d, w = self.fields(_FIELDS)
         self.radius = number(d, "radius_m", w, 100.0, lo=10.0)
         self.ay0 = number(d, "ay_initial", w, 5.0, gt=0.0, hi=12.0)
         self.decels = increasing_numbers(d, "decelerations", w, [2.0, 4.0, 6.0, 8.0, 10.0])
@@ -78,10 +76,7 @@ class BrakeInTurn(Procedure):
         from plant.params import load_vehicle
 
         self.ratio = number(d, "steering_ratio", w, float(load_vehicle().steering.ratio), gt=0.0)
-        surface = d.get("surface", "dry")
-        if surface not in ("dry", "wet", "snow", "ice"):
-            raise StandardError(f"{w}: surface must be dry, wet, snow or ice, got {surface!r}")
-        self.surface = surface
+        self.surface = surface(d, w)
         self.v0 = math.sqrt(self.radius * self.ay0)  # m/s: V^2 / R = a_y
 
     @staticmethod
@@ -176,18 +171,15 @@ class BrakeInTurn(Procedure):
 
     # ---------------------------------------------------------------- figure
     def figure(self, evals: Sequence[Evaluation], path: Path) -> Path | None:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
+        from experiments.standards.plots import config_label, pyplot_subplots, save_pyplot
 
         cols = (("yaw_rate_dev", "yaw-rate deviation at 1 s [deg/s]"),
                 ("yaw_angle_dev", "yaw-angle deviation at 1 s [deg]"),
                 ("path_dev", "path deviation at 1 s [m]"),
                 ("stopping_distance", "stopping distance [m]"))
-        fig, axs = plt.subplots(1, 4, figsize=(14, 3.6))
+        fig, axs = pyplot_subplots(1, 4, figsize=(14, 3.6))
         for ev in evals:
-            lab = "/".join(v for v in ev.config.values() if v) or ev.procedure
+            lab = config_label(ev)
             rows = ev.data.get("rows", [])
             ax_ = [r["decel_mean"] for r in rows]
             for a, (k, _) in zip(axs, cols, strict=True):
@@ -198,11 +190,7 @@ class BrakeInTurn(Procedure):
             a.grid(True, alpha=0.3)
         axs[0].legend(fontsize=7)
         fig.suptitle(f"ISO 7975 braking in a turn, R = {self.radius:g} m, a_y0 = {self.ay0:g} m/s^2")
-        fig.tight_layout()
-        path = Path(path)
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        return path
+        return save_pyplot(fig, path)
 
 
 _SPLIT_FIELDS = {"maneuver", "duration_s", "t_eval_s", "v_stop"}
@@ -215,8 +203,7 @@ class SplitMuBrake(Procedure):
 
     def __init__(self, doc: Mapping[str, Any], name: str) -> None:
         super().__init__(doc, name)
-        d, w = self.doc, f"{name} (split_mu_brake)"
-        unknown_fields(d, _SPLIT_FIELDS | DESCRIPTIVE, w)
+        d, w = self.fields(_SPLIT_FIELDS)
         self.base = d.get("maneuver", "split_mu_brake")
         if not isinstance(self.base, str):
             raise StandardError(f"{w}: maneuver must be a built-in maneuver name, got {self.base!r}")

@@ -31,15 +31,18 @@ import numpy as np
 
 from experiments.standards import signals as sg
 from experiments.standards.procedure import (
+    DIRECTIONS,
     Evaluation,
     Measured,
     Procedure,
     Series,
     StandardError,
     TestRun,
+    directions,
     number,
     probe_maneuvers,
     register,
+    road,
     table,
     unknown_fields,
 )
@@ -52,7 +55,6 @@ _SD = {"frequency_hz", "dwell_s", "t_start", "first_A", "step_A", "final_A", "fi
        "final_cap_deg", "run_out_s", "amplitudes_A", "directions"}
 _LIM = {"bos_deg", "yrr_at_s", "yrr_max", "lat_after_s", "lat_min_m", "lat_min_heavy_m",
         "gvwr_heavy_kg", "lat_from_A"}
-_DIRS = {"left": 1.0, "right": -1.0}
 
 
 def _pair(doc: Mapping[str, Any], key: str, where: str, default: tuple[float, float]) -> tuple[float, float]:
@@ -135,11 +137,7 @@ class FMVSS126(Procedure):
                 raise StandardError(f"{w}: sine_dwell.amplitudes_A: expected a list of "
                                     f"positive multiples of A, got {v!r}")
             self.amplitudes_A = [float(x) for x in v]
-        dirs = sd.get("directions", ["left", "right"])
-        if not isinstance(dirs, list) or not dirs or any(d not in _DIRS for d in dirs):
-            raise StandardError(f"{w}: sine_dwell.directions: expected a list of left/right, "
-                                f"got {dirs!r}")
-        self.directions = list(dict.fromkeys(dirs))
+        self.directions = directions(sd, w, "sine_dwell.")
         p = "limits."
         self.bos_deg = number(lim, "bos_deg", w, 5.0, positive=True, prefix=p)
         self.yrr_at = _pair(lim, "yrr_at_s", w, (1.0, 1.75))
@@ -155,13 +153,10 @@ class FMVSS126(Procedure):
 
     # -- maneuvers -------------------------------------------------------------------------
     def _road(self) -> dict[str, Any]:
-        d: dict[str, Any] = {"surface": self.surface}
-        if self.mu is not None:
-            d["mu"] = self.mu
-        return d
+        return road(self.surface, self.mu)
 
     def _sis(self, direction: str) -> TestRun:
-        s = _DIRS[direction]
+        s = DIRECTIONS[direction]
         dur = self.sis_t0 + self.sis_max / self.sis_rate + 0.5
         doc = {"name": f"sis_{direction}", "speed_kph": self.speed_kph, "duration_s": round(dur, 3),
                "description": f"FMVSS 126 S7.6 slowly increasing steer, {direction}",
@@ -171,7 +166,7 @@ class FMVSS126(Procedure):
         return TestRun(f"sis_{direction}", doc, {"stage": "sis", "direction": direction})
 
     def _sine_dwell(self, direction: str, amp: float, a_deg: float) -> TestRun:
-        s = _DIRS[direction]
+        s = DIRECTIONS[direction]
         t_end = self.sd_t0 + 1.0 / self.freq + self.dwell  # completion of steer
         dur = round(t_end + max(self.yrr_at) + self.run_out, 3)
         key = f"sdw_{direction}_{amp:.2f}deg"

@@ -28,7 +28,6 @@ import numpy as np
 
 from experiments.standards import signals_iso as sg
 from experiments.standards.procedure import (
-    DESCRIPTIVE,
     Evaluation,
     Measured,
     Procedure,
@@ -37,7 +36,7 @@ from experiments.standards.procedure import (
     TestRun,
     number,
     register,
-    unknown_fields,
+    surface,
 )
 
 _FIELDS = {"vehicle_width_m", "vehicle_length_m", "front_overhang_m", "surface",
@@ -63,8 +62,7 @@ class ISO3888_2(Procedure):
 
     def __init__(self, doc: Mapping[str, Any], name: str) -> None:
         super().__init__(doc, name)
-        d, w = self.doc, f"{name} (iso3888_2)"
-        unknown_fields(d, _FIELDS | DESCRIPTIVE, w)
+        d, w = self.fields(_FIELDS)
         self.width = number(d, "vehicle_width_m", w, lo=1.0, hi=3.0)
         self.length = number(d, "vehicle_length_m", w, lo=2.0, hi=8.0)
         a, L, ratio = _chassis()
@@ -87,10 +85,7 @@ class ISO3888_2(Procedure):
         self.spacing = number(d, "cone_spacing_m", w, 3.0, gt=0.0)
         self.cone_r = number(d, "cone_radius_m", w, 0.0, lo=0.0, hi=0.5)
         self.ratio = number(d, "steering_ratio", w, ratio, gt=0.0)
-        surface = d.get("surface", "dry")
-        if surface not in ("dry", "wet", "snow", "ice"):
-            raise StandardError(f"{w}: surface must be dry, wet, snow or ice, got {surface!r}")
-        self.surface = surface
+        self.surface = surface(d, w)
         self.course = sg.iso3888_2_course(self.width, x0=self.lead, cone_spacing=self.spacing)
 
     # ---------------------------------------------------------------- plan
@@ -187,18 +182,15 @@ class ISO3888_2(Procedure):
 
     # ---------------------------------------------------------------- figure
     def figure(self, evals: Sequence[Evaluation], path: Path) -> Path | None:
-        import matplotlib
+        from experiments.standards.plots import config_label, pyplot_subplots, save_pyplot
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        fig, ax = plt.subplots(figsize=(11, 3.6))
+        fig, ax = pyplot_subplots(figsize=(11, 3.6))
         c = self.course
         for (a, b, yl) in c.lines:
             ax.plot([a, b], [yl, yl], "-", color="orange", lw=1)
         ax.plot(c.cones[:, 0], c.cones[:, 1], "^", color="orange", ms=5)
         for ev in evals:
-            lab = "/".join(v for v in ev.config.values() if v) or ev.procedure
+            lab = config_label(ev)
             for k, (x, y) in ev.data.get("tracks", {}).items():
                 ax.plot(x, y, lw=1, label=f"{lab} {k}")
         ax.set_xlabel("x [m]")
@@ -206,8 +198,4 @@ class ISO3888_2(Procedure):
         ax.set_title(f"ISO 3888-2 course for W = {self.width:g} m: CG tracks of the last two runs")
         ax.legend(fontsize=6, ncol=2)
         ax.grid(True, alpha=0.3)
-        fig.tight_layout()
-        path = Path(path)
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        return path
+        return save_pyplot(fig, path)

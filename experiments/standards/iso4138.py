@@ -30,7 +30,6 @@ import numpy as np
 
 from experiments.standards import signals_iso as sg
 from experiments.standards.procedure import (
-    DESCRIPTIVE,
     Evaluation,
     Measured,
     Procedure,
@@ -39,7 +38,7 @@ from experiments.standards.procedure import (
     TestRun,
     number,
     register,
-    unknown_fields,
+    surface,
 )
 
 RAD2DEG = 180.0 / math.pi
@@ -63,8 +62,7 @@ class ISO4138(Procedure):
 
     def __init__(self, doc: Mapping[str, Any], name: str) -> None:
         super().__init__(doc, name)
-        d, w = self.doc, f"{name} (iso4138)"
-        unknown_fields(d, _FIELDS | DESCRIPTIVE, w)
+        d, w = self.fields(_FIELDS)
         self.radius = number(d, "radius_m", w, 100.0, lo=10.0)
         self.ay_start = number(d, "ay_start", w, 0.5, gt=0.0)
         self.ay_end = number(d, "ay_end", w, 9.5, gt=self.ay_start, hi=15.0)
@@ -78,10 +76,7 @@ class ISO4138(Procedure):
         self.gain = number(d, "driver_gain", w, 1.0, gt=0.0, hi=20.0)
         self.wheelbase, ratio = _vehicle()
         self.ratio = number(d, "steering_ratio", w, ratio, gt=0.0)
-        surface = d.get("surface", "dry")
-        if surface not in ("dry", "wet", "snow", "ice"):
-            raise StandardError(f"{w}: surface must be dry, wet, snow or ice, got {surface!r}")
-        self.surface = surface
+        self.surface = surface(d, w)
         if self.ay_start > self.fit_lo and self.fit_lo > 0:
             self.fit_lo = self.ay_start
         if self.fit_hi > self.ay_end:
@@ -174,17 +169,14 @@ class ISO4138(Procedure):
 
     # ---------------------------------------------------------------- figure
     def figure(self, evals: Sequence[Evaluation], path: Path) -> Path | None:
-        import matplotlib
+        from experiments.standards.plots import config_label, pyplot_subplots, save_pyplot
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4))
+        fig, (a1, a2) = pyplot_subplots(1, 2, figsize=(10, 4))
         for ev in evals:
             d = ev.data
             if not d.get("ay"):
                 continue
-            lab = "/".join(v for v in ev.config.values() if v) or ev.procedure
+            lab = config_label(ev)
             k = next((m.value for m in ev.measured if m.name == "understeer_gradient"), math.nan)
             a1.plot(d["ay"], d["delta_sw_deg"], ".", ms=2, label=f"{lab} ({k:.2f} deg/g)")
             a2.plot(d["ay"], d["beta_deg"], ".", ms=2, label=lab)
@@ -196,8 +188,4 @@ class ISO4138(Procedure):
         a2.set_ylabel("sideslip angle [deg]")
         a1.set_title(f"ISO 4138 handling curve, R = {self.radius:g} m")
         a1.legend(fontsize=7)
-        fig.tight_layout()
-        path = Path(path)
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        return path
+        return save_pyplot(fig, path)

@@ -26,15 +26,18 @@ import numpy as np
 
 from experiments.standards import signals as sg
 from experiments.standards.procedure import (
+    DIRECTIONS,
     Evaluation,
     Measured,
     Procedure,
     Series,
     StandardError,
     TestRun,
+    directions,
     number,
     probe_maneuvers,
     register,
+    road,
     table,
     unknown_fields,
 )
@@ -44,7 +47,6 @@ _TOP = {"kind", "name", "description", "surface", "mu", "speed_kph", "ay_mps2", 
 _RAMP = {"rate_degs", "max_deg", "t_start", "fit_low_mps2", "fit_high_mps2"}
 _STEP = {"rise_s", "t_start", "duration_s", "directions", "correct_tol_mps2", "corrections"}
 _EVAL = {"steady_from_s", "level", "steer_level"}
-_DIRS = {"left": 1.0, "right": -1.0}
 
 
 @register
@@ -77,10 +79,7 @@ class ISO7401(Procedure):
         self.duration = number(st, "duration_s", w, 5.0, positive=True, prefix="step.")
         self.tol = number(st, "correct_tol_mps2", w, 0.2, positive=True, prefix="step.")
         self.corrections = int(number(st, "corrections", w, 1, lo=0, hi=5, prefix="step."))
-        dirs = st.get("directions", ["left", "right"])
-        if not isinstance(dirs, list) or not dirs or any(d not in _DIRS for d in dirs):
-            raise StandardError(f"{w}: step.directions: expected a list of left/right, got {dirs!r}")
-        self.directions = list(dict.fromkeys(dirs))
+        self.directions = directions(st, w, "step.")
         self.steady_from = number(ev, "steady_from_s", w, self.duration - 1.0, positive=True,
                                   prefix="evaluation.")
         if not self.step_t0 + self.rise < self.steady_from < self.duration:
@@ -92,13 +91,13 @@ class ISO7401(Procedure):
         probe_maneuvers([self._ramp(self.directions[0]), self._step(self.directions[0], 10.0, 1)], w)
 
     def _road(self) -> dict[str, Any]:
-        return {"surface": self.surface, **({"mu": self.mu} if self.mu is not None else {})}
+        return road(self.surface, self.mu)
 
     def _ramp(self, d: str) -> TestRun:
         dur = round(self.ramp_t0 + self.ramp_max / self.ramp_rate + 0.5, 3)
         doc = {"name": f"ramp_{d}", "speed_kph": self.speed_kph, "duration_s": dur, **self._road(),
                "description": f"ISO 7401 steady-state determination: handwheel ramp, {d}",
-               "steering": {"kind": "ramp", "rate_degs": _DIRS[d] * self.ramp_rate,
+               "steering": {"kind": "ramp", "rate_degs": DIRECTIONS[d] * self.ramp_rate,
                             "t_start": self.ramp_t0, "limit_deg": self.ramp_max}}
         return TestRun(f"ramp_{d}", doc, {"stage": "ramp", "direction": d})
 
@@ -107,7 +106,7 @@ class ISO7401(Procedure):
         key = f"step_{d}_{amp:.2f}deg"  # the key names the maneuver: its amplitude
         doc = {"name": key, "speed_kph": self.speed_kph, "duration_s": self.duration, **self._road(),
                "description": f"ISO 7401 step steer, {d}, {amp:.2f} deg",
-               "steering": {"kind": "step", "amplitude_deg": _DIRS[d] * amp,
+               "steering": {"kind": "step", "amplitude_deg": DIRECTIONS[d] * amp,
                             "t_start": self.step_t0, "rise_s": self.rise}}
         return TestRun(key, doc, {"stage": "step", "direction": d, "amplitude_deg": amp,
                                   "attempt": attempt})

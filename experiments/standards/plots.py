@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from experiments.standards.procedure import Evaluation
 
@@ -20,6 +21,33 @@ def _label(e: Evaluation) -> str:
     c = e.config
     s = c.get("controller", "?") + (f"-{c['solver']}" if c.get("solver") else "")
     return s + ("" if e.passed is None else (" (pass)" if e.passed else " (FAIL)"))
+
+
+def config_label(e: Evaluation) -> str:
+    """A configuration's legend label: its non-empty config values joined by ``/`` (the
+    procedure's name when there are none)."""
+    return "/".join(v for v in e.config.values() if v) or e.procedure
+
+
+def pyplot_subplots(*args: Any, **kwargs: Any) -> tuple[Any, Any]:
+    """``pyplot.subplots`` on the Agg backend (the ISO 4138, ISO 3888-2 and ISO 7975 figures)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt.subplots(*args, **kwargs)
+
+
+def save_pyplot(fig: Any, path: Path) -> Path:
+    """Lay out a :func:`pyplot_subplots` figure, write it to ``path`` (PNG, 110 dpi) and close it."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 
 
 def _save(fig, path: Path) -> Path:  # noqa: ANN001

@@ -124,6 +124,13 @@ class Procedure(ABC):
         """The standard's own figure for these configurations, written to ``path`` (PNG)."""
         return None
 
+    def fields(self, allowed: set[str] | frozenset[str]) -> tuple[dict[str, Any], str]:
+        """The test file's document and the name its errors start with (``<name> (<kind>)``),
+        once it is known to hold no field outside ``allowed`` and :data:`DESCRIPTIVE`."""
+        where = f"{self.name} ({self.kind})"
+        unknown_fields(self.doc, allowed | DESCRIPTIVE, where)
+        return self.doc, where
+
 
 REGISTRY: dict[str, type[Procedure]] = {}
 
@@ -196,6 +203,38 @@ def increasing_numbers(doc: Mapping[str, Any], key: str, where: str,
             b <= a for a, b in zip(out, out[1:], strict=False)):
         raise StandardError(f"{where}: {key}: expected increasing numbers > {gt:g}, got {v!r}")
     return out
+
+
+SURFACES = ("dry", "wet", "snow", "ice")  # the maneuver parser's named road surfaces
+
+
+def surface(doc: Mapping[str, Any], where: str) -> str:
+    """The ``surface`` field (``"dry"`` when absent), one of :data:`SURFACES`."""
+    v = doc.get("surface", "dry")
+    if v not in SURFACES:
+        raise StandardError(f"{where}: surface must be dry, wet, snow or ice, got {v!r}")
+    return v
+
+
+#: steer directions and their signs (ISO 8855: left positive)
+DIRECTIONS = {"left": 1.0, "right": -1.0}
+
+
+def directions(doc: Mapping[str, Any], where: str, prefix: str = "") -> list[str]:
+    """The ``directions`` field (``["left", "right"]`` when absent): a non-empty list of
+    keys of :data:`DIRECTIONS`, repeats dropped, in order."""
+    v = doc.get("directions", ["left", "right"])
+    if not isinstance(v, list) or not v or any(d not in DIRECTIONS for d in v):
+        raise StandardError(f"{where}: {prefix}directions: expected a list of left/right, got {v!r}")
+    return list(dict.fromkeys(v))
+
+
+def road(surface: str, mu: Any) -> dict[str, Any]:
+    """The road fields of a maneuver document: the surface, and ``mu`` when the test file set one."""
+    d: dict[str, Any] = {"surface": surface}
+    if mu is not None:
+        d["mu"] = mu
+    return d
 
 
 def choice(doc: Mapping[str, Any], key: str, where: str, options: Sequence[str],
