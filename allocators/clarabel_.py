@@ -8,6 +8,9 @@ structure and the symbolic factorisation (``is_data_update_allowed()`` is True w
 is off). So the solver is built once and updated every call; it is rebuilt only when ``n``
 changes. An interior-point method cannot warm start usefully, and Clarabel offers none.
 
+The steps around the solver (scaling, set up once or update, certificate) are
+:class:`allocators.external.UpdatedQp`'s; this module says only what is the solver's own.
+
 Settings, and why:
 
 - ``presolve_enable = False``: presolve may drop rows, which forbids data updates;
@@ -36,12 +39,10 @@ import clarabel
 import numpy as np
 import scipy.sparse as sp
 
-from .base import Allocator
+from .external import Answer, UpdatedQp
 from .osqp_ import triu_pattern
-from .problem import AllocationProblem, AllocationResult
 from .registry import register
 from .scaling import Scaler
-from .verify import DEFAULT_TOL, FlopModel, finish, finish_scaled
 
 SETTINGS = dict(
     verbose=False,
@@ -66,49 +67,37 @@ def make_settings(**overrides: object) -> clarabel.DefaultSettings:
 
 
 @register("clarabel")
-class Clarabel(Allocator):
+class Clarabel(UpdatedQp):
     """Clarabel interior point, built once and updated through its data-update API."""
 
-    finite_by_construction = True  # verify.finish returns a finite u
     description = "Clarabel 0.11 interior point (tol 1e-12), data-update API, residuals checked"
-    exact = True
-    bound_tol = 0.0
-    solution_tol = 1e-7
 
     def __init__(self, **settings: object) -> None:
         super().__init__()
-        self._flops = FlopModel()
         self.settings = make_settings(**settings)
-        self._solver: clarabel.DefaultSolver | None = None
-        self._n = -1
-        self._scaler = Scaler()
 
-    def reset(self) -> None:
-        self._solver = None
-        self._n = -1
+    def _setup(self, sc: Scaler) -> clarabel.DefaultSolver:
+        n = sc.n
+        P, r, c = triu_pattern(n)
+        self._r, self._c = r, c
+        P.data[:] = sc.Hs[r, c]
+        A = sp.vstack([sp.identity(n), -sp.identity(n)], format="csc")
+        return clarabel.DefaultSolver(P, sc.mfs, A, _b(sc), [clarabel.NonnegativeConeT(2 * n)],
+                                      self.settings)
 
-    def _solve(self, p: AllocationProblem) -> AllocationResult:
-        n = p.n
-        sc = self._scaler
-        if not sc(p):
-            return finish(p, None, False, "H has a non-positive diagonal", 0, 0)
-        b = np.concatenate((sc.ubs, -sc.lbs))
-        if self._solver is None or self._n != n:
-            P, r, c = triu_pattern(n)
-            self._r, self._c = r, c
-            P.data[:] = sc.Hs[r, c]
-            A = sp.vstack([sp.identity(n), -sp.identity(n)], format="csc")
-            self._solver = clarabel.DefaultSolver(P, sc.mfs, A, b,
-                                                  [clarabel.NonnegativeConeT(2 * n)], self.settings)
-            self._n = n
-        else:
-            self._solver.update(P=sc.Hs[self._r, self._c], q=sc.mfs, b=b)
-        res = self._solver.solve()
+    def _update(self, solver: clarabel.DefaultSolver, sc: Scaler) -> None:
+        solver.update(P=sc.Hs[self._r, self._c], q=sc.mfs, b=_b(sc))
+
+    def _answer(self, solver: clarabel.DefaultSolver, n: int) -> Answer:
+        res = solver.solve()
         it = int(res.iterations)
-        fl = self._flops(n, 2 * n, it, "refactor", setup="kkt")
         x = np.asarray(res.x) if res.x is not None else None
-        out = finish_scaled(p, sc, x, res.status == _SOLVED, str(res.status), it, fl,
-                            tol=DEFAULT_TOL, max_iter_hit=res.status == _MAX_ITER)
         # compute_ns stays -1: Clarabel's solve_time is its root timer, setup included (measured
         # 79-102 us against 33-85 us of wall time for the whole update + solve), not this solve
-        return out
+        return Answer(x, res.status == _SOLVED, str(res.status), it,
+                      self._flops(n, 2 * n, it, "refactor", setup="kkt"), res.status == _MAX_ITER)
+
+
+def _b(sc: Scaler) -> np.ndarray:
+    """The cone constraint's right-hand side ``[ub; -lb]`` (scaled)."""
+    return np.concatenate((sc.ubs, -sc.lbs))

@@ -30,11 +30,10 @@ from __future__ import annotations
 import daqp
 import numpy as np
 
-from .base import Allocator
+from .external import ScaledQp
 from .problem import AllocationProblem, AllocationResult
 from .registry import register
-from .scaling import Scaler
-from .verify import DEFAULT_TOL, FlopModel, finish, finish_scaled, ns_of
+from .verify import DEFAULT_TOL, finish, finish_scaled, ns_of
 
 #: DAQP exit flags: 1 optimal, 2 soft optimal, -1 infeasible, -2 cycling, -3 unbounded,
 #: -4 iteration limit, -5 non-convex, -6 initial working set overdetermined.
@@ -43,22 +42,17 @@ _ITER_LIMIT = -4
 
 
 @register("daqp")
-class Daqp(Allocator):
+class Daqp(ScaledQp):
     """DAQP dual active set, one workspace updated each call; exact, residuals checked."""
 
-    finite_by_construction = True  # verify.finish returns a finite u
     description = "DAQP 0.11 dual active set (daqp.Model workspace), simple bounds; exact"
-    exact = True
-    bound_tol = 0.0
     solution_tol = 1e-9
 
     def __init__(self, warm_start: bool = False) -> None:
         super().__init__()
-        self._flops = FlopModel()
         self.warm_start = bool(warm_start)
         self._model: daqp.Model | None = None
         self._n = -1
-        self._scaler = Scaler()
 
     def reset(self) -> None:
         self._model = None

@@ -7,6 +7,9 @@ bounds (no constraint matrix). Set up on the first call (or when ``n`` changes),
 ``update(P, c, x_l, x_u)`` + ``solve()`` every call. An interior-point method gains nothing
 from a primal warm start, and PIQP offers none.
 
+The steps around the solver (scaling, set up once or update, certificate) are
+:class:`allocators.external.UpdatedQp`'s; this module says only what is the solver's own.
+
 Settings, and why:
 
 - ``eps_abs = eps_rel = 1e-12`` (defaults 1e-8, 1e-9), ``check_duality_gap = True`` with
@@ -26,11 +29,10 @@ from __future__ import annotations
 
 import piqp
 
-from .base import Allocator
-from .problem import AllocationProblem, AllocationResult
+from .external import Answer, UpdatedQp
 from .registry import register
 from .scaling import Scaler
-from .verify import DEFAULT_TOL, FlopModel, finish, finish_scaled, ns_of
+from .verify import ns_of
 
 SETTINGS = dict(
     eps_abs=1e-12,
@@ -53,44 +55,28 @@ def configure(solver: piqp.DenseSolver, **overrides: object) -> None:
 
 
 @register("piqp")
-class Piqp(Allocator):
+class Piqp(UpdatedQp):
     """PIQP dense proximal interior point, native bounds, set up once then updated."""
 
-    finite_by_construction = True  # verify.finish returns a finite u
     description = "PIQP 0.7 dense proximal interior point (eps 1e-12), native bounds, update API"
-    exact = True
-    bound_tol = 0.0
-    solution_tol = 1e-7
 
     def __init__(self, **settings: object) -> None:
         super().__init__()
-        self._flops = FlopModel()
         self.settings = settings
-        self._solver: piqp.DenseSolver | None = None
-        self._n = -1
-        self._scaler = Scaler()
 
-    def reset(self) -> None:
-        self._solver = None
-        self._n = -1
+    def _setup(self, sc: Scaler) -> piqp.DenseSolver:
+        s = piqp.DenseSolver()
+        configure(s, **self.settings)
+        s.setup(sc.Hs.T, sc.mfs, None, None, None, None, None, sc.lbs, sc.ubs)
+        return s
 
-    def _solve(self, p: AllocationProblem) -> AllocationResult:
-        n = p.n
-        sc = self._scaler
-        if not sc(p):
-            return finish(p, None, False, "H has a non-positive diagonal", 0, 0)
-        if self._solver is None or self._n != n:
-            s = piqp.DenseSolver()
-            configure(s, **self.settings)
-            s.setup(sc.Hs.T, sc.mfs, None, None, None, None, None, sc.lbs, sc.ubs)
-            self._solver, self._n = s, n
-        else:
-            self._solver.update(P=sc.Hs.T, c=sc.mfs, x_l=sc.lbs, x_u=sc.ubs)
-        st = self._solver.solve()
-        res = self._solver.result
+    def _update(self, solver: piqp.DenseSolver, sc: Scaler) -> None:
+        solver.update(P=sc.Hs.T, c=sc.mfs, x_l=sc.lbs, x_u=sc.ubs)
+
+    def _answer(self, solver: piqp.DenseSolver, n: int) -> Answer:
+        st = solver.solve()
+        res = solver.result
         it = int(res.info.iter)
-        fl = self._flops(n, 2 * n, it, "refactor", setup="kkt")
-        out = finish_scaled(p, sc, res.x, st == _SOLVED, str(st), it, fl, tol=DEFAULT_TOL,
-                            max_iter_hit=st == _MAX_ITER)
-        out.compute_ns = ns_of(res.info.solve_time)  # PIQP's own solve time [s] (compute_timings)
-        return out
+        return Answer(res.x, st == _SOLVED, str(st), it,
+                      self._flops(n, 2 * n, it, "refactor", setup="kkt"), st == _MAX_ITER,
+                      ns_of(res.info.solve_time))  # PIQP's own solve time [s] (compute_timings)

@@ -5,6 +5,9 @@ Formulation: ``proxqp.dense.QP(n, 0, 0, box_constraints=True)``: ``min 1/2 u'Hu 
 constraints, no constraint matrix). ``init`` on the first call (or when ``n`` changes), then
 ``update(H, g, l_box, u_box)`` + ``solve()`` every call.
 
+The steps around the solver (scaling, set up once or update, certificate) are
+:class:`allocators.external.UpdatedQp`'s; this module says only what is the solver's own.
+
 Settings, and why:
 
 - ``eps_abs = 1e-11``, ``eps_rel = 0``: at 1e-9 the relative objective gap reached 5.7e-9
@@ -36,12 +39,11 @@ from __future__ import annotations
 
 from proxsuite import proxqp
 
-from .base import Allocator
+from .external import Answer, UpdatedQp
 from .flops import cholesky_flops
-from .problem import AllocationProblem, AllocationResult
 from .registry import register
 from .scaling import Scaler
-from .verify import DEFAULT_TOL, FlopModel, finish, finish_scaled, ns_of
+from .verify import ns_of
 
 EPS = 1e-11
 _SOLVED = proxqp.PROXQP_SOLVED
@@ -62,56 +64,40 @@ def configure(qp: proxqp.dense.QP, eps: float = EPS) -> None:
 
 
 @register("proxqp")
-class ProxQp(Allocator):
+class ProxQp(UpdatedQp):
     """ProxQP dense with native box constraints, init once then update; residuals checked."""
 
-    finite_by_construction = True  # verify.finish returns a finite u
     description = "ProxQP dense (eps 1e-11, duality-gap test), native box, update API"
-    exact = True
-    bound_tol = 0.0
-    solution_tol = 1e-7
 
     def __init__(self, warm_start: bool = False, eps: float = EPS) -> None:
         super().__init__()
-        self._flops = FlopModel()
         self.warm_start = bool(warm_start)
         self.eps = float(eps)
-        self._qp: proxqp.dense.QP | None = None
-        self._n = -1
-        self._scaler = Scaler()
 
-    def reset(self) -> None:
-        self._qp = None
-        self._n = -1
+    def _setup(self, sc: Scaler) -> proxqp.dense.QP:
+        n = sc.n
+        qp = proxqp.dense.QP(n, 0, 0, True)
+        configure(qp, self.eps)
+        # first solve never warm-starts (proxsuite 0.8.0 segfault, see module docstring)
+        guess = proxqp.InitialGuess
+        qp.settings.initial_guess = (guess.NO_INITIAL_GUESS if self.warm_start
+                                     else guess.EQUALITY_CONSTRAINED_INITIAL_GUESS)
+        qp.init(sc.Hs, sc.mfs, None, None, None, None, None, sc.lbs, sc.ubs)
+        qp.solve()
+        if self.warm_start:
+            qp.settings.initial_guess = proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+        self._refactor = cholesky_flops(2 * n)
+        return qp  # kept only once init and the first solve went through
 
-    def _solve(self, p: AllocationProblem) -> AllocationResult:
-        n = p.n
-        sc = self._scaler
-        if not sc(p):
-            return finish(p, None, False, "H has a non-positive diagonal", 0, 0)
-        if self._qp is None or self._n != n:
-            qp = proxqp.dense.QP(n, 0, 0, True)
-            configure(qp, self.eps)
-            # first solve never warm-starts (proxsuite 0.8.0 segfault, see module docstring)
-            guess = proxqp.InitialGuess
-            qp.settings.initial_guess = (guess.NO_INITIAL_GUESS if self.warm_start
-                                         else guess.EQUALITY_CONSTRAINED_INITIAL_GUESS)
-            qp.init(sc.Hs, sc.mfs, None, None, None, None, None, sc.lbs, sc.ubs)
-            qp.solve()
-            if self.warm_start:
-                qp.settings.initial_guess = proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
-            self._qp, self._n = qp, n  # kept only once init and the first solve went through
-            self._refactor = cholesky_flops(2 * n)
-        else:
-            qp = self._qp
-            qp.update(H=sc.Hs, g=sc.mfs, l_box=sc.lbs, u_box=sc.ubs)
-            qp.solve()
+    def _update(self, qp: proxqp.dense.QP, sc: Scaler) -> None:
+        qp.update(H=sc.Hs, g=sc.mfs, l_box=sc.lbs, u_box=sc.ubs)
+        qp.solve()
+
+    def _answer(self, qp: proxqp.dense.QP, n: int) -> Answer:  # solved by _setup / _update
         info = qp.results.info
         it = int(info.iter)
         fl = self._flops(n, n, it, "solve", setup="kkt",
                          extra=int(info.mu_updates) * self._refactor)
         st = info.status
-        out = finish_scaled(p, sc, qp.results.x, st == _SOLVED, str(st), it, fl, tol=DEFAULT_TOL,
-                            max_iter_hit=st == _MAX_ITER)
-        out.compute_ns = ns_of(info.solve_time * 1e-6)  # ProxQP's own solve time [us]
-        return out
+        return Answer(qp.results.x, st == _SOLVED, str(st), it, fl, st == _MAX_ITER,
+                      ns_of(info.solve_time * 1e-6))  # ProxQP's own solve time [us]

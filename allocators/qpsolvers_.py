@@ -39,12 +39,11 @@ from typing import Any, ClassVar
 import qpsolvers
 import scipy.sparse as sp
 
-from .base import Allocator
+from .external import ScaledQp
 from .osqp_ import _Fd1Silencer
 from .problem import AllocationProblem, AllocationResult
 from .registry import register
-from .scaling import Scaler
-from .verify import DEFAULT_TOL, FlopModel, finish, finish_scaled
+from .verify import DEFAULT_TOL, finish, finish_scaled
 
 SETTINGS: dict[str, dict[str, Any]] = {
     "osqp": dict(eps_abs=1e-9, eps_rel=1e-9, polishing=False, check_termination=1, max_iter=4000),
@@ -105,25 +104,19 @@ def _highs_banner_once() -> None:
         highspy.Highs()
 
 
-class QpsolversBackend(Allocator):
+class QpsolversBackend(ScaledQp):
     """Base of the generated ``qpsolvers:<name>`` classes."""
 
-    finite_by_construction = True  # verify.finish returns a finite u
     solver: ClassVar[str] = ""
-    exact = True
-    bound_tol = 0.0
-    solution_tol = 1e-7
 
     def __init__(self) -> None:
         super().__init__()
-        self._flops = FlopModel()
         self._settings = SETTINGS.get(self.solver, {})
         self._sparse = self.solver in qpsolvers.sparse_solvers and \
             self.solver not in qpsolvers.dense_solvers
         if self.solver == "highs":
             _highs_banner_once()
         self._tol = CHECK_TOL.get(self.solver, DEFAULT_TOL)
-        self._scaler = Scaler()
 
     def _solve(self, p: AllocationProblem) -> AllocationResult:
         sc = self._scaler

@@ -19,28 +19,22 @@ from __future__ import annotations
 import numpy as np
 import quadprog
 
-from .base import Allocator
+from .external import ScaledQp
 from .problem import AllocationProblem, AllocationResult
 from .registry import register
-from .scaling import Scaler
-from .verify import DEFAULT_TOL, FlopModel, finish, finish_scaled
+from .verify import DEFAULT_TOL, finish, finish_scaled
 
 
 @register("quadprog")
-class Quadprog(Allocator):
+class Quadprog(ScaledQp):
     """quadprog Goldfarb-Idnani dual active set; exact, residuals checked."""
 
-    finite_by_construction = True  # verify.finish returns a finite u
     description = "quadprog Goldfarb-Idnani dual active set (no warm start); exact"
-    exact = True
-    bound_tol = 0.0
     solution_tol = 1e-9
 
     def __init__(self) -> None:
         super().__init__()
-        self._flops = FlopModel()
         self._n = -1
-        self._scaler = Scaler()
 
     def _solve(self, p: AllocationProblem) -> AllocationResult:
         n = p.n

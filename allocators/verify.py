@@ -183,10 +183,7 @@ def finish(
     ex["solver_status"] = solver_status
     n = p.n
     if u_raw is None or len(u_raw) != n:
-        ex["reason"] = f"solver returned no solution (status {solver_status})"
-        status = Status.MAX_ITER if max_iter_hit else Status.FAILED
-        return AllocationResult(np.clip(p.ud, p.lb, p.ub), status, iterations, flops, False,
-                                extras=ex)
+        return _no_solution(p, solver_status, iterations, flops, max_iter_hit, ex)
     u = np.array(u_raw, dtype=np.float64)  # a copy: solvers may hand out their workspace
     u_star = np.empty(n)
     code, bv, gap, width, cert_it = certify(p.data, p.H, p.f, u, gap_tol, u_star)
@@ -219,10 +216,7 @@ def finish_scaled(
     if xa is None:
         ex: dict[str, Any] = {} if extras is None else extras
         ex["solver_status"] = solver_status
-        ex["reason"] = f"solver returned no solution (status {solver_status})"
-        status = Status.MAX_ITER if max_iter_hit else Status.FAILED
-        return AllocationResult(np.clip(p.ud, p.lb, p.ub), status, iterations, flops, False,
-                                extras=ex)
+        return _no_solution(p, solver_status, iterations, flops, max_iter_hit, ex)
     out = np.empty(2 * n)
     code, bv, gap, width, cert_it = certify_scaled(p.data, sc.buf, xa, out, gap_tol)
     return scaled_result(p, out, code, bv, gap, width, cert_it, solver_status, iterations, flops,
@@ -248,6 +242,16 @@ def scaled_result(p: AllocationProblem, out: np.ndarray, code: int, bv: float, g
     ex["solver_status"] = solver_status
     return _result(p, out[:n], out[n:], code, bv, gap, width, cert_it, solver_status, iterations,
                    flops, tol, max_iter_hit, ex, gap_tol)
+
+
+def _no_solution(p: AllocationProblem, solver_status: str, iterations: int, flops: int,
+                 max_iter_hit: bool, ex: dict[str, Any]) -> AllocationResult:
+    """The result when the solver gave no answer of the problem's size: ``ud`` clipped into
+    the box, ``failed`` (``max_iter`` when the solver hit its cap)."""
+    ex["reason"] = f"solver returned no solution (status {solver_status})"
+    status = Status.MAX_ITER if max_iter_hit else Status.FAILED
+    return AllocationResult(np.clip(p.ud, p.lb, p.ub), status, iterations, flops, False,
+                            extras=ex)
 
 
 def _result(p: AllocationProblem, u: np.ndarray, u_star: np.ndarray, code: int, bv: float,
