@@ -190,17 +190,28 @@ def exact_rule(data, ctx, fs, is_, opts, u_out):
         clip_ud(data, u_out)
         _stamp(is_, opts, t0)
         return ST_BAD_PROBLEM, 0, 0
-    st = ST_OPTIMAL
+    zero_div = False
     try:
         found, faces, fl = exact_full(data, u_out)
     except Exception:  # ZeroDivisionError
         found, faces, fl = False, 0, 0
-        st = ST_ZERO_DIV
-    if not found:  # PD H in exact arithmetic; rounding can break it: reported, not hidden
+        zero_div = True
+    # not found: PD H in exact arithmetic; rounding can break it: reported, not hidden
+    return face_rule_end(data, is_, opts, t0, u_out, zero_div, found, faces, fl)
+
+
+@njit(cache=True)
+def face_rule_end(data, is_, opts, t0, u_out, zero_div, found, faces, fl):
+    """The end of a rule that solves by face enumeration (``exact``, ``wheel_select``), after
+    its solve (``zero_div``: it raised ZeroDivisionError; ``found``: it found a finite face
+    minimiser): with none, ``u_out`` is ud clipped into the box and the state cold; the
+    compute time stamped. Returns (code, faces, flops): 0, 4 no face minimiser, or the
+    ZeroDivisionError code."""
+    st = ST_OPTIMAL
+    if not found:
         clip_ud(data, u_out)
         is_[I_COLD] = 1
-        if st != ST_ZERO_DIV:
-            st = ST_NO_FACE
+        st = ST_ZERO_DIV if zero_div else ST_NO_FACE
     _stamp(is_, opts, t0)
     return st, faces, fl
 

@@ -17,19 +17,15 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .exact import exact_kernel
+from .exact import exact_kernel, face_rule_end
 from .kernel_abi import (
     I_BODY,
-    I_COLD,
     I_NS,
     NO_CONTEXT,
     O_ASSIST,
     O_BRAKE_ONLY,
     ST_BAD_PROBLEM,
     ST_BAD_STATE,
-    ST_NO_FACE,
-    ST_OPTIMAL,
-    ST_ZERO_DIV,
     KernelAllocator,
     _readcyclecounter,
     _stamp,
@@ -85,19 +81,13 @@ def wheel_select_rule(data, ctx, fs, is_, opts, u_out):
     sel = is_[I_BODY + 1:I_BODY + 3]
     k = wheel_choice(int(ctx[0]), int(ctx[1]), opts[O_ASSIST] != 0.0, sel)
     is_[I_BODY] = k
-    st = ST_OPTIMAL
+    zero_div = False
     try:
         found, faces, fl = wheel_select_kernel(data, sel[:k], opts[O_BRAKE_ONLY] != 0.0, u_out)
     except Exception:  # ZeroDivisionError
         found, faces, fl = False, 0, 0
-        st = ST_ZERO_DIV
-    if not found:
-        clip_ud(data, u_out)
-        is_[I_COLD] = 1
-        if st != ST_ZERO_DIV:
-            st = ST_NO_FACE
-    _stamp(is_, opts, t0)
-    return st, faces, fl
+        zero_div = True
+    return face_rule_end(data, is_, opts, t0, u_out, zero_div, found, faces, fl)
 
 
 @register("wheel_select")
