@@ -483,8 +483,8 @@ def test_choose_driver_is_the_one_decision(monkeypatch):
 
     sp = RunSpec("lane_change_dry", "proposed", "active_set")
     assert worker.choose_driver(sp, fast=False) == "python"
-    assert worker.choose_driver(RunSpec("lane_change_dry", "proposed", "osqp"), fast=True) == \
-        "python"  # an external solver: the Python driver only
+    assert worker.choose_driver(RunSpec("lane_change_dry", "proposed", "clarabel"),
+                                fast=True) == "python"  # an external solver: Python only
     monkeypatch.setattr(worker, "compiled_supported", lambda spec: True)
     assert worker.choose_driver(sp, fast=True) == "compiled"
     monkeypatch.setattr(worker, "compiled_supported", lambda spec: False)
