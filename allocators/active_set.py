@@ -43,7 +43,7 @@ from .kernel_abi import (
     clip_ud,
 )
 from .layout import field_offsets, unpack
-from .linalg import all_finite, form_hf_ws
+from .linalg import all_finite, chol_solve_at, form_hf_ws
 from .linalg import form_hf_at as _form_hf_at
 from .problem import AllocationError, AllocationProblem, AllocationResult, Status
 from .registry import register
@@ -119,35 +119,10 @@ def _box_qp(n, H, oH, f, of, lb, olb, ub, oub, u, W, oW, idx, oI, ws, ows, max_i
                         fl += 2
                 ws[orhs + a] = t
             # H_FF x = rhs by Cholesky, L row-major n x n (linalg.chol_solve_subset)
-            for j in range(k):
-                ij = idx[oI + j]
-                s = H[oH + ij * n + ij]
-                for q in range(j):
-                    s -= ws[oL + j * n + q] * ws[oL + j * n + q]
-                fl += 2 * j
-                if s <= 0.0:
-                    return 2, it, fl
-                d = np.sqrt(s)
-                fl += 1
-                ws[oL + j * n + j] = d
-                for r in range(j + 1, k):
-                    t = H[oH + idx[oI + r] * n + ij]
-                    for q in range(j):
-                        t -= ws[oL + r * n + q] * ws[oL + j * n + q]
-                    ws[oL + r * n + j] = t / d
-                fl += (k - 1 - j) * (2 * j + 1)
-            for r in range(k):  # forward: L y = rhs
-                t = ws[orhs + r]
-                for q in range(r):
-                    t -= ws[oL + r * n + q] * ws[ox + q]
-                ws[ox + r] = t / ws[oL + r * n + r]
-                fl += 2 * r + 1
-            for r in range(k - 1, -1, -1):  # back: L' x = y
-                t = ws[ox + r]
-                for q in range(r + 1, k):
-                    t -= ws[oL + q * n + r] * ws[ox + q]
-                ws[ox + r] = t / ws[oL + r * n + r]
-                fl += 2 * (k - 1 - r) + 1
+            ok, cf = chol_solve_at(H, oH, n, idx, oI, k, ws, oL, ws, orhs, ws, ox)
+            fl += cf
+            if not ok:
+                return 2, it, fl
             for a in range(k):
                 i = idx[oI + a]
                 if ws[ox + a] < lb[olb + i] - tol or ws[ox + a] > ub[oub + i] + tol:

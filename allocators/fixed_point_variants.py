@@ -54,7 +54,15 @@ from .kernel_abi import (
 )
 from .layout import box as _box
 from .layout import field_offsets
-from .linalg import all_finite, chol_solve_subset, cost_at, cost_packed, form_hf, form_hf_at
+from .linalg import (
+    all_finite,
+    chol_solve_at,
+    chol_solve_subset,
+    cost_at,
+    cost_packed,
+    form_hf,
+    form_hf_at,
+)
 from .registry import register
 
 MEMORY = 4  # Anderson memory (n = 4 wheels: a full Krylov space)
@@ -433,39 +441,10 @@ def _newton_at(data, m, n, u, ws, ow, idx, oi, mu, tol, max_iter):
                 u[i] = ws[ox + i]
             continue
         # H_FF sol = rhs by Cholesky, factor row-major n x n (linalg.chol_solve_subset)
-        solved = True
-        for j in range(nf):
-            ij = idx[oi + j]
-            s = ws[oH + ij * n + ij]
-            for q2 in range(j):
-                s -= ws[oL + j * n + q2] * ws[oL + j * n + q2]
-            fl += 2 * j
-            if s <= 0.0:
-                solved = False
-                break
-            d = np.sqrt(s)
-            fl += 1
-            ws[oL + j * n + j] = d
-            for r2 in range(j + 1, nf):
-                t = ws[oH + idx[oi + r2] * n + ij]
-                for q2 in range(j):
-                    t -= ws[oL + r2 * n + q2] * ws[oL + j * n + q2]
-                ws[oL + r2 * n + j] = t / d
-            fl += (nf - 1 - j) * (2 * j + 1)
+        solved, cf = chol_solve_at(ws, oH, n, idx, oi, nf, ws, oL, ws, orhs, ws, osol)
+        fl += cf
         if not solved:
             return 2, k + 1, fl
-        for r2 in range(nf):  # forward: L y = rhs
-            t = ws[orhs + r2]
-            for q2 in range(r2):
-                t -= ws[oL + r2 * n + q2] * ws[osol + q2]
-            ws[osol + r2] = t / ws[oL + r2 * n + r2]
-            fl += 2 * r2 + 1
-        for r2 in range(nf - 1, -1, -1):  # back: L' x = y
-            t = ws[osol + r2]
-            for q2 in range(r2 + 1, nf):
-                t -= ws[oL + q2 * n + r2] * ws[osol + q2]
-            ws[osol + r2] = t / ws[oL + r2 * n + r2]
-            fl += 2 * (nf - 1 - r2) + 1
         for a in range(nf):
             ws[op + idx[oi + a]] = ws[osol + a]
         # Armijo along the projection arc: J(u(a)) <= J(u) + 1e-4 g'(u(a) - u)

@@ -172,6 +172,48 @@ def chol_solve_subset(H, rhs, idx, k, L, x):
     return True, fl
 
 
+@njit(inline="always")
+def chol_solve_at(H, oH, n, idx, oi, k, L, oL, b, ob, x, ox):
+    """:func:`chol_solve_subset` on flat buffers read by offset, for sizes the caller gives
+    (constant ones unroll): solve ``H[F, F] x = b`` for the ``k`` variables ``F = idx[oi:oi +
+    k]``, ``H`` row-major n x n at ``H[oH:]``, the factor row-major with row stride ``n`` at
+    ``L[oL:]``, ``b`` at ``b[ob:]``, ``x`` written at ``x[ox:ox + k]`` (the buffers may be the
+    same one). The same operations in the same order as :func:`chol_solve_subset`; one source
+    for ``active_set`` and ``fixed_point_newton``. Returns (ok, flops); ok is False when the
+    factorisation meets a non-positive pivot (the flops counted up to it)."""
+    fl = 0
+    for j in range(k):
+        ij = idx[oi + j]
+        s = H[oH + ij * n + ij]
+        for q in range(j):
+            s -= L[oL + j * n + q] * L[oL + j * n + q]
+        fl += 2 * j
+        if s <= 0.0:
+            return False, fl
+        d = np.sqrt(s)
+        fl += 1
+        L[oL + j * n + j] = d
+        for r in range(j + 1, k):
+            t = H[oH + idx[oi + r] * n + ij]
+            for q in range(j):
+                t -= L[oL + r * n + q] * L[oL + j * n + q]
+            L[oL + r * n + j] = t / d
+        fl += (k - 1 - j) * (2 * j + 1)
+    for r in range(k):  # forward: L y = b
+        t = b[ob + r]
+        for q in range(r):
+            t -= L[oL + r * n + q] * x[ox + q]
+        x[ox + r] = t / L[oL + r * n + r]
+        fl += 2 * r + 1
+    for r in range(k - 1, -1, -1):  # back: L' x = y
+        t = x[ox + r]
+        for q in range(r + 1, k):
+            t -= L[oL + q * n + r] * x[ox + q]
+        x[ox + r] = t / L[oL + r * n + r]
+        fl += 2 * (k - 1 - r) + 1
+    return True, fl
+
+
 @njit(cache=True)
 def quad_value(H, f, u):
     """1/2 u'Hu - f'u and its flop count."""
