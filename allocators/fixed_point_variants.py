@@ -122,10 +122,23 @@ def _stop(data, H, f, lb, ub, u, L, mu, floor, tol, g, x, c0, r):
 def _setup(data, mu):
     """H, f, L (>= lambda_max), mu (<= lambda_min), the cost floor; flops."""
     m, n, ud, lb, ub = _box(data)
-    owu = field_offsets(m, n)[3]
     H = np.empty((n, n))
     f = np.empty(n)
     fl = form_hf(data, H, f)
+    L, mu, floor, c0, fb = _bounds_at(data, m, n, H.reshape(n * n), 0, mu)
+    return H, f, L, mu, floor, c0, fl + fb
+
+
+@njit(inline="always")
+def _bounds_at(data, m, n, H, oH, mu):
+    """The stop rule's constants from ``H`` (row-major n x n at ``H[oH:]``): ``L >=
+    lambda_max`` (the least of the Frobenius and row-sum norms, both bound it from above),
+    ``mu <= lambda_min`` (the ``mu`` given, or Wu's least diagonal entry when it is negative,
+    raised to Gershgorin's bound), the cost floor ``max(1e-12 J(clip(ud)), 1e-300)`` and
+    ``c0 = J(u) - (1/2 u'Hu - f'u) = J(0) = 1/2 v'Wv v + 1/2 ud'Wu ud``. One source for
+    :func:`_setup` (array views) and :func:`_newton_at` (flat buffers, sizes that may be
+    constant). Returns (L, mu, floor, c0, flops)."""
+    owu = field_offsets(m, n)[3]
     fro = 0.0
     row = 0.0
     g_lo = np.inf
@@ -133,24 +146,25 @@ def _setup(data, mu):
         r = 0.0
         off = 0.0
         for j in range(n):
-            fro += H[i, j] * H[i, j]
-            r += abs(H[i, j])
+            h = H[oH + i * n + j]
+            fro += h * h
+            r += abs(h)
             if j != i:
-                off += abs(H[i, j])
+                off += abs(h)
         row = max(row, r)
-        g_lo = min(g_lo, H[i, i] - off)
-    L = min(np.sqrt(fro), row)  # both bound lambda_max from above
-    fl += 5 * n * n + 1
+        g_lo = min(g_lo, H[oH + i * n + i] - off)
+    L = min(np.sqrt(fro), row)
+    fl = 5 * n * n + 1
     if mu < 0.0:  # diagonal Wu: its least diagonal entry
         mu = data[owu]
         for i in range(1, n):
             mu = min(mu, data[owu + i * n + i])
     mu = max(mu, g_lo)
-    j0 = cost_packed(data, ud, 1)  # at clip(ud)
-    # c0 = J(u) - (1/2 u'Hu - f'u) = J(0) = 1/2 v'Wv v + 1/2 ud'Wu ud
-    c0 = cost_packed(data, ud, 2)
+    # cost_at reads its u argument only at 0: data stands in for it
+    j0 = cost_at(data, m, n, data, 0, 1)  # at clip(ud)
+    c0 = cost_at(data, m, n, data, 0, 2)  # at 0
     fl += 2 * (2 * m * n + 2 * m * m + 3 * n * n + 2)
-    return H, f, L, mu, max(1e-12 * j0, 1e-300), c0, fl
+    return L, mu, max(1e-12 * j0, 1e-300), c0, fl
 
 
 @njit(cache=True)
@@ -361,33 +375,10 @@ def _newton_at(data, m, n, u, ws, ow, idx, oi, mu, tol, max_iter):
     orhs = otr + n
     osol = orhs + n
     oL = osol + n
-    # _setup: H, f; L >= lambda_max (min of Frobenius and row-sum norms); mu <= lambda_min
+    # _setup: H, f; L >= lambda_max, mu <= lambda_min, the cost floor, c0 = J(0)
     fl = form_hf_at(data, m, n, ws, oH, of, osc)
-    fro = 0.0
-    row = 0.0
-    g_lo = np.inf
-    for i in range(n):
-        r = 0.0
-        off = 0.0
-        for j in range(n):
-            h = ws[oH + i * n + j]
-            fro += h * h
-            r += abs(h)
-            if j != i:
-                off += abs(h)
-        row = max(row, r)
-        g_lo = min(g_lo, ws[oH + i * n + i] - off)
-    L = min(np.sqrt(fro), row)
-    fl += 5 * n * n + 1
-    if mu < 0.0:  # diagonal Wu: its least diagonal entry
-        mu = data[owu]
-        for i in range(1, n):
-            mu = min(mu, data[owu + i * n + i])
-    mu = max(mu, g_lo)
-    j0 = cost_at(data, m, n, u, 0, 1)  # at clip(ud)
-    c0 = cost_at(data, m, n, u, 0, 2)  # J(0): J(u) - (1/2 u'Hu - f'u)
-    fl += 2 * (2 * m * n + 2 * m * m + 3 * n * n + 2)
-    floor = max(1e-12 * j0, 1e-300)
+    L, mu, floor, c0, fb = _bounds_at(data, m, n, ws, oH, mu)
+    fl += fb
     fcost = 2 * m * n + 2 * m * m + 3 * n * n + 2  # _cost_ws's count
     for i in range(n):
         u[i] = min(max(u[i], data[olb + i]), data[oub + i])
