@@ -90,7 +90,8 @@ def _grad(H, f, u, g):
 
 @njit(cache=True)
 def _stop(data, H, f, lb, ub, u, L, mu, floor, tol, g, x, c0, r):
-    """The guaranteed-gap stop test at ``u`` (module docstring); writes ``x = clip(u - g/L)``.
+    """The guaranteed-gap stop test at ``u`` (module docstring); writes ``x = clip(u - g/L)``
+    and, when the test passes, ``u = x`` (the answer the variants return).
 
     ``J(x)`` is first taken from the quadratic form plus the constant ``c0`` (cheap); only
     when that passes is it recomputed in the residual form (exact, no cancellation), which
@@ -115,7 +116,11 @@ def _stop(data, H, f, lb, ub, u, L, mu, floor, tol, g, x, c0, r):
         return False, fl
     j, fj = _cost_ws(data, x, r)
     fl += fj + 3
-    return bound <= tol * max(j - bound, floor), fl
+    ok = bound <= tol * max(j - bound, floor)
+    if ok:
+        for i in range(n):
+            u[i] = x[i]
+    return ok, fl
 
 
 @njit(cache=True)
@@ -167,13 +172,19 @@ def _bounds_at(data, m, n, H, oH, mu):
     return L, mu, max(1e-12 * j0, 1e-300), c0, fl
 
 
-@njit(cache=True)
-def jacobi_full(data, u, mu, tol, max_iter):
+@njit(inline="always")
+def _start(data, mu):
+    """The opening of the array-view variants (jacobi, fista, anderson): the box (n, lb, ub),
+    :func:`_setup`'s H, f, L, mu, floor, c0 and flops, and the stop test's scratch rs (m),
+    g, x (n)."""
     m, n, ud, lb, ub = _box(data)
     H, f, L, mu, floor, c0, fl = _setup(data, mu)
-    rs = np.empty(m)
-    g = np.empty(n)
-    x = np.empty(n)
+    return n, lb, ub, H, f, L, mu, floor, c0, fl, np.empty(m), np.empty(n), np.empty(n)
+
+
+@njit(cache=True)
+def jacobi_full(data, u, mu, tol, max_iter):
+    n, lb, ub, H, f, L, mu, floor, c0, fl, rs, g, x = _start(data, mu)
     s = 0.0
     for i in range(n):
         for j in range(n):
@@ -185,9 +196,7 @@ def jacobi_full(data, u, mu, tol, max_iter):
     for k in range(max_iter):
         ok, fs = _stop(data, H, f, lb, ub, u, L, mu, floor, tol, g, x, c0, rs)
         fl += fs
-        if ok:
-            for i in range(n):
-                u[i] = x[i]
+        if ok:  # (u = x)
             return _done(u, 0), k, fl
         for i in range(n):  # g is the gradient at u (from the stop test)
             u[i] = min(max(u[i] - w * g[i] / H[i, i], lb[i]), ub[i])
@@ -202,11 +211,7 @@ def _done(u, code):
 
 @njit(cache=True)
 def fista_full(data, u, mu, tol, max_iter):
-    m, n, ud, lb, ub = _box(data)
-    H, f, L, mu, floor, c0, fl = _setup(data, mu)
-    rs = np.empty(m)
-    g = np.empty(n)
-    x = np.empty(n)
+    n, lb, ub, H, f, L, mu, floor, c0, fl, rs, g, x = _start(data, mu)
     y = np.empty(n)
     un = np.empty(n)
     for i in range(n):
@@ -216,9 +221,7 @@ def fista_full(data, u, mu, tol, max_iter):
     for k in range(max_iter):
         ok, fs = _stop(data, H, f, lb, ub, u, L, mu, floor, tol, g, x, c0, rs)
         fl += fs
-        if ok:
-            for i in range(n):
-                u[i] = x[i]
+        if ok:  # (u = x)
             return _done(u, 0), k, fl
         fl += _grad(H, f, y, g)
         for i in range(n):
@@ -244,11 +247,7 @@ def fista_full(data, u, mu, tol, max_iter):
 
 @njit(cache=True)
 def anderson_full(data, u, mu, tol, max_iter):
-    m, n, ud, lb, ub = _box(data)
-    H, f, L, mu, floor, c0, fl = _setup(data, mu)
-    rs = np.empty(m)
-    g = np.empty(n)
-    x = np.empty(n)
+    n, lb, ub, H, f, L, mu, floor, c0, fl, rs, g, x = _start(data, mu)
     M = MEMORY
     dX = np.zeros((M, n))  # differences of iterates
     dR = np.zeros((M, n))  # differences of residuals r = T(u) - u
@@ -269,9 +268,7 @@ def anderson_full(data, u, mu, tol, max_iter):
     for k in range(max_iter):
         ok, fs = _stop(data, H, f, lb, ub, u, L, mu, floor, tol, g, x, c0, rs)
         fl += fs
-        if ok:
-            for i in range(n):
-                u[i] = x[i]
+        if ok:  # (u = x)
             return _done(u, 0), k, fl
         rn = 0.0
         for i in range(n):  # x = T(u) from the stop test
