@@ -358,15 +358,7 @@ class ActiveSet(KernelAllocator):
             r.extras = {}
             r.compute_ns = ns
             return r
-        if st == ST_BAD_STATE:  # first call, or another size: size the state, once
-            m, n = problem.B.shape
-            if n != self._n or m > self._cap[0] or n > self._cap[1]:
-                self._fit(m, n)
-                return self.allocate(problem)
-        res = self._result(u, st, it, fl)
-        res.solve_ns = perf_counter_ns() - t0
-        self.reset()
-        return res
+        return self._failed(problem, u, st, it, fl, t0)
 
     def _solve(self, p: AllocationProblem) -> AllocationResult:  # pragma: no cover - via allocate
         return self.allocate(p)

@@ -246,6 +246,13 @@ class KernelAllocator(Allocator):
             r.extras = {}
             r.compute_ns = int(self._is[I_NS])
             return r
+        return self._failed(problem, u, st, it, fl, t0)
+
+    def _failed(self, problem: AllocationProblem, u: np.ndarray, st: int, it: int, fl: int,
+                t0: int) -> AllocationResult:
+        """The close of :meth:`allocate` (and ``ActiveSet.allocate``) on a failure code: state
+        that does not fit the problem is sized once and the call repeated; any other failure
+        is the result (timed from ``t0``) and the reset rule."""
         if st == ST_BAD_STATE:  # first call, or another size: size the state, once
             m, n = problem.B.shape
             if n != self._n or m > self._cap[0] or n > self._cap[1]:
