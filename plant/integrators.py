@@ -146,6 +146,17 @@ def _ehb_advance(x: np.ndarray, u: np.ndarray, mode: int, pe: np.ndarray, dt: fl
     return nehb
 
 
+@njit(cache=True, inline="always")
+def _work_views(wk: np.ndarray, sc: np.ndarray):  # type: ignore[no-untyped-def]
+    """The step schemes' workspace (one source for :func:`_rk4`, :func:`_etd`, :func:`_etd3`):
+    the rows ``k1, k2, k3, k4, xt, xa, tn`` of ``wk`` (``NX`` values each; ``tn`` the EHB's
+    disc torques at its nodes, :func:`_ehb_advance`) and the brake torques ``tb`` in ``sc``."""
+    return (wk[WK_K1 * NX:(WK_K1 + 1) * NX], wk[WK_K2 * NX:(WK_K2 + 1) * NX],
+            wk[WK_K3 * NX:(WK_K3 + 1) * NX], wk[WK_K4 * NX:(WK_K4 + 1) * NX],
+            wk[WK_XT * NX:(WK_XT + 1) * NX], wk[WK_XA * NX:(WK_XA + 1) * NX],
+            wk[WK_TBN * NX:(WK_TBN + 1) * NX], sc[SC_TB0:SC_TB0 + 4])
+
+
 @njit(cache=True)
 def _rk4(x: np.ndarray, u: np.ndarray, mode: int, pc: np.ndarray, pw: np.ndarray,
          pmf: np.ndarray, pmr: np.ndarray, pdf: np.ndarray, pdr: np.ndarray, pe: np.ndarray,
@@ -158,13 +169,7 @@ def _rk4(x: np.ndarray, u: np.ndarray, mode: int, pc: np.ndarray, pw: np.ndarray
     (:func:`_ehb_advance`, ``ne`` intervals); its disc torques at those nodes are
     interpolated linearly for the sub-steps of everything else."""
     n = NX
-    k1 = wk[WK_K1 * NX:(WK_K1 + 1) * NX]
-    k2 = wk[WK_K2 * NX:(WK_K2 + 1) * NX]
-    k3 = wk[WK_K3 * NX:(WK_K3 + 1) * NX]
-    k4 = wk[WK_K4 * NX:(WK_K4 + 1) * NX]
-    xt = wk[WK_XT * NX:(WK_XT + 1) * NX]
-    tn = wk[WK_TBN * NX:(WK_TBN + 1) * NX]
-    tb = sc[SC_TB0:SC_TB0 + 4]
+    k1, k2, k3, k4, xt, xa, tn, tb = _work_views(wk, sc)
     h = dt / nsub
     for m in range(nsub):
         f0 = m / nsub
@@ -234,14 +239,7 @@ def _etd(x: np.ndarray, u: np.ndarray, mode: int, pc: np.ndarray, pw: np.ndarray
     (:func:`_deriv` with ``split``); on every state outside the shafts it is classical RK4.
     The EHB as in :func:`_rk4`."""
     n = NX
-    k1 = wk[WK_K1 * NX:(WK_K1 + 1) * NX]
-    k2 = wk[WK_K2 * NX:(WK_K2 + 1) * NX]
-    k3 = wk[WK_K3 * NX:(WK_K3 + 1) * NX]
-    k4 = wk[WK_K4 * NX:(WK_K4 + 1) * NX]
-    xt = wk[WK_XT * NX:(WK_XT + 1) * NX]
-    xa = wk[WK_XA * NX:(WK_XA + 1) * NX]
-    tn = wk[WK_TBN * NX:(WK_TBN + 1) * NX]
-    tb = sc[SC_TB0:SC_TB0 + 4]
+    k1, k2, k3, k4, xt, xa, tn, tb = _work_views(wk, sc)
     nax = 2 if mode == MODE_HYBRID else (1 if mode == MODE_CONVENTIONAL else 0)
     # offsets of E2, P2 in an axle's matrices (the final line's E, F1..F3 in shaft_etd_final)
     E2, P2 = 0, N_PHI6
@@ -282,13 +280,7 @@ def _etd3(x: np.ndarray, u: np.ndarray, mode: int, pc: np.ndarray, pw: np.ndarra
     """As :func:`_etd` with the three-stage exponential RK of Cox & Matthews (ETD3RK), which
     is Kutta's third-order RK on every state outside the shafts."""
     n = NX
-    k1 = wk[WK_K1 * NX:(WK_K1 + 1) * NX]
-    k2 = wk[WK_K2 * NX:(WK_K2 + 1) * NX]
-    k3 = wk[WK_K3 * NX:(WK_K3 + 1) * NX]
-    xt = wk[WK_XT * NX:(WK_XT + 1) * NX]
-    xa = wk[WK_XA * NX:(WK_XA + 1) * NX]
-    tn = wk[WK_TBN * NX:(WK_TBN + 1) * NX]
-    tb = sc[SC_TB0:SC_TB0 + 4]
+    k1, k2, k3, k4, xt, xa, tn, tb = _work_views(wk, sc)
     nax = 2 if mode == MODE_HYBRID else (1 if mode == MODE_CONVENTIONAL else 0)
     E, Q = 2 * N_PHI6, 6 * N_PHI6  # offsets in an axle's matrices (E2, P2 at 0: _etd_half_stage)
     h = dt / nsub
