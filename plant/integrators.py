@@ -157,6 +157,17 @@ def _work_views(wk: np.ndarray, sc: np.ndarray):  # type: ignore[no-untyped-def]
             wk[WK_TBN * NX:(WK_TBN + 1) * NX], sc[SC_TB0:SC_TB0 + 4])
 
 
+@njit(cache=True, inline="always")
+def _etd_start(wk: np.ndarray, sc: np.ndarray, mode: int, dt: float, nsub: int):  # type: ignore[no-untyped-def]
+    """The opening both ETD schemes share: :func:`_work_views`, the number of driven axles
+    (their shafts are the linear part: 2 hybrid, 1 conventional, 0 ideal and hub), the
+    sub-step ``h`` and its half ``hh``."""
+    k1, k2, k3, k4, xt, xa, tn, tb = _work_views(wk, sc)
+    nax = 2 if mode == MODE_HYBRID else (1 if mode == MODE_CONVENTIONAL else 0)
+    h = dt / nsub
+    return k1, k2, k3, k4, xt, xa, tn, tb, nax, h, 0.5 * h
+
+
 @njit(cache=True)
 def _rk4(x: np.ndarray, u: np.ndarray, mode: int, pc: np.ndarray, pw: np.ndarray,
          pmf: np.ndarray, pmr: np.ndarray, pdf: np.ndarray, pdr: np.ndarray, pe: np.ndarray,
@@ -239,12 +250,9 @@ def _etd(x: np.ndarray, u: np.ndarray, mode: int, pc: np.ndarray, pw: np.ndarray
     (:func:`_deriv` with ``split``); on every state outside the shafts it is classical RK4.
     The EHB as in :func:`_rk4`."""
     n = NX
-    k1, k2, k3, k4, xt, xa, tn, tb = _work_views(wk, sc)
-    nax = 2 if mode == MODE_HYBRID else (1 if mode == MODE_CONVENTIONAL else 0)
+    k1, k2, k3, k4, xt, xa, tn, tb, nax, h, hh = _etd_start(wk, sc, mode, dt, nsub)
     # offsets of E2, P2 in an axle's matrices (the final line's E, F1..F3 in shaft_etd_final)
     E2, P2 = 0, N_PHI6
-    h = dt / nsub
-    hh = 0.5 * h
     for m in range(nsub):
         _etd_half_stage(x, u, mode, pc, pw, pmf, pmr, pdf, pdr, pg, coef, mf, mr, m, nsub, hh,
                         nax, ne, k1, k2, xa, tn, tb, aux, sc)
@@ -280,11 +288,8 @@ def _etd3(x: np.ndarray, u: np.ndarray, mode: int, pc: np.ndarray, pw: np.ndarra
     """As :func:`_etd` with the three-stage exponential RK of Cox & Matthews (ETD3RK), which
     is Kutta's third-order RK on every state outside the shafts."""
     n = NX
-    k1, k2, k3, k4, xt, xa, tn, tb = _work_views(wk, sc)
-    nax = 2 if mode == MODE_HYBRID else (1 if mode == MODE_CONVENTIONAL else 0)
+    k1, k2, k3, k4, xt, xa, tn, tb, nax, h, hh = _etd_start(wk, sc, mode, dt, nsub)
     E, Q = 2 * N_PHI6, 6 * N_PHI6  # offsets in an axle's matrices (E2, P2 at 0: _etd_half_stage)
-    h = dt / nsub
-    hh = 0.5 * h
     for m in range(nsub):
         _etd_half_stage(x, u, mode, pc, pw, pmf, pmr, pdf, pdr, pg, coef, mf, mr, m, nsub, hh,
                         nax, ne, k1, k2, xa, tn, tb, aux, sc)
