@@ -54,7 +54,15 @@ from .kernel_abi import (
 )
 from .layout import box as _box
 from .layout import field_offsets
-from .linalg import all_finite, chol_solve_subset, cost_at, cost_packed, form_hf, form_hf_at
+from .linalg import (
+    all_finite,
+    chol_solve_at,
+    chol_solve_subset,
+    cost_at,
+    cost_packed,
+    form_hf,
+    form_hf_at,
+)
 from .registry import register
 
 MEMORY = 4  # Anderson memory (n = 4 wheels: a full Krylov space)
@@ -82,7 +90,8 @@ def _grad(H, f, u, g):
 
 @njit(cache=True)
 def _stop(data, H, f, lb, ub, u, L, mu, floor, tol, g, x, c0, r):
-    """The guaranteed-gap stop test at ``u`` (module docstring); writes ``x = clip(u - g/L)``.
+    """The guaranteed-gap stop test at ``u`` (module docstring); writes ``x = clip(u - g/L)``
+    and, when the test passes, ``u = x`` (the answer the variants return).
 
     ``J(x)`` is first taken from the quadratic form plus the constant ``c0`` (cheap); only
     when that passes is it recomputed in the residual form (exact, no cancellation), which
@@ -107,17 +116,34 @@ def _stop(data, H, f, lb, ub, u, L, mu, floor, tol, g, x, c0, r):
         return False, fl
     j, fj = _cost_ws(data, x, r)
     fl += fj + 3
-    return bound <= tol * max(j - bound, floor), fl
+    ok = bound <= tol * max(j - bound, floor)
+    if ok:
+        for i in range(n):
+            u[i] = x[i]
+    return ok, fl
 
 
 @njit(cache=True)
 def _setup(data, mu):
     """H, f, L (>= lambda_max), mu (<= lambda_min), the cost floor; flops."""
     m, n, ud, lb, ub = _box(data)
-    owu = field_offsets(m, n)[3]
     H = np.empty((n, n))
     f = np.empty(n)
     fl = form_hf(data, H, f)
+    L, mu, floor, c0, fb = _bounds_at(data, m, n, H.reshape(n * n), 0, mu)
+    return H, f, L, mu, floor, c0, fl + fb
+
+
+@njit(inline="always")
+def _bounds_at(data, m, n, H, oH, mu):
+    """The stop rule's constants from ``H`` (row-major n x n at ``H[oH:]``): ``L >=
+    lambda_max`` (the least of the Frobenius and row-sum norms, both bound it from above),
+    ``mu <= lambda_min`` (the ``mu`` given, or Wu's least diagonal entry when it is negative,
+    raised to Gershgorin's bound), the cost floor ``max(1e-12 J(clip(ud)), 1e-300)`` and
+    ``c0 = J(u) - (1/2 u'Hu - f'u) = J(0) = 1/2 v'Wv v + 1/2 ud'Wu ud``. One source for
+    :func:`_setup` (array views) and :func:`_newton_at` (flat buffers, sizes that may be
+    constant). Returns (L, mu, floor, c0, flops)."""
+    owu = field_offsets(m, n)[3]
     fro = 0.0
     row = 0.0
     g_lo = np.inf
@@ -125,33 +151,40 @@ def _setup(data, mu):
         r = 0.0
         off = 0.0
         for j in range(n):
-            fro += H[i, j] * H[i, j]
-            r += abs(H[i, j])
+            h = H[oH + i * n + j]
+            fro += h * h
+            r += abs(h)
             if j != i:
-                off += abs(H[i, j])
+                off += abs(h)
         row = max(row, r)
-        g_lo = min(g_lo, H[i, i] - off)
-    L = min(np.sqrt(fro), row)  # both bound lambda_max from above
-    fl += 5 * n * n + 1
+        g_lo = min(g_lo, H[oH + i * n + i] - off)
+    L = min(np.sqrt(fro), row)
+    fl = 5 * n * n + 1
     if mu < 0.0:  # diagonal Wu: its least diagonal entry
         mu = data[owu]
         for i in range(1, n):
             mu = min(mu, data[owu + i * n + i])
     mu = max(mu, g_lo)
-    j0 = cost_packed(data, ud, 1)  # at clip(ud)
-    # c0 = J(u) - (1/2 u'Hu - f'u) = J(0) = 1/2 v'Wv v + 1/2 ud'Wu ud
-    c0 = cost_packed(data, ud, 2)
+    # cost_at reads its u argument only at 0: data stands in for it
+    j0 = cost_at(data, m, n, data, 0, 1)  # at clip(ud)
+    c0 = cost_at(data, m, n, data, 0, 2)  # at 0
     fl += 2 * (2 * m * n + 2 * m * m + 3 * n * n + 2)
-    return H, f, L, mu, max(1e-12 * j0, 1e-300), c0, fl
+    return L, mu, max(1e-12 * j0, 1e-300), c0, fl
+
+
+@njit(inline="always")
+def _start(data, mu):
+    """The opening of the array-view variants (jacobi, fista, anderson): the box (n, lb, ub),
+    :func:`_setup`'s H, f, L, mu, floor, c0 and flops, and the stop test's scratch rs (m),
+    g, x (n)."""
+    m, n, ud, lb, ub = _box(data)
+    H, f, L, mu, floor, c0, fl = _setup(data, mu)
+    return n, lb, ub, H, f, L, mu, floor, c0, fl, np.empty(m), np.empty(n), np.empty(n)
 
 
 @njit(cache=True)
 def jacobi_full(data, u, mu, tol, max_iter):
-    m, n, ud, lb, ub = _box(data)
-    H, f, L, mu, floor, c0, fl = _setup(data, mu)
-    rs = np.empty(m)
-    g = np.empty(n)
-    x = np.empty(n)
+    n, lb, ub, H, f, L, mu, floor, c0, fl, rs, g, x = _start(data, mu)
     s = 0.0
     for i in range(n):
         for j in range(n):
@@ -163,9 +196,7 @@ def jacobi_full(data, u, mu, tol, max_iter):
     for k in range(max_iter):
         ok, fs = _stop(data, H, f, lb, ub, u, L, mu, floor, tol, g, x, c0, rs)
         fl += fs
-        if ok:
-            for i in range(n):
-                u[i] = x[i]
+        if ok:  # (u = x)
             return _done(u, 0), k, fl
         for i in range(n):  # g is the gradient at u (from the stop test)
             u[i] = min(max(u[i] - w * g[i] / H[i, i], lb[i]), ub[i])
@@ -180,11 +211,7 @@ def _done(u, code):
 
 @njit(cache=True)
 def fista_full(data, u, mu, tol, max_iter):
-    m, n, ud, lb, ub = _box(data)
-    H, f, L, mu, floor, c0, fl = _setup(data, mu)
-    rs = np.empty(m)
-    g = np.empty(n)
-    x = np.empty(n)
+    n, lb, ub, H, f, L, mu, floor, c0, fl, rs, g, x = _start(data, mu)
     y = np.empty(n)
     un = np.empty(n)
     for i in range(n):
@@ -194,9 +221,7 @@ def fista_full(data, u, mu, tol, max_iter):
     for k in range(max_iter):
         ok, fs = _stop(data, H, f, lb, ub, u, L, mu, floor, tol, g, x, c0, rs)
         fl += fs
-        if ok:
-            for i in range(n):
-                u[i] = x[i]
+        if ok:  # (u = x)
             return _done(u, 0), k, fl
         fl += _grad(H, f, y, g)
         for i in range(n):
@@ -222,11 +247,7 @@ def fista_full(data, u, mu, tol, max_iter):
 
 @njit(cache=True)
 def anderson_full(data, u, mu, tol, max_iter):
-    m, n, ud, lb, ub = _box(data)
-    H, f, L, mu, floor, c0, fl = _setup(data, mu)
-    rs = np.empty(m)
-    g = np.empty(n)
-    x = np.empty(n)
+    n, lb, ub, H, f, L, mu, floor, c0, fl, rs, g, x = _start(data, mu)
     M = MEMORY
     dX = np.zeros((M, n))  # differences of iterates
     dR = np.zeros((M, n))  # differences of residuals r = T(u) - u
@@ -247,9 +268,7 @@ def anderson_full(data, u, mu, tol, max_iter):
     for k in range(max_iter):
         ok, fs = _stop(data, H, f, lb, ub, u, L, mu, floor, tol, g, x, c0, rs)
         fl += fs
-        if ok:
-            for i in range(n):
-                u[i] = x[i]
+        if ok:  # (u = x)
             return _done(u, 0), k, fl
         rn = 0.0
         for i in range(n):  # x = T(u) from the stop test
@@ -353,33 +372,10 @@ def _newton_at(data, m, n, u, ws, ow, idx, oi, mu, tol, max_iter):
     orhs = otr + n
     osol = orhs + n
     oL = osol + n
-    # _setup: H, f; L >= lambda_max (min of Frobenius and row-sum norms); mu <= lambda_min
+    # _setup: H, f; L >= lambda_max, mu <= lambda_min, the cost floor, c0 = J(0)
     fl = form_hf_at(data, m, n, ws, oH, of, osc)
-    fro = 0.0
-    row = 0.0
-    g_lo = np.inf
-    for i in range(n):
-        r = 0.0
-        off = 0.0
-        for j in range(n):
-            h = ws[oH + i * n + j]
-            fro += h * h
-            r += abs(h)
-            if j != i:
-                off += abs(h)
-        row = max(row, r)
-        g_lo = min(g_lo, ws[oH + i * n + i] - off)
-    L = min(np.sqrt(fro), row)
-    fl += 5 * n * n + 1
-    if mu < 0.0:  # diagonal Wu: its least diagonal entry
-        mu = data[owu]
-        for i in range(1, n):
-            mu = min(mu, data[owu + i * n + i])
-    mu = max(mu, g_lo)
-    j0 = cost_at(data, m, n, u, 0, 1)  # at clip(ud)
-    c0 = cost_at(data, m, n, u, 0, 2)  # J(0): J(u) - (1/2 u'Hu - f'u)
-    fl += 2 * (2 * m * n + 2 * m * m + 3 * n * n + 2)
-    floor = max(1e-12 * j0, 1e-300)
+    L, mu, floor, c0, fb = _bounds_at(data, m, n, ws, oH, mu)
+    fl += fb
     fcost = 2 * m * n + 2 * m * m + 3 * n * n + 2  # _cost_ws's count
     for i in range(n):
         u[i] = min(max(u[i], data[olb + i]), data[oub + i])
@@ -433,39 +429,10 @@ def _newton_at(data, m, n, u, ws, ow, idx, oi, mu, tol, max_iter):
                 u[i] = ws[ox + i]
             continue
         # H_FF sol = rhs by Cholesky, factor row-major n x n (linalg.chol_solve_subset)
-        solved = True
-        for j in range(nf):
-            ij = idx[oi + j]
-            s = ws[oH + ij * n + ij]
-            for q2 in range(j):
-                s -= ws[oL + j * n + q2] * ws[oL + j * n + q2]
-            fl += 2 * j
-            if s <= 0.0:
-                solved = False
-                break
-            d = np.sqrt(s)
-            fl += 1
-            ws[oL + j * n + j] = d
-            for r2 in range(j + 1, nf):
-                t = ws[oH + idx[oi + r2] * n + ij]
-                for q2 in range(j):
-                    t -= ws[oL + r2 * n + q2] * ws[oL + j * n + q2]
-                ws[oL + r2 * n + j] = t / d
-            fl += (nf - 1 - j) * (2 * j + 1)
+        solved, cf = chol_solve_at(ws, oH, n, idx, oi, nf, ws, oL, ws, orhs, ws, osol)
+        fl += cf
         if not solved:
             return 2, k + 1, fl
-        for r2 in range(nf):  # forward: L y = rhs
-            t = ws[orhs + r2]
-            for q2 in range(r2):
-                t -= ws[oL + r2 * n + q2] * ws[osol + q2]
-            ws[osol + r2] = t / ws[oL + r2 * n + r2]
-            fl += 2 * r2 + 1
-        for r2 in range(nf - 1, -1, -1):  # back: L' x = y
-            t = ws[osol + r2]
-            for q2 in range(r2 + 1, nf):
-                t -= ws[oL + q2 * n + r2] * ws[osol + q2]
-            ws[osol + r2] = t / ws[oL + r2 * n + r2]
-            fl += 2 * (nf - 1 - r2) + 1
         for a in range(nf):
             ws[op + idx[oi + a]] = ws[osol + a]
         # Armijo along the projection arc: J(u(a)) <= J(u) + 1e-4 g'(u(a) - u)
