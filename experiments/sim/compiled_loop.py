@@ -21,7 +21,7 @@ finishes with the Python driver's own calls (``loop.call_allocator``, ``loop.pos
 loop resumes at the next. The same OSQP calls in the same order: the same logs.
 
 Speed: the steps run in chunks of :data:`CHUNK` with the GIL released; the per-call metrics
-(``loop.alloc_metrics``: bound violation, |Bu - v| and the gap to ``exact``, about half a
+(``step_kernels.alloc_metrics``: bound violation, |Bu - v| and the gap to ``exact``, about half a
 plant step each) of one chunk run on a second thread while the loop runs the next.
 """
 
@@ -49,23 +49,25 @@ from allocators.verify import DEFAULT_TOL, GAP_TOL
 from experiments.sim.alloc_guard import finite_and_violation, stats_from_log
 from experiments.sim.gaps import gap_applies
 from experiments.sim.loop import (
-    E_CNS,
-    E_FLOPS,
-    E_ITER,
-    MetricsPipe,
-    RunLog,
     RunResult,
     SimulationError,
     _fail_nonfinite,
     _mu_error,
     call_allocator,
-    loop_inputs,
-    plant_and_log,
     post_call,
     run_meta,
     setup,
 )
 from experiments.sim.spec import RunSpec
+from experiments.sim.step_kernels import (
+    E_CNS,
+    E_FLOPS,
+    E_ITER,
+    MetricsPipe,
+    RunLog,
+    loop_inputs,
+    plant_and_log,
+)
 from plant.state import N_CMD
 from vsc import controllers as vc
 
@@ -176,7 +178,7 @@ def _osqp_arrays(guard: Any) -> tuple[np.ndarray, ...]:
     """(obuf, owork, oaddrs, ofig) for ``run_steps`` from the guarded OSQP's present set-up
     (ofig = [m, n, base flops, flops per iteration, the guard's bound tolerance]); NaN
     shapes, so that the next call goes to Python, before a set-up. Dummies for the others."""
-    cs = guard.inner.compiled_state() if guard is not None and guard.name == "osqp" else None
+    cs = guard.inner.compiled_state() if guard is not None else None  # only OSQP's is guarded
     if cs is None:
         return (np.zeros(1), np.zeros(1), np.zeros(1, dtype=np.int64),
                 np.array([np.nan, np.nan, 0.0, 0.0, 0.0]))
@@ -185,10 +187,11 @@ def _osqp_arrays(guard: Any) -> tuple[np.ndarray, ...]:
 
 
 def _count_compiled_calls(guard: Any, series: dict[str, np.ndarray], python_steps: list[int],
-                          deadline_s: float) -> None:
+                          deadline_s: float) -> int:
     """Add to the guard the calls it did not see, those made in compiled code: the certified
     answers taken there (deadline misses by their compute time) and the problems refused
-    there (failures, as ``AllocatorGuard.refused`` counts them in the Python driver)."""
+    there (failures, as ``AllocatorGuard.refused`` counts them in the Python driver).
+    Returns the number of answers taken there."""
     st = series["alloc_status"]
     seen = np.zeros(st.shape[0], dtype=bool)
     seen[python_steps] = True
@@ -196,10 +199,12 @@ def _count_compiled_calls(guard: Any, series: dict[str, np.ndarray], python_step
     guard.calls += int(np.count_nonzero(compiled))
     cns = np.asarray(series["alloc_compute_ns"], dtype=np.float64)[compiled]
     guard.deadline_misses += int(np.count_nonzero(cns > deadline_s * 1e9))
-    for k in np.flatnonzero(compiled & (st == "failed")):
+    refused = np.flatnonzero(compiled & (st == "failed"))
+    for k in refused:
         guard.step = int(k)
         guard.failed += 1
         guard._reason("invalid problem (refused in compiled code: the reason is not recorded)")
+    return int(np.count_nonzero(compiled)) - refused.size
 
 
 def simulate_compiled(spec: RunSpec) -> RunResult:
@@ -228,7 +233,7 @@ def simulate_compiled(spec: RunSpec) -> RunResult:
     args = head + _osqp_arrays(guard) + (oout,)
     err, k_end = ERR_NONE, 0
     python_steps: list[int] = []  # the steps whose call was made from Python
-    flops_exact = not osqp  # OSQP's flops are a model's (allocators/osqp_.py)
+    flops_exact = True  # as the Python driver: False once a call's flops were estimated
     metrics = MetricsPipe(log, exact_gap)
     try:
         k0, resume = 0, False
@@ -246,6 +251,7 @@ def simulate_compiled(spec: RunSpec) -> RunResult:
                 post_call(k_end, ctrl, guard, inp, res, log, ticks, int(log.ctrl_ns[k_end]),
                           np.nan)
                 python_steps.append(k_end)
+                flops_exact = flops_exact and res.flops_exact
                 if not plant_and_log(k_end, dt, su.LP, su.LO, su.LX, su.LXO, inp, ctrl.out,
                                      cmd, PP, PS, y, log.ts, log.ex):
                     err = ERR_NONFINITE
@@ -268,18 +274,19 @@ def simulate_compiled(spec: RunSpec) -> RunResult:
     series = log.series()
     meta = run_meta(su, "compiled")
     meta["setup_s"] = setup_s
-    meta["flops_exact"] = flops_exact  # every in-house kernel counts its flops as it runs
     alloc = getattr(ctrl, "allocator", None)
     if alloc is not None:
         meta["allocator"] = alloc.name
         meta["allocator_exact"] = bool(alloc.exact)
-        if guard is None:
+        if guard is None:  # in-house kernels count their flops as they run
             meta["alloc_guard"], meta["alloc_warning"] = stats_from_log(
                 alloc.name, series["alloc_status"], series["alloc_compute_ns"],
                 spec.alloc_deadline_s)
-        else:
-            _count_compiled_calls(guard, series, python_steps, spec.alloc_deadline_s)
+        else:  # OSQP's answers taken in compiled code have modelled flops
+            if _count_compiled_calls(guard, series, python_steps, spec.alloc_deadline_s):
+                flops_exact = False
             meta["alloc_guard"], meta["alloc_warning"] = guard.stats(), guard.warning()
+    meta["flops_exact"] = flops_exact
     if err != ERR_NONE:  # pragma: no cover - raised above
         raise SimulationError(f"{spec.label()}: error {err} at step {k_end}")
     return RunResult(spec, series, meta, time.perf_counter() - t0)
