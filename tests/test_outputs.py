@@ -294,7 +294,7 @@ def test_parquet_field_metadata(tmp_path):
 
 def test_every_loop_column_is_described():
     from experiments.sim.columns import describe
-    from experiments.sim.loop import EXTRA_COLUMNS
+    from experiments.sim.step_kernels import EXTRA_COLUMNS
     from plant.state import MEASUREMENT_NAMES
 
     for name in (*MEASUREMENT_NAMES, *EXTRA_COLUMNS, "alloc_status", "ctrl_ns", "bus_ns", "late"):

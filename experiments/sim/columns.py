@@ -1,7 +1,7 @@
 """Unit and one-line description of every time-series column (Parquet field metadata).
 
 :func:`describe` answers for every column the closed loop writes (``plant.vehicle``'s
-measurements, ``experiments.sim.loop.EXTRA_COLUMNS``, ``alloc_status``, ``ctrl_ns``, ``bus_ns``,
+measurements, ``experiments.sim.step_kernels.EXTRA_COLUMNS``, ``alloc_status``, ``ctrl_ns``, ``bus_ns``,
 ``late``); ``*`` stands for a wheel (fl, fr, rl, rr) or an axle (f, r). An unknown column is
 an error, so a new column cannot reach a file undocumented (``tests/test_outputs.py``).
 SI units and radians (SPEC "Outputs"); ``1`` = dimensionless. The columns of a run's
